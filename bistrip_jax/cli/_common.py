@@ -1,0 +1,159 @@
+"""Helpers shared by the CLI commands: JSON output, output folders, the JAX persistent
+compilation cache, progress bars (tqdm on stderr), version records.
+
+Only ``cli/`` prints or touches files (``STYLE.md``); the commands route all of it
+through these helpers so that stdout carries results (a table or ONE JSON object) and
+stderr carries progress and errors.
+"""
+
+import json
+import math
+import os
+import platform
+import sys
+from pathlib import Path
+
+import numpy as np
+
+#: default folder of the persistent compilation cache (override: env BISTRIP_JAX_CACHE)
+DEFAULT_CACHE_DIR = Path("~/.cache/bistrip_jax/jax")
+#: values of BISTRIP_JAX_CACHE that turn the persistent cache off
+CACHE_OFF = ("", "0", "off", "none", "false", "no")
+
+
+def cache_dir_from_env(environ=None) -> Path | None:
+    """The persistent-cache folder: ``$BISTRIP_JAX_CACHE`` if set (``off``/``0``/empty
+    disable it), else ``~/.cache/bistrip_jax/jax``."""
+    environ = os.environ if environ is None else environ
+    value = environ.get("BISTRIP_JAX_CACHE")
+    if value is None:
+        return DEFAULT_CACHE_DIR.expanduser()
+    if value.strip().lower() in CACHE_OFF:
+        return None
+    return Path(value).expanduser()
+
+
+def setup_compilation_cache(environ=None) -> str | None:
+    """Turn on JAX's persistent compilation cache so that a second run of a command
+    loads its compiled executables instead of recompiling.
+
+    A cache folder the user already configured (``JAX_COMPILATION_CACHE_DIR`` or
+    ``jax.config``) is kept.  Every compilation is cached (minimum compile time 0 s, no
+    size threshold): the closed-form kernels compile in well under the 1 s default.
+
+    **Returns:** the cache folder in use, or ``None`` when disabled.
+    """
+    import jax
+
+    current = jax.config.jax_compilation_cache_dir
+    if current:
+        return str(current)
+    path = cache_dir_from_env(environ)
+    if path is None:
+        return None
+    path.mkdir(parents=True, exist_ok=True)
+    jax.config.update("jax_compilation_cache_dir", str(path))
+    jax.config.update("jax_persistent_cache_min_compile_time_secs", 0.0)
+    jax.config.update("jax_persistent_cache_min_entry_size_bytes", -1)
+    return str(path)
+
+
+def to_jsonable(obj):
+    """Convert NumPy/JAX scalars and arrays, tuples, NamedTuples and paths to plain JSON
+    types.  Non-finite floats become ``None`` (JSON has no NaN)."""
+    if isinstance(obj, dict):
+        return {str(k): to_jsonable(v) for k, v in obj.items()}
+    if hasattr(obj, "_asdict"):  # NamedTuple
+        return to_jsonable(obj._asdict())
+    if isinstance(obj, (list, tuple)):
+        return [to_jsonable(v) for v in obj]
+    if isinstance(obj, Path):
+        return str(obj)
+    if isinstance(obj, (bool, np.bool_)):
+        return bool(obj)
+    if isinstance(obj, (int, np.integer)):
+        return int(obj)
+    if isinstance(obj, (float, np.floating)):
+        f = float(obj)
+        return f if math.isfinite(f) else None
+    if hasattr(obj, "__array__"):
+        a = np.asarray(obj)
+        return to_jsonable(a.item() if a.ndim == 0 else a.tolist())
+    return obj
+
+
+def dumps(obj) -> str:
+    return json.dumps(to_jsonable(obj), indent=2, allow_nan=False)
+
+
+def print_json(obj, file=None) -> None:
+    """Print ONE JSON object on stdout (the ``--json`` contract)."""
+    print(dumps(obj), file=sys.stdout if file is None else file)
+
+
+def write_json(path, obj) -> Path:
+    path = Path(path)
+    path.write_text(dumps(obj) + "\n")
+    return path
+
+
+def error(message: str) -> None:
+    """``bistrip: error: <message>`` on stderr, like argparse."""
+    print(f"bistrip: error: {message}", file=sys.stderr)
+
+
+def info(message: str) -> None:
+    """A progress/status line on stderr (keeps stdout for results)."""
+    print(message, file=sys.stderr)
+
+
+def ensure_out_dir(path) -> Path:
+    """Create the output folder (and parents) and return it as a ``Path``.
+
+    **Raises:** `ValueError` when the path exists and is not a folder.
+    """
+    path = Path(path).expanduser()
+    if path.exists() and not path.is_dir():
+        raise ValueError(f"--out must be a folder, got the existing file {str(path)!r}.")
+    path.mkdir(parents=True, exist_ok=True)
+    return path
+
+
+def progress(iterable=None, *, total=None, desc=None, disable=None, **kwargs):
+    """A tqdm progress bar on stderr.  ``disable=None`` (default) hides it when stderr is
+    not a terminal, so logs and captured output stay clean."""
+    from tqdm import tqdm
+
+    return tqdm(iterable, total=total, desc=desc, disable=disable, file=sys.stderr,
+                dynamic_ncols=True, leave=False, **kwargs)
+
+
+def versions() -> dict:
+    """Versions and device, for metadata files and benchmark records."""
+    import jax
+
+    try:
+        from importlib.metadata import version
+
+        pkg_version = version("bistrip_jax")
+    except Exception:  # noqa: BLE001 - metadata missing in a bare checkout
+        pkg_version = "unknown"
+    dev = jax.devices()[0]
+    return {
+        "bistrip_jax": pkg_version,
+        "jax": jax.__version__,
+        "numpy": np.__version__,
+        "python": platform.python_version(),
+        "backend": jax.default_backend(),
+        "device": f"{dev.platform}:{getattr(dev, 'device_kind', '')}",
+        "x64": bool(jax.config.jax_enable_x64),
+    }
+
+
+def number(text: str):
+    """argparse ``type`` for a wavenumber: an ``int`` when the text is an integer, else a
+    ``float`` -- so that ``--n 2.5`` reaches the library check and its message."""
+    try:
+        return int(text)
+    except ValueError:
+        return float(text)  # argparse reports non-numbers itself

@@ -1,0 +1,82 @@
+"""``bistrip``: the command-line entry point (``pyproject.toml``:
+``bistrip = "bistrip_jax.cli.main:main"``; also ``python -m bistrip_jax.cli.main``).
+
+Each command is a module ``bistrip_jax/cli/<name>.py`` exposing ``add_parser(subparsers)``
+and ``run(args) -> int``; :data:`COMMAND_MODULES` lists them and they are imported with
+:mod:`importlib`.  A listed module that does not exist (yet) is skipped; an import error
+*inside* a module is not hidden.
+
+Exit status: 0 on success; 2 for bad input -- argparse's own errors, and every
+`ValueError` a command raises, printed as ``bistrip: error: <message>`` on stderr.
+"""
+
+import argparse
+import importlib
+import sys
+
+from . import _common
+
+COMMAND_MODULES = ("thresholds", "map", "fit")
+
+#: exit status for bad input (the same as argparse's)
+EXIT_USAGE = 2
+
+
+def _version() -> str:
+    try:
+        from importlib.metadata import version
+
+        return version("bistrip_jax")
+    except Exception:  # noqa: BLE001 - metadata missing in a bare checkout
+        return "unknown"
+
+
+def load_commands(names=COMMAND_MODULES) -> dict:
+    """Import ``bistrip_jax.cli.<name>`` for each name; skip names whose module is absent."""
+    modules = {}
+    for name in names:
+        full = f"{__package__}.{name}"
+        try:
+            modules[name] = importlib.import_module(full)
+        except ModuleNotFoundError as e:
+            if e.name != full:  # the module exists but one of its imports is missing
+                raise
+    return modules
+
+
+def build_parser(modules=None) -> argparse.ArgumentParser:
+    modules = load_commands() if modules is None else modules
+    parser = argparse.ArgumentParser(
+        prog="bistrip",
+        description="Folded elastic strips (Dias & Audoly): thresholds, maps, solves.",
+        epilog="JAX's persistent compilation cache lives in ~/.cache/bistrip_jax/jax; "
+        "set BISTRIP_JAX_CACHE to another folder, or to 'off'.",
+    )
+    parser.add_argument("--version", action="version", version=f"%(prog)s {_version()}")
+    sub = parser.add_subparsers(dest="command", metavar="COMMAND", required=True)
+    for module in modules.values():
+        before = set(sub.choices)
+        module.add_parser(sub)
+        for name in set(sub.choices) - before:  # the parser(s) this module added
+            sub.choices[name].set_defaults(_run=module.run)
+    return parser
+
+
+def main(argv=None) -> int:
+    """Run ``bistrip`` with `argv` (default ``sys.argv[1:]``); return the exit status."""
+    modules = load_commands()
+    parser = build_parser(modules)
+    try:
+        args = parser.parse_args(argv)
+    except SystemExit as e:  # --help, --version, argparse errors (status 2)
+        return int(e.code) if isinstance(e.code, int) else (0 if e.code is None else 1)
+    _common.setup_compilation_cache()
+    try:
+        return int(args._run(args) or 0)
+    except ValueError as e:
+        _common.error(str(e))
+        return EXIT_USAGE
+
+
+if __name__ == "__main__":
+    sys.exit(main())

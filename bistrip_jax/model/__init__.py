@@ -1,0 +1,26 @@
+"""Model layer: single strip (sec. 2), bistrip (sec. 3), nearly circular law (sec. 3.7)."""
+
+from .bistrip import (
+    AveragedModuli,
+    BistripStress,
+    averaged_moduli,
+    constitutive_law,
+    flap_frame,
+    flap_strains,
+    omega_II_from_beta,
+    sigma,
+)
+from .nearly_circular import (
+    M_II_nearly_circular,
+    M_III_nearly_circular,
+    lambda_plus_nearly_circular,
+)
+from .ridge import AbstractRidgeLaw, LinearRidge, linear_ridge_moment
+from .strip import (
+    developability_multiplier,
+    gauss_constraint,
+    geodesic_constraint,
+    plate_energy_density,
+    sadowsky_energy_density,
+    strip_moments,
+)
