@@ -13,3 +13,4 @@ from .ring import (
     ridge_moment_circular,
     transition_beta_n,
 )
+from .params import RING_LENGTH, RingParameters

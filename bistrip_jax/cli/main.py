@@ -12,6 +12,7 @@ Exit status: 0 on success; 2 for bad input -- argparse's own errors, and every
 
 import argparse
 import importlib
+import os
 import sys
 
 from . import _common
@@ -31,8 +32,10 @@ def _version() -> str:
         return "unknown"
 
 
-def load_commands(names=COMMAND_MODULES) -> dict:
-    """Import ``bistrip_jax.cli.<name>`` for each name; skip names whose module is absent."""
+def load_commands(names=None) -> dict:
+    """Import ``bistrip_jax.cli.<name>`` for each name (default :data:`COMMAND_MODULES`);
+    skip names whose module is absent."""
+    names = COMMAND_MODULES if names is None else names
     modules = {}
     for name in names:
         full = f"{__package__}.{name}"
@@ -76,6 +79,10 @@ def main(argv=None) -> int:
     except ValueError as e:
         _common.error(str(e))
         return EXIT_USAGE
+    except BrokenPipeError:  # stdout closed early (``bistrip ... | head``): not an error
+        devnull = os.open(os.devnull, os.O_WRONLY)
+        os.dup2(devnull, sys.stdout.fileno())
+        return 0
 
 
 if __name__ == "__main__":

@@ -1,0 +1,204 @@
+"""``bistrip fit pinch DATA.csv``: the ridge stiffness from pinch-test angles (sec. 6.2).
+
+CSV format: a header row, then one row per measurement, comma-separated, with columns
+
+- ``theta0``: flap angle to the symmetry plane at the ridge, ``pi/2 - beta``, radians;
+- ``phi``: angle between the segments ridge -> tip of the two flaps, radians;
+- ``force`` (optional): the dimensionless load ``f w**2 / B``, used only as the initial
+  guess of the fitted loads.
+
+Other columns are ignored.  Geometry and definitions: ``docs/pinch.md``.
+"""
+
+import argparse
+import csv
+import math
+from pathlib import Path
+
+import numpy as np
+
+from . import _common
+
+CSV_HELP = (
+    "CSV with a header row and columns theta0,phi (radians; theta0 = pi/2 - beta is the "
+    "flap angle to the symmetry plane at the ridge, phi the angle between the segments "
+    "ridge->tip of the two flaps); an optional column 'force' (f w^2/B) is used as the "
+    "initial guess of the unknown loads; other columns are ignored (docs/pinch.md)."
+)
+
+
+def add_parser(subparsers) -> argparse.ArgumentParser:
+    """Add ``fit`` (with sub-command ``pinch``) to the main parser's `subparsers`."""
+    parser = subparsers.add_parser(
+        "fit",
+        help="fit model parameters to measurements",
+        description="Fit model parameters to measurements.",
+    )
+    sub = parser.add_subparsers(dest="fit_target", metavar="TARGET", required=True)
+    pinch = sub.add_parser(
+        "pinch",
+        help="ridge stiffness Kr_hat = w^2 Kr / B from a pinch test (sec. 6.2)",
+        description=(
+            "Fit Kr_hat = w^2 Kr / B (and optionally beta_n) to pinch-test angles whose "
+            "loads are unknown (sec. 6.2 of Dias & Audoly). Prints the estimate with its "
+            "standard error, writes pinch_fit.png and pinch_fit.json into --out."
+        ),
+        epilog=CSV_HELP,
+    )
+    pinch.add_argument("data", metavar="DATA.csv", help=CSV_HELP)
+    pinch.add_argument(
+        "--beta-n", type=float, default=None, metavar="X",
+        help="natural half ridge angle beta_n, radians (required unless --fit-beta-n; "
+        "with --fit-beta-n, the initial guess)",
+    )
+    pinch.add_argument(
+        "--fit-beta-n", action="store_true", help="also fit beta_n (unknown natural angle)"
+    )
+    pinch.add_argument(
+        "--out", default="out/fit", metavar="DIR",
+        help="output folder for pinch_fit.png and pinch_fit.json (default: out/fit)",
+    )
+    pinch.add_argument(
+        "--json", action="store_true", help="print the result as one JSON object on stdout"
+    )
+    pinch.add_argument("--r0", type=float, default=None, metavar="R",
+                       help="ring radius r0, to report Kr_bar = (r0/w)^2 Kr_hat (with --w)")
+    pinch.add_argument("--w", type=float, default=None, metavar="W",
+                       help="flap width w, same unit as --r0")
+    return parser
+
+
+def read_pinch_csv(path) -> dict:
+    """Read a pinch CSV: ``{"theta0", "phi", "force" (or None)}`` as float arrays.
+
+    **Raises:** `ValueError` for a missing or empty file, missing columns, non-numeric
+    or non-finite values.
+    """
+    path = Path(path)
+    if not path.is_file():
+        raise ValueError(f"data file not found: {str(path)!r}.")
+    with path.open(newline="") as fh:
+        rows = [r for r in csv.reader(fh) if any(c.strip() for c in r)]
+    if not rows:
+        raise ValueError(f"data file {str(path)!r} is empty; expected a header row "
+                         "theta0,phi and one row per measurement.")
+    header = [h.strip().lower() for h in rows[0]]
+    missing = [c for c in ("theta0", "phi") if c not in header]
+    if missing:
+        raise ValueError(
+            f"data file {str(path)!r} lacks column(s) {', '.join(missing)}; the header row "
+            f"must name theta0 and phi (radians), got {rows[0]!r}."
+        )
+    body = rows[1:]
+    if not body:
+        raise ValueError(f"data file {str(path)!r} has a header but no data rows.")
+    cols = {name: header.index(name) for name in ("theta0", "phi", "force") if name in header}
+    out = {}
+    for name, j in cols.items():
+        values = []
+        for k, row in enumerate(body, start=2):
+            try:
+                v = float(row[j])
+            except (IndexError, ValueError):
+                raise ValueError(
+                    f"{str(path)!r} line {k}: column {name!r} is not a number "
+                    f"(got {row[j] if j < len(row) else 'nothing'!r})."
+                ) from None
+            if not math.isfinite(v):
+                raise ValueError(
+                    f"{str(path)!r} line {k}: column {name!r} is {v!r}; NaN/inf values are "
+                    "not allowed (remove the row)."
+                )
+            values.append(v)
+        out[name] = np.asarray(values)
+    out.setdefault("force", None)
+    return out
+
+
+def _summary(fit, args) -> dict:
+    d = {
+        "Kr_hat": float(fit.Kr_hat),
+        "Kr_hat_se": float(fit.Kr_hat_se),
+        "log_Kr_hat": float(fit.log_Kr_hat),
+        "log_Kr_hat_se": float(fit.log_Kr_hat_se),
+        "beta_n": float(fit.beta_n),
+        "beta_n_se": float(fit.beta_n_se),
+        "fit_beta_n": bool(fit.fit_beta_n),
+        "forces": np.asarray(fit.forces).tolist(),
+        "forces_se": np.asarray(fit.forces_se).tolist(),
+        "residual_norm": float(fit.residual_norm),
+        "sigma": float(fit.sigma),
+        "dof": int(fit.dof),
+        "converged": bool(fit.converged),
+        "reason": fit.reason,
+        "num_steps": int(fit.num_steps),
+        "data": str(args.data),
+    }
+    if args.r0 is not None and args.w is not None:
+        from ..fitting.pinch_fit import kr_bar_from_kr_hat
+
+        scale = (args.r0 / args.w) ** 2
+        d["r0"], d["w"] = args.r0, args.w
+        d["Kr_bar"] = float(kr_bar_from_kr_hat(fit.Kr_hat, args.r0, args.w))
+        d["Kr_bar_se"] = scale * float(fit.Kr_hat_se)
+    return d
+
+
+def run(args) -> int:
+    """Run ``bistrip fit pinch``; return 0 on success.
+
+    **Raises:** `ValueError` (the main CLI prints it and exits 2) for bad data, bad options
+    or a fit that did not converge (the plot and JSON are still written, flagged).
+    """
+    if getattr(args, "fit_target", None) != "pinch":
+        raise ValueError(f"unknown fit target {getattr(args, 'fit_target', None)!r}; "
+                         "expected 'pinch'.")
+    if (args.r0 is None) != (args.w is None):
+        raise ValueError("--r0 and --w go together (Kr_bar = (r0/w)^2 Kr_hat); give both.")
+    if not args.fit_beta_n and args.beta_n is None:
+        raise ValueError("beta_n is unknown: give --beta-n X (radians) or --fit-beta-n.")
+    data = read_pinch_csv(args.data)
+
+    from ..fitting.pinch_fit import fit_pinch, kr_bar_from_kr_hat  # noqa: F401 (validates)
+    from ..plotting import close_figure, ensure_backend
+    from ..plotting.pinch import plot_pinch_fit
+
+    if args.r0 is not None:
+        kr_bar_from_kr_hat(1.0, args.r0, args.w)  # checks r0, w > 0 before the fit
+    fit = fit_pinch(
+        data["theta0"], data["phi"], beta_n=args.beta_n, fit_beta_n=args.fit_beta_n,
+        forces_init=data["force"],
+    )
+    summary = _summary(fit, args)
+    out = _common.ensure_out_dir(args.out)
+    ensure_backend()
+    fig = plot_pinch_fit(fit, data["theta0"], data["phi"])
+    fig.savefig(out / "pinch_fit.png", dpi=120)
+    close_figure(fig)
+    _common.write_json(out / "pinch_fit.json", summary)
+    if not summary["converged"]:
+        raise ValueError(
+            f"the pinch fit did not converge ({summary['reason']}) after "
+            f"{summary['num_steps']} steps; nothing is reported as a result (flagged "
+            f"output in {str(out)!r})."
+        )
+    if args.json:
+        _common.print_json(summary)
+    else:
+        lines = [
+            f"Kr_hat = {summary['Kr_hat']:.6g} +/- {summary['Kr_hat_se']:.3g}  "
+            "(w^2 Kr / B, 1 standard error)",
+        ]
+        if args.fit_beta_n:
+            lines.append(f"beta_n = {summary['beta_n']:.6g} +/- {summary['beta_n_se']:.3g} rad")
+        else:
+            lines.append(f"beta_n = {summary['beta_n']:.6g} rad (fixed)")
+        if "Kr_bar" in summary:
+            lines.append(f"Kr_bar = {summary['Kr_bar']:.6g} +/- {summary['Kr_bar_se']:.3g}  "
+                         f"((r0/w)^2 Kr_hat, r0 = {args.r0:g}, w = {args.w:g})")
+        lines.append(f"residual norm = {summary['residual_norm']:.3g} rad, sigma = "
+                     f"{summary['sigma']:.3g} rad, {len(summary['forces'])} points, "
+                     f"{summary['num_steps']} steps, converged")
+        lines.append(f"wrote {out / 'pinch_fit.png'} and {out / 'pinch_fit.json'}")
+        print("\n".join(lines))
+    return 0

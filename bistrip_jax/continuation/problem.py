@@ -1,0 +1,155 @@
+"""The continuation problem: a residual `F(u, p, args)` and the algebra on `x = (u, p)`.
+
+Only forward-mode autodiff is used (`jax.jacfwd`, `jax.jvp`): the application's residual
+goes through `diffrax` with `ForwardMode`, which has no reverse mode.
+"""
+
+from collections.abc import Callable
+from typing import Any
+
+import equinox as eqx
+import jax
+import jax.numpy as jnp
+from jaxtyping import Array, Float, PyTree
+
+import lineax as lx
+import optimistix as optx
+
+
+class ContinuationProblem(eqx.Module):
+    """A residual to follow: zeros of `F(u, p, args)` in `(u, p)`.
+
+    **Arguments:**
+
+    - `residual`: `F(u, p, args) -> R^N`, with `u` of shape `(N,)` and `p` a scalar.
+      Must be differentiable with `jax.jacfwd` (forward mode only is used).
+    - `args`: any PyTree passed through to `residual` (array leaves do not retrace).
+    - `stop_condition`: optional `stop(u, p, args) -> bool` evaluated at each accepted
+      point; the branch stops (reason `STOP.stop_condition`) at the first point where
+      it is true, and keeps that point. Use it for the edge of a model's domain.
+    """
+
+    residual: Callable
+    args: PyTree = None
+    stop_condition: Callable | None = None
+
+    def F(self, x: Float[Array, " N1"]) -> Float[Array, " N"]:
+        """`F` at `x = concatenate([u, [p]])`."""
+        return self.residual(x[:-1], x[-1], self.args)
+
+    def jacobian(self, x: Float[Array, " N1"]) -> Float[Array, "N N1"]:
+        """`[F_u F_p]` at `x`, shape `(N, N + 1)`, by `jax.jacfwd`."""
+        return jax.jacfwd(self.F)(x)
+
+    def F_u_times(self, x, v):
+        """`F_u(x) v` by one forward-mode JVP (no Jacobian formed)."""
+        p = x[-1]
+        return jax.jvp(lambda u: self.residual(u, p, self.args), (x[:-1],), (v,))[1]
+
+    def stop(self, x) -> Any:
+        if self.stop_condition is None:
+            return jnp.array(False)
+        return jnp.asarray(self.stop_condition(x[:-1], x[-1], self.args), dtype=bool)
+
+
+def wdot(w, a, b):
+    """Weighted inner product `a^T W b` with `W = diag(w)`."""
+    return jnp.sum(w * a * b)
+
+
+def wnorm(w, a):
+    return jnp.sqrt(wdot(w, a, a))
+
+
+def all_finite(*xs):
+    out = jnp.array(True)
+    for x in xs:
+        out = out & jnp.all(jnp.isfinite(x))
+    return out
+
+
+def newton_solve(fn, y0, alg, extra=None):
+    """`optimistix.Newton` root find of `fn(y) = 0` from `y0`, with our own final check.
+
+    Optimistix Newton terminates on a small step and a small residual at the *previous*
+    iterate; we re-evaluate `fn` at the returned value and accept only if its max-norm
+    is below `alg.residual_tol` (default `alg.newton_atol`) and everything is finite.
+
+    **Returns:** `(y, residual_max_norm, num_steps, ok)`.
+    """
+    solver = optx.Newton(rtol=alg.newton_rtol, atol=alg.newton_atol, linear_solver=lx.LU())
+    sol = optx.root_find(
+        lambda y, _: fn(y),
+        solver,
+        y0,
+        None,
+        max_steps=alg.newton_max_steps,
+        throw=False,
+    )
+    y = sol.value
+    res = jnp.max(jnp.abs(fn(y)))
+    tol = alg.newton_atol if alg.residual_tol is None else alg.residual_tol
+    ok = (sol.result == optx.RESULTS.successful) & all_finite(y, res) & (res <= tol)
+    return y, res, sol.stats["num_steps"], ok
+
+
+def correct(problem, alg, x0, normal, anchor):
+    """Newton on the bordered system `[F(x); normal . (x - anchor)] = 0` from `x0`.
+
+    With `normal = W t` and `anchor = x_prev + ds t` this is the pseudo-arclength
+    corrector; with `normal = e_p` it solves at fixed `p`.
+
+    **Returns:** `(x, max|F(x)|, num_steps, ok)`; the residual reported is that of `F`.
+    """
+
+    def G(x):
+        return jnp.concatenate([problem.F(x), jnp.dot(normal, x - anchor)[None]])
+
+    x, _, steps, ok = newton_solve(G, x0, alg)
+    res = jnp.max(jnp.abs(problem.F(x)))
+    tol = alg.newton_atol if alg.residual_tol is None else alg.residual_tol
+    ok = ok & jnp.isfinite(res) & (res <= tol)
+    return x, res, steps, ok
+
+
+def tangent(problem, x, t_ref, w):
+    """Unit tangent at `x`: the null vector of `J = [F_u F_p]`, oriented along `t_ref`.
+
+    Solved from the bordered system `[[J], [(W t_ref)^T]] t = e_{N+1}` (LU), which fixes
+    `t_ref^T W t > 0`; if that is singular or non-finite (e.g. exactly at a branch
+    point) the last right singular vector of `J` is used, signed along `t_ref`.
+    Normalised to `t^T W t = 1`.
+
+    **Returns:** `(t, J)`.
+    """
+    J = problem.jacobian(x)
+    n1 = x.shape[0]
+    A = jnp.concatenate([J, (w * t_ref)[None, :]], axis=0)
+    rhs = jnp.zeros(n1, dtype=x.dtype).at[-1].set(1.0)
+    t_lu = jnp.linalg.solve(A, rhs)
+
+    def from_svd():
+        _, _, vt = jnp.linalg.svd(J, full_matrices=True)
+        v = vt[-1]
+        return jnp.where(wdot(w, v, t_ref) < 0, -v, v)
+
+    t = jax.lax.cond(all_finite(t_lu), lambda: t_lu, from_svd)
+    t = t / wnorm(w, t)
+    return t, J
+
+
+def branch_test_functions(J, t, w, enabled: bool):
+    """Branch-point test functions at a point with Jacobian `J` and tangent `t`.
+
+    **Returns:** `(sigma_min, det_sign)`: the smallest singular value of
+    `J W^{-1/2}` (zero exactly where `J` loses rank, i.e. at branch points, but not at
+    folds, where `F_u` alone is singular) and the sign of `det [[J], [(W t)^T]]` from
+    `slogdet` (sign only: the magnitude can under/overflow).
+    """
+    if not enabled:
+        nan = jnp.array(jnp.nan, dtype=J.dtype)
+        return nan, nan
+    sv = jnp.linalg.svd(J / jnp.sqrt(w)[None, :], compute_uv=False)
+    A = jnp.concatenate([J, (w * t)[None, :]], axis=0)
+    sign, _ = jnp.linalg.slogdet(A)
+    return sv[-1], sign.astype(J.dtype)

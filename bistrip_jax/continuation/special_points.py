@@ -1,0 +1,295 @@
+r"""Folds and branch points along a branch: detection, location, null vectors.
+
+**Folds** (limit points, `dp/ds = 0`). Detected by a sign change of the `p`-component of
+the oriented tangent between consecutive points; located by `optimistix.Newton` on the
+standard augmented system in `(u, p, v)`, `2N + 1` unknowns:
+
+    F(u, p) = 0,    F_u(u, p) v = 0,    <v, v0> = 1,
+
+from the linear interpolation (in `dp/ds`) of the two bracketing points, with `v0` the
+interpolated `du/ds` (at a fold the tangent is `(v, 0)`). `F_u v` is one forward-mode JVP.
+This system is regular at a quadratic fold, so Newton converges quadratically.
+
+**Branch points** (`J = [F_u F_p]` loses rank). Test function: `sigma_min`, the smallest
+singular value of `J W^{-1/2}`, which vanishes at branch points but not at folds (where
+only `F_u` is singular). It is not signed by the bordered determinant because that sign
+is meaningless for ill-conditioned problems and does not change at double (O(2)) points;
+instead two detectors propose candidates:
+
+- a sign change of `det [[J], [(W t)^T]]` between points `i, i+1` (sign by `slogdet`,
+  never the magnitude): the classic simple-branch-point test;
+- a sampled local minimum of `sigma_min` at point `i` that dips below
+  `dip_ratio * max(neighbours)`: catches double points, where the determinant's sign
+  does not change.
+
+Each candidate is located by a golden-section search (a host loop whose probes are the
+continuation's own jitted step, so nothing new is compiled) for the minimum of
+`sigma_min` along the bracketing piece of the branch, parameterised by
+arclength `s` from the first bracketing point (`x(s)` = pseudo-arclength corrector from
+`x_a + s t_a`). This works for simple and for multiple points alike (Moore's augmented
+system is singular at double points) and needs no derivative of an SVD. A candidate is
+kept only if, at the minimiser, `sigma_min <= null_rtol * sigma_max` (largest singular
+value of `J W^{-1/2}` at the bracketing and located points): candidates from meaningless
+determinant signs or shallow minima are discarded. `sigma_min` is V-shaped (`|s - s*|`)
+at a transversal crossing, and golden search converges linearly to such a kink, so the
+location is limited by `locate_atol` in `s`, not by `sqrt(eps)`.
+
+At the located point the SVD of `F_u` gives the singular values, the null-space dimension
+(number below `null_rtol` times the local scale) and the left/right null vectors.
+"""
+
+import math
+
+import equinox as eqx
+import jax.numpy as jnp
+import numpy as np
+from jaxtyping import Array, Bool, Float, Int
+
+from .branch import Branch, SpecialPoint
+from .problem import ContinuationProblem, newton_solve, wnorm
+from .pseudo_arclength import PseudoArclength, _step_jit, _weights
+
+
+class FoldPoint(eqx.Module):
+    """A fold located by `first_fold` (JAX arrays; vmappable).
+
+    **Fields:** `u` `(N,)`, `p`, `null_vector` `(N,)` (the `v` of the augmented system,
+    `<v, v0> = 1`), `found` (a sign change of `dp/ds` exists among valid points),
+    `located` (found and the augmented Newton converged with a small residual),
+    `index` (the fold lies between points `index` and `index + 1`).
+    """
+
+    u: Float[Array, " N"]
+    p: Float[Array, ""]
+    null_vector: Float[Array, " N"]
+    found: Bool[Array, ""]
+    located: Bool[Array, ""]
+    index: Int[Array, ""]
+
+
+def _locate_fold(problem, alg, xa, ta, xb, tb):
+    """Newton on the fold system from the interpolated guess between `xa` and `xb`."""
+    n1 = xa.shape[0]
+    w = _weights(alg, n1, xa.dtype)
+    tpa, tpb = ta[-1], tb[-1]
+    denom = tpa - tpb
+    theta = jnp.where(denom != 0, tpa / jnp.where(denom != 0, denom, 1.0), 0.5)
+    theta = jnp.clip(theta, 0.0, 1.0)
+    xg = xa + theta * (xb - xa)
+    v0 = (1 - theta) * ta[:-1] + theta * tb[:-1]
+    v0 = v0 / jnp.linalg.norm(v0)
+
+    def G(y):
+        x, v = y[:n1], y[n1:]
+        return jnp.concatenate(
+            [problem.F(x), problem.F_u_times(x, v), (jnp.dot(v0, v) - 1.0)[None]]
+        )
+
+    y, res, _, ok = newton_solve(G, jnp.concatenate([xg, v0]), alg)
+    x, v = y[:n1], y[n1:]
+    ok = ok & (wnorm(w, x - xg) <= 2.0 * wnorm(w, xb - xa) + alg.newton_atol)
+    return x, v, ok
+
+
+_locate_fold_jit = eqx.filter_jit(_locate_fold)
+
+
+@eqx.filter_jit
+def _jacobian(problem, x):
+    return problem.jacobian(x)
+
+
+def _host_info(problem, x, t_ref, w, neighbours):
+    """Host-side SVD data at `x`: `(t, U, S, Vt, fu_scale, sig_J, sig_scale)`.
+
+    `t`: unit tangent (null vector of `J`, sign along `t_ref`); `U, S, Vt`: SVD of
+    `F_u`; `fu_scale`: largest singular value of `F_u` at `x` and `neighbours`;
+    `sig_J`: singular values of `J W^{-1/2}`; `sig_scale`: their largest at `x` and
+    `neighbours`.
+    """
+    sqw = np.sqrt(w)
+    J = np.asarray(_jacobian(problem, jnp.asarray(x)))
+    U, S, Vt = np.linalg.svd(J[:, :-1])
+    _, _, VJt = np.linalg.svd(J, full_matrices=True)
+    t = VJt[-1]
+    t = -t if np.sum(w * t * t_ref) < 0 else t
+    t = t / np.sqrt(np.sum(w * t * t))
+    sig_J = np.linalg.svd(J / sqw[None, :], compute_uv=False)
+    fu_scale, sig_scale = (S[0] if S.size else 0.0), sig_J[0]
+    for y in neighbours:
+        Jy = np.asarray(_jacobian(problem, jnp.asarray(y)))
+        fu_scale = max(fu_scale, np.linalg.svd(Jy[:, :-1], compute_uv=False)[0])
+        sig_scale = max(sig_scale, np.linalg.svd(Jy / sqw[None, :], compute_uv=False)[0])
+    return t, U, S, Vt, fu_scale, sig_J, sig_scale
+
+
+def _golden(f, a, b, rtol, atol, max_steps):
+    """Golden-section search for a minimum of `f` on `[a, b]` (host loop of jitted
+    probes). Returns the best abscissa seen."""
+    g = (math.sqrt(5.0) - 1.0) / 2.0
+    c, d = b - g * (b - a), a + g * (b - a)
+    fc, fd = f(c), f(d)
+    for _ in range(max_steps):
+        if abs(b - a) <= atol + rtol * max(abs(a), abs(b)):
+            break
+        if fc < fd:
+            b, d, fd = d, c, fc
+            c = b - g * (b - a)
+            fc = f(c)
+        else:
+            a, c, fc = c, d, fd
+            d = a + g * (b - a)
+            fd = f(d)
+    return c if fc < fd else d
+
+
+def _locate_branch_point(problem, alg, xa, ta, xb, w):
+    """Minimum of `sigma_min(J W^{-1/2})` along the branch from `xa` (towards `xb`).
+
+    Each probe is the continuation's own jitted step in hyperplane mode: the corrector
+    on `t_a^T W (x - x_a - s t_a) = 0`, which also returns `sigma_min` at the point.
+
+    **Returns:** `(x, ok, sigma_min)` at the minimiser.
+    """
+    S_len = float(np.sum(w * ta * (xb - xa)))
+    wt = jnp.asarray(w * ta)
+    tj = jnp.asarray(ta)
+    ds0 = jnp.asarray(alg.ds, dtype=jnp.float64)
+    free = jnp.asarray([-np.inf, np.inf])
+
+    def probe(s):
+        return _step_jit(
+            problem, alg, jnp.asarray(xa + s * ta), tj, ds0, free, jnp.array(True), wt
+        )
+
+    def f(s):
+        pt = probe(s)
+        sig = float(pt.sigma_min)
+        return sig if (bool(pt.record) and math.isfinite(sig)) else math.inf
+
+    lo, hi = min(0.0, S_len), max(0.0, S_len)
+    s = _golden(f, lo, hi, alg.locate_rtol, alg.locate_atol, alg.locate_max_steps)
+    pt = probe(s)
+    return np.asarray(pt.x), bool(pt.record), float(pt.sigma_min)
+
+
+def _null_info(U, S, Vt, scale, rtol):
+    null_dim = int(np.sum(S <= rtol * float(scale)))
+    k = max(null_dim, 1)
+    right = Vt[::-1][:k].T.copy()
+    left = U[:, ::-1][:, :k].copy()
+    return null_dim, right, left
+
+
+def find_special_points(
+    problem: ContinuationProblem, branch: Branch, algorithm: PseudoArclength
+) -> tuple:
+    """Detect and locate folds and branch points along a (host-side) branch.
+
+    Called by `continue_branch`; exposed for re-analysis with other tolerances.
+
+    **Arguments:** the problem and algorithm the branch was computed with, and a
+    `Branch` from `continue_branch` (NumPy arrays).
+
+    **Returns:** a tuple of `SpecialPoint`, sorted along the branch.
+    """
+    valid = np.asarray(branch.valid, dtype=bool)
+    X = np.concatenate([np.asarray(branch.u), np.asarray(branch.p)[:, None]], axis=1)[valid]
+    T = np.asarray(branch.tangents)[valid]
+    m = X.shape[0]
+    if m < 2:
+        return ()
+    out = []
+    w = np.asarray(_weights(algorithm, X.shape[1], jnp.float64))
+    if algorithm.detect_folds:
+        tp = T[:, -1]
+        for i in np.nonzero(tp[:-1] * tp[1:] < 0)[0]:
+            x, _, ok = _locate_fold_jit(problem, algorithm, X[i], T[i], X[i + 1], T[i + 1])
+            x = np.asarray(x)
+            t, U, S, Vt, scale, _, _ = _host_info(problem, x, T[i], w, (X[i], X[i + 1]))
+            null_dim, right, left = _null_info(U, S, Vt, scale, algorithm.null_rtol)
+            out.append(
+                SpecialPoint(
+                    kind="fold",
+                    index=int(i),
+                    u=x[:-1],
+                    p=float(x[-1]),
+                    located=bool(ok),
+                    detected_by="tangent_p",
+                    test_values=np.array([tp[i], tp[i + 1], 0.0]),
+                    singular_values=np.asarray(S),
+                    null_dim=null_dim,
+                    right_null_vectors=right,
+                    left_null_vectors=left,
+                    tangent=np.asarray(t),
+                )
+            )
+    if algorithm.detect_branch_points:
+        sig = np.asarray(branch.sigma_min)[valid]
+        sgn = np.asarray(branch.det_sign)[valid]
+        cands = [(int(i), int(i) + 1, "det_sign") for i in np.nonzero(sgn[:-1] * sgn[1:] < 0)[0]]
+        for i in range(1, m - 1):
+            nb = max(sig[i - 1], sig[i + 1])
+            if sig[i] < sig[i - 1] and sig[i] <= sig[i + 1] and sig[i] < algorithm.dip_ratio * nb:
+                cands.append((i - 1, i + 1, "sigma_min"))
+        found, bps = [], []
+        for i0, i1, how in sorted(cands):
+            x, ok, s_loc = _locate_branch_point(problem, algorithm, X[i0], T[i0], X[i1], w)
+            if not ok:
+                continue
+            t, U, S, Vt, fu_scale, _, s_scale = _host_info(problem, x, T[i0], w, (X[i0], X[i1]))
+            if not s_loc <= algorithm.null_rtol * s_scale:
+                continue
+            dup = [k for k, y in enumerate(found) if np.sqrt(np.sum(w * (x - y) ** 2)) <= 1e-6]
+            if dup:
+                k = dup[0]
+                if how not in bps[k].detected_by:
+                    bps[k] = eqx.tree_at(lambda q: q.detected_by, bps[k], bps[k].detected_by + "+" + how)
+                continue
+            found.append(x)
+            null_dim, right, left = _null_info(U, S, Vt, fu_scale, algorithm.null_rtol)
+            bps.append(
+                SpecialPoint(
+                    kind="branch_point",
+                    index=i0,
+                    u=x[:-1],
+                    p=float(x[-1]),
+                    located=True,
+                    detected_by=how,
+                    test_values=np.array([sig[i0], sig[i1], float(s_loc)]),
+                    singular_values=np.asarray(S),
+                    null_dim=null_dim,
+                    right_null_vectors=right,
+                    left_null_vectors=left,
+                    tangent=np.asarray(t),
+                )
+            )
+        out.extend(bps)
+    return tuple(sorted(out, key=lambda s: s.index))
+
+
+@eqx.filter_jit
+def first_fold(
+    problem: ContinuationProblem, branch: Branch, algorithm: PseudoArclength
+) -> FoldPoint:
+    """Locate the first fold of a fixed-shape branch (vmappable, `throw=False`).
+
+    The first sign change of `dp/ds` between consecutive valid points, then Newton on
+    the augmented fold system (see the module docstring).
+
+    **Arguments:** a problem, a `Branch` from `continue_branch_fixed` (or
+    `continue_branch`), and the algorithm it was computed with.
+
+    **Returns:** a `FoldPoint`; read `found` and `located` before using `u, p`.
+    """
+    X = jnp.concatenate([branch.u, branch.p[:, None]], axis=1)
+    T = branch.tangents
+    tp = T[:, -1]
+    valid = branch.valid
+    mask = valid[:-1] & valid[1:] & (tp[:-1] * tp[1:] < 0)
+    found = jnp.any(mask)
+    i = jnp.argmax(mask)
+    x, v, ok = _locate_fold(problem, algorithm, X[i], T[i], X[i + 1], T[i + 1])
+    return FoldPoint(
+        u=x[:-1], p=x[-1], null_vector=v, found=found, located=found & ok, index=i
+    )

@@ -1,0 +1,142 @@
+r"""Figure of the closed-form threshold map over ``(Kr_bar, beta0)`` (sec. 5).
+
+Panels (``Kr_bar`` on a log axis, ``beta0`` linear): the ridge threshold and the
+centerline threshold at ``n = 2``, the over/undercurved transition, the gaps between the
+``n = 2`` and ``n = 3`` thresholds of each family (when ``n = 3`` is in the data) and the
+window ``centerline - ridge`` in which the circular ring is stable.  Where
+$|\beta_n| > \pi/2$ the flaps interpenetrate (sec. 7): such points are masked (grey) and
+hatched.
+"""
+
+import math
+
+import numpy as np
+
+from . import ensure_backend
+
+BETA_N_MAX = math.pi / 2
+DEFAULT_SCENE = (155.0, 0.535)  # sec. 7
+_BETA_LEVELS = (-1.5, -1.0, -0.5, 0.0, 0.25, 0.5, 0.75, 1.0, 1.25, 1.5)
+
+
+def _levels_in(z, levels):
+    z = np.asarray(z, dtype=float)
+    finite = z[np.isfinite(z)]
+    if finite.size == 0 or finite.min() == finite.max():
+        return []
+    return [v for v in levels if finite.min() < v < finite.max()]
+
+
+def _hatch(ax, Kr, b0, bad):
+    """Hatch the points where ``bad`` ([K, B]) is true."""
+    from matplotlib.patches import Rectangle
+
+    if not bad.any():
+        return
+    if bad.all():
+        ax.add_patch(Rectangle((0, 0), 1, 1, transform=ax.transAxes, fill=False,
+                               hatch="///", edgecolor="0.35", linewidth=0))
+        return
+    cs = ax.contourf(Kr, b0, bad.T.astype(float), levels=[0.5, 1.5], colors="none",
+                     hatches=["///"])
+    cs.set_edgecolor("0.35")
+    cs.set_linewidth(0)
+
+
+def _beta_panel(fig, ax, Kr, b0, z, title, cmap="viridis"):
+    import matplotlib
+    from matplotlib import colors
+
+    bad = np.abs(z) > BETA_N_MAX
+    zm = np.ma.masked_where(bad, z)
+    cm = matplotlib.colormaps[cmap].with_extremes(bad="0.85")
+    mesh = ax.pcolormesh(Kr, b0, zm.T, cmap=cm, shading="auto",
+                         norm=colors.Normalize(-BETA_N_MAX, BETA_N_MAX))
+    _hatch(ax, Kr, b0, bad)
+    lev = _levels_in(zm.filled(np.nan), _BETA_LEVELS)
+    if lev:
+        cs = ax.contour(Kr, b0, zm.T, levels=lev, colors="k", linewidths=0.6)
+        ax.clabel(cs, fontsize=7, fmt="%.2f")
+    fig.colorbar(mesh, ax=ax, label=r"$\beta_n$ (rad)")
+    ax.set_title(title, fontsize=10)
+
+
+def _gap_panel(fig, ax, Kr, b0, gap, title):
+    from matplotlib import colors
+
+    g = np.ma.masked_where(~(np.asarray(gap) > 0), gap)
+    lo, hi = float(g.min()), float(g.max())
+    mesh = ax.pcolormesh(Kr, b0, g.T, cmap="magma", shading="auto",
+                         norm=colors.LogNorm(lo, hi) if hi > lo else None)
+    decades = [10.0**k for k in range(-8, 4)]
+    lev = _levels_in(g.filled(np.nan), decades)
+    if lev:
+        cs = ax.contour(Kr, b0, g.T, levels=lev, colors="w", linewidths=0.6)
+        ax.clabel(cs, fontsize=7, fmt="%.0e")
+    fig.colorbar(mesh, ax=ax, label=r"$\Delta\beta_n$ (rad)")
+    ax.set_title(title, fontsize=10)
+
+
+def plot_threshold_map(data, *, scene=DEFAULT_SCENE, figsize=None):
+    r"""The threshold-map figure.
+
+    **Arguments:** `data`: mapping with ``Kr_bar[K]``, ``beta0[B]``, ``n[N]``,
+    ``ridge[K,B,N]``, ``centerline[K,B,N]``, ``transition[K,B]`` (what ``bistrip map``
+    writes to its NPZ); must contain ``n = 2``.  `scene`: ``(Kr_bar, beta0)`` to mark,
+    or ``None``.
+
+    **Returns:** the :class:`matplotlib.figure.Figure` (not saved, not shown).
+
+    **Raises:** `ValueError` when ``n = 2`` is missing or the shapes disagree.
+    """
+    ensure_backend()
+    import matplotlib.pyplot as plt
+
+    Kr, b0, n = (np.asarray(data[k]) for k in ("Kr_bar", "beta0", "n"))
+    ridge, ctl = np.asarray(data["ridge"]), np.asarray(data["centerline"])
+    trans = np.asarray(data["transition"])
+    shape = (Kr.size, b0.size, n.size)
+    if ridge.shape != shape or ctl.shape != shape or trans.shape != shape[:2]:
+        raise ValueError(
+            f"data shapes disagree: expected ridge/centerline {shape} and transition "
+            f"{shape[:2]}, got {ridge.shape}, {ctl.shape}, {trans.shape}.")
+    idx = {int(v): i for i, v in enumerate(n)}
+    if 2 not in idx:
+        raise ValueError(f"data must contain n = 2, got n = {n.tolist()}.")
+    i2, i3 = idx[2], idx.get(3)
+
+    panels = 6 if i3 is not None else 4
+    ncols = 3 if panels == 6 else 2
+    fig, axes = plt.subplots(2, ncols, figsize=figsize or (5.0 * ncols, 8.0),
+                             sharex=True, sharey=True)
+    # fixed margins: the constrained layout engine costs seconds with log axes
+    fig.subplots_adjust(left=0.06, right=0.97, bottom=0.07, top=0.91, wspace=0.28,
+                        hspace=0.22)
+    axes = axes.ravel()
+    _beta_panel(fig, axes[0], Kr, b0, ridge[:, :, i2],
+                r"ridge threshold $\beta_{n,crit}^{ridge}$, $n=2$")
+    _beta_panel(fig, axes[1], Kr, b0, ctl[:, :, i2],
+                r"centerline threshold $\beta_{n,crit}^{ctl}$, $n=2$")
+    _beta_panel(fig, axes[2], Kr, b0, trans,
+                r"transition $M_{II}^0 = 0$ (over / undercurved)", cmap="cividis")
+    rest = list(axes[3:])
+    if i3 is not None:
+        _gap_panel(fig, rest.pop(0), Kr, b0, ridge[:, :, i2] - ridge[:, :, i3],
+                   r"ridge gap $\beta^{ridge}_{n=2} - \beta^{ridge}_{n=3}$")
+        _gap_panel(fig, rest.pop(0), Kr, b0, ctl[:, :, i3] - ctl[:, :, i2],
+                   r"centerline gap $\beta^{ctl}_{n=3} - \beta^{ctl}_{n=2}$")
+    _gap_panel(fig, rest.pop(0), Kr, b0, ctl[:, :, i2] - ridge[:, :, i2],
+               r"stable window $\beta^{ctl}_{2} - \beta^{ridge}_{2}$")
+    for ax in axes:
+        ax.set_xscale("log")
+        if scene is not None and Kr.min() <= scene[0] <= Kr.max() \
+                and b0.min() <= scene[1] <= b0.max():
+            ax.plot(*scene, marker="*", color="r", markersize=9, linestyle="none")
+    for ax in axes[-ncols:]:
+        ax.set_xlabel(r"$\overline{K}_r$")
+    for ax in axes[::ncols]:
+        ax.set_ylabel(r"$\beta_0$ (rad)")
+    fig.suptitle(r"Closed-form thresholds (sec. 5); hatched: $|\beta_n| > \pi/2$, "
+                 r"flaps interpenetrate; $\star$: $\overline{K}_r = 155$, $\beta_0 = 0.535$",
+                 fontsize=11)
+    return fig

@@ -1,0 +1,13 @@
+"""Non-linear solver: the 17-dim ODE (sec. 7), multiple shooting, Newton."""
+
+from .results import RESULTS
+from .rhs import phi, phi_unchecked
+from .shooting import Shooting, default_num_segments, shooting_jacobian, shooting_residual
+from .solve import (
+    NewtonOptions,
+    RingSolution,
+    circle_guess,
+    mode_guess,
+    solution_derivatives,
+    solve_ring,
+)

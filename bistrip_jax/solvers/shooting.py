@@ -1,0 +1,237 @@
+r"""Multiple shooting for the periodic BVP `eq:auto-BVP` (sec. 7).
+
+The ring `[0, L]` is cut into `M` equal segments integrated in parallel (`vmap`) with
+diffrax.  Single shooting cannot work: the linearised dynamics of the circle has exponents
+of about $\pm\sqrt{\overline{K}_r}$ (12.4 for the default scene), so one segment must stay
+a few $1/\sqrt{\overline{K}_r}$ long (``DESIGN.md``).
+
+**Unknowns** `z`: the 8 free components of $\mathcal{X}(0)$ ($N$, $\beta$, $\beta'$,
+$\Omega_{III}$, $\Lambda_\pm$; the other 9 are fixed by the normalisation
+$R(0) = 0$, $D_{III}(0) = e_x$, $D_{II}(0) = e_y$ of `eq:auto-bcs`), the 17 components of
+each interior node, and the unfolding unknown $\mu$: `8 + 17 (M - 1) + 1`.
+
+**Residual**: continuity at the `M - 1` interior nodes; the 8 periodicity conditions of
+`eq:auto-bcs` ($R$, $\beta$, $\beta'$, $(D_{III})_y$, $(D_{III})_z$, $(D_{II})_z$), one of
+which is relaxed to `= mu` ($\beta(L) - \beta(0)$ for the ridge family,
+$(D_{II})_z(L) - (D_{II})_z(0)$ for the centerline family); and the phase condition
+$\beta'(0) + \Omega_{III}(0) = 0$, which removes the shift symmetry along $s$ of this
+autonomous problem.  On a true solution $\mu = 0$: a built-in check.
+
+**Jacobian**: the flow of the segments is a `jax.custom_jvp` whose rule computes the 17 x
+(17 + p) transition matrix of each segment with one `jax.jacfwd` (forward mode through
+diffrax, `adjoint=ForwardMode()`), so the shooting Jacobian costs `17 + p` tangent
+integrations per segment instead of one per unknown.
+"""
+
+from typing import Literal
+
+import diffrax
+import equinox as eqx
+import jax
+import jax.numpy as jnp
+import numpy as np
+from jax.flatten_util import ravel_pytree
+
+from ..base_state.params import RING_LENGTH, RingParameters
+from ..base_state.ring import circular_state, lambda_plus_circular
+from ..model import state as st
+from .rhs import phi_unchecked
+
+Family = Literal["ridge", "centerline", "none"]
+
+#: free components of X(0): N, beta, beta', Omega_III, Lambda_+, Lambda_-
+FREE0 = np.array([9, 10, 11, 12, 13, 14, 15, 16])
+_FIXED0 = np.array([0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 1.0, 0.0])  # R, D_III, D_II at s=0
+
+
+def default_num_segments(Kr_bar: float) -> int:
+    """Segment count for a stiffness: segments of at most ~2.5/sqrt(Kr_bar) (transition
+    matrices grow by at most ~e^2.5 per segment), rounded up to a power of two >= 16 so
+    that nearby `Kr_bar` values share one compiled solve."""
+    need = RING_LENGTH * np.sqrt(max(float(Kr_bar), 1.0)) / 2.5
+    return int(max(16, 2 ** int(np.ceil(np.log2(need)))))
+
+
+class Shooting(eqx.Module):
+    """Multiple-shooting discretisation: the accuracy knobs (all static: changing them
+    recompiles, changing parameter values does not).
+
+    **Arguments:**
+
+    - `num_segments`: number of shooting segments `M` (see :func:`default_num_segments`).
+    - `steps_per_segment`: fixed steps per segment when `rtol is None` (default): a fixed
+      grid keeps the residual smooth in the unknowns and its Jacobian exact.
+    - `solver`: a diffrax solver: `Tsit5()` (default), `Dopri8()`, `Kvaerno5()`, ...
+    - `rtol`, `atol`: if given, adaptive steps with a PID controller instead.
+    - `max_steps`: diffrax step limit per segment (adaptive mode).
+    """
+
+    num_segments: int = eqx.field(static=True, default=32)
+    steps_per_segment: int = eqx.field(static=True, default=8)
+    solver: diffrax.AbstractSolver = eqx.field(static=True, default_factory=diffrax.Tsit5)
+    rtol: float | None = eqx.field(static=True, default=None)
+    atol: float | None = eqx.field(static=True, default=None)
+    max_steps: int = eqx.field(static=True, default=4096)
+
+    def __check_init__(self):
+        if not (isinstance(self.num_segments, int) and self.num_segments >= 2):
+            raise ValueError(f"num_segments must be an integer >= 2, got {self.num_segments!r}.")
+        if not (isinstance(self.steps_per_segment, int) and self.steps_per_segment >= 1):
+            raise ValueError(f"steps_per_segment must be an integer >= 1, got {self.steps_per_segment!r}.")
+        if (self.rtol is None) != (self.atol is None):
+            raise ValueError("give both rtol and atol (adaptive steps) or neither (fixed steps).")
+        for name in ("rtol", "atol"):
+            v = getattr(self, name)
+            if v is not None and not (np.isfinite(v) and v > 0):
+                raise ValueError(f"{name} must be a finite number > 0, got {v!r}.")
+
+    @property
+    def segment_length(self) -> float:
+        return RING_LENGTH / self.num_segments
+
+    @property
+    def num_unknowns(self) -> int:
+        return 8 + 17 * (self.num_segments - 1) + 1
+
+    def integrate(self, X0, args, ts=None):
+        """Integrate one segment `[0, h]` from `X0`; returns the end state, or the states
+        at `ts` (within `[0, h]`) when given."""
+        h = self.segment_length
+        term = diffrax.ODETerm(lambda s, X, a: phi_unchecked(X, *a))
+        if self.rtol is None:
+            controller, dt0 = diffrax.ConstantStepSize(), h / self.steps_per_segment
+            max_steps = self.steps_per_segment + 2
+        else:
+            controller = diffrax.PIDController(rtol=self.rtol, atol=self.atol)
+            dt0, max_steps = h / self.steps_per_segment, self.max_steps
+        saveat = diffrax.SaveAt(t1=True) if ts is None else diffrax.SaveAt(ts=ts)
+        sol = diffrax.diffeqsolve(
+            term, self.solver, 0.0, h, dt0, X0, args=args, stepsize_controller=controller,
+            saveat=saveat, adjoint=diffrax.ForwardMode(), max_steps=max_steps, throw=False,
+        )
+        ys = sol.ys if ts is not None else sol.ys[-1]
+        # a failed integration (step limit, non-finite step) must not look like a result
+        return jnp.where(sol.result == diffrax.RESULTS.successful, ys, jnp.nan)
+
+
+def ode_args(params: RingParameters):
+    """The ODE's arguments `(kappa_g, ridge)` for a ring."""
+    return (params.kappa_g, params.ridge)
+
+
+@jax.custom_jvp
+def _flow(shooting, unravel, nodes, theta):
+    return jax.vmap(lambda X: shooting.integrate(X, unravel(theta)))(nodes)
+
+
+_flow = jax.custom_jvp(_flow.fun, nondiff_argnums=(0, 1))
+
+
+@_flow.defjvp
+def _flow_jvp(shooting, unravel, primals, tangents):
+    nodes, theta = primals
+    d_nodes, d_theta = tangents
+
+    def seg(X):
+        def f(v):
+            out = shooting.integrate(v[:17], unravel(v[17:]))
+            return out, out
+
+        return jax.jacfwd(f, has_aux=True)(jnp.concatenate([X, theta]))
+
+    J, ends = jax.vmap(seg)(nodes)
+    d_ends = jnp.einsum("kij,kj->ki", J[:, :, :17], d_nodes) + jnp.einsum("kip,p->ki", J[:, :, 17:], d_theta)
+    return ends, d_ends
+
+
+def flow(shooting: Shooting, nodes, args):
+    """End states of all segments, `(M, 17)`, from their start states `nodes` `(M, 17)`."""
+    theta, unravel = ravel_pytree(args)
+    return _flow(shooting, unravel, nodes, theta)
+
+
+def transition_matrices(shooting: Shooting, nodes, args):
+    """Per-segment transition matrices `d X_end / d X_start`, `(M, 17, 17)`."""
+    return jax.vmap(jax.jacfwd(lambda X: shooting.integrate(X, args)))(nodes)
+
+
+def nodes_from_unknowns(z, num_segments: int, scale):
+    """`(nodes (M, 17), mu)` from the unknown vector `z` (in units of `scale`,
+    :func:`state_scale`)."""
+    X0 = jnp.zeros(17, z.dtype).at[:9].set(_FIXED0).at[FREE0].set(z[:8] * scale[FREE0])
+    rest = z[8:-1].reshape(num_segments - 1, 17) * scale[None, :]
+    return jnp.concatenate([X0[None], rest]), z[-1]
+
+
+def unknowns_from_nodes(nodes, scale, mu=0.0):
+    """Inverse of :func:`nodes_from_unknowns` (the fixed part of `nodes[0]` is dropped)."""
+    nodes = jnp.asarray(nodes) / scale[None, :]
+    return jnp.concatenate([nodes[0, FREE0], nodes[1:].ravel(), jnp.asarray(mu, nodes.dtype)[None]])
+
+
+def state_scale(params: RingParameters):
+    """Scale of each state component, `(17,)`: forces `N` and multipliers `Lambda_+-`
+    vary like the ridge moment, ~`Kr_bar` per radian of `beta_n`
+    (`d Lambda_+ / d beta_n = -2 Kr_bar / sin(beta0)` on the circle), the rest are O(1).
+    Unknowns and continuity residuals are both measured in these units, which keeps the
+    shooting Jacobian balanced (its small singular values then mean singularity, not
+    units)."""
+    big = 1.0 + params.Kr_bar
+    return jnp.ones(17).at[st.N].set(big).at[st.LAMBDA_P].set(big).at[st.LAMBDA_M].set(big)
+
+
+FAMILIES = ("ridge", "centerline", "none")
+
+
+def family_code(family: Family):
+    """One-hot weights `(3,)` of the relaxed condition: a traced value, so that switching
+    family does not recompile.
+
+    **Raises:** `ValueError` for an unknown family.
+    """
+    if isinstance(family, str):
+        if family not in FAMILIES:
+            raise ValueError(f"family must be one of {FAMILIES}, got {family!r}.")
+        return jnp.asarray([float(family == f) for f in FAMILIES])
+    return jnp.asarray(family, dtype=float)
+
+
+def shooting_residual(z, params: RingParameters, shooting: Shooting, family):
+    """The multiple-shooting residual (module docstring), shape `(num_unknowns,)`.
+
+    `family`: `"ridge"` (relax beta-periodicity), `"centerline"` (relax
+    (D_II)_z-periodicity), `"none"` (no phase condition, `mu` pinned to 0: the plain
+    17-condition BVP, regular on the circle away from thresholds, with a double null space
+    at them), or the weights of :func:`family_code`.
+    """
+    w = family_code(family)
+    M = shooting.num_segments
+    scale = state_scale(params)
+    nodes, mu = nodes_from_unknowns(z, M, scale)
+    ends = flow(shooting, nodes, ode_args(params))
+    cont = ((ends[:-1] - nodes[1:]) / scale[None, :]).ravel()
+    XL, X0 = ends[-1], nodes[0]
+    relax_beta, relax_D2z, plain = w[0] * mu, w[1] * mu, w[2]
+    per = jnp.concatenate([
+        XL[st.R] - X0[st.R],
+        (XL[st.BETA] - X0[st.BETA] - relax_beta)[None],
+        (XL[st.BETA_P] - X0[st.BETA_P])[None],
+        XL[4:6] - X0[4:6],  # (D_III)_y, (D_III)_z
+        (XL[8] - X0[8] - relax_D2z)[None],  # (D_II)_z
+    ])
+    # family "none": no phase condition and mu pinned to 0 (the plain 17-condition BVP,
+    # regular on the circle away from thresholds, doubly singular at them)
+    phase = plain * mu + (1.0 - plain) * (X0[st.BETA_P] + X0[st.OMEGA_III])
+    return jnp.concatenate([cont, per, phase[None]])
+
+
+def shooting_jacobian(z, params: RingParameters, shooting: Shooting, family):
+    """Dense Jacobian of :func:`shooting_residual` with respect to `z` (forward mode)."""
+    w = family_code(family)
+    return jax.jacfwd(shooting_residual)(z, params, shooting, w)
+
+
+def circle_nodes(params: RingParameters, shooting: Shooting):
+    """The circular state at the segment starts, `(M, 17)`."""
+    s = jnp.arange(shooting.num_segments, dtype=float) * shooting.segment_length
+    return circular_state(s, params.Kr_bar, params.beta0, params.beta_n)

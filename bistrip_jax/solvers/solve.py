@@ -1,0 +1,300 @@
+r"""Solve the closed ring's periodic BVP (`eq:auto-BVP`) from a guess: the public API.
+
+>>> params = RingParameters(Kr_bar=155.0, beta0=0.535, beta_n=0.4)
+>>> sol = solve_ring(params, seed="ridge", n=2, amplitude=0.05)
+>>> sol.converged, float(sol.I_r)
+
+Newton from optimistix (`optx.Newton`, exact Jacobians by forward mode through diffrax);
+derivatives of any output with respect to the parameters by the implicit function theorem
+(`optx.ImplicitAdjoint`), with `jax.jacfwd` (see :func:`solution_derivatives`).
+"""
+
+from typing import Literal
+
+import equinox as eqx
+import jax
+import jax.numpy as jnp
+import numpy as np
+import optimistix as optx
+
+from .._config import check_x64
+from ..base_state.params import RingParameters
+from ..model import lambda_plus_nearly_circular, omega_II_from_beta
+from ..model import state as st
+from . import postprocess
+from .results import RESULTS
+from .shooting import (
+    Family,
+    Shooting,
+    circle_nodes,
+    default_num_segments,
+    nodes_from_unknowns,
+    FAMILIES,
+    family_code,
+    shooting_residual,
+    state_scale,
+    unknowns_from_nodes,
+)
+
+Seed = Literal["none", "ridge", "centerline"]
+
+#: a converged solution whose beta drops below this is at the model's edge (sec. 4.2)
+BETA_EDGE = 1e-3
+
+_TRACES = {"solve": 0}
+
+
+class NewtonOptions(eqx.Module):
+    """Options of the Newton solve (static).
+
+    **Arguments:** `rtol`, `atol`: optimistix Newton's Cauchy termination (on the step);
+    `residual_tol`: the largest accepted max-norm of the scaled residual once Newton stops,
+    checked independently (optimistix does not look at the residual itself);
+    `max_steps`: Newton iteration limit; `method`: `"newton"` (default) or
+    `"levenberg-marquardt"` (damped, for poor guesses).
+    """
+
+    rtol: float = eqx.field(static=True, default=1e-10)
+    atol: float = eqx.field(static=True, default=1e-10)
+    residual_tol: float = eqx.field(static=True, default=1e-8)
+    max_steps: int = eqx.field(static=True, default=40)
+    method: str = eqx.field(static=True, default="newton")
+
+    def __check_init__(self):
+        for name in ("rtol", "atol", "residual_tol"):
+            v = getattr(self, name)
+            if not (np.isfinite(v) and v > 0):
+                raise ValueError(f"{name} must be a finite number > 0, got {v!r}.")
+        if not (isinstance(self.max_steps, int) and self.max_steps >= 1):
+            raise ValueError(f"max_steps must be an integer >= 1, got {self.max_steps!r}.")
+        if self.method not in ("newton", "levenberg-marquardt"):
+            raise ValueError(f"method must be 'newton' or 'levenberg-marquardt', got {self.method!r}.")
+
+    def solver(self):
+        if self.method == "newton":
+            return optx.Newton(rtol=self.rtol, atol=self.atol)
+        return optx.LevenbergMarquardt(rtol=self.rtol, atol=self.atol)
+
+
+class RingSolution(eqx.Module):
+    """A solution of the ring BVP (or a failed attempt, flagged by `result`).
+
+    **Attributes:** `params`; `family` (which periodicity condition was relaxed);
+    `z` (shooting unknowns); `nodes` `(M, 17)`; `mu` (unfolding unknown, ~0 on true
+    solutions); `s` `(K,)` and `X` `(K, 17)` on a uniform grid of `[0, 2 pi)`;
+    `I_r`, `I_c` (`eq:auto-buckling-indicators`); `energy`; `residual_norm` (max-norm of
+    the scaled residual); `iterations`; `beta_min`; `result` (:class:`RESULTS`);
+    `shooting` (the discretisation).
+    """
+
+    params: RingParameters
+    z: jax.Array
+    nodes: jax.Array
+    mu: jax.Array
+    s: jax.Array
+    X: jax.Array
+    I_r: jax.Array
+    I_c: jax.Array
+    energy: jax.Array
+    residual_norm: jax.Array
+    iterations: jax.Array
+    beta_min: jax.Array
+    result: RESULTS
+    shooting: Shooting = eqx.field(static=True)
+    family: jax.Array  # one-hot weights, shooting.family_code
+
+    @property
+    def family_name(self) -> str:
+        return FAMILIES[int(jnp.argmax(self.family))]
+
+    @property
+    def beta(self):
+        return self.X[:, st.BETA]
+
+    @property
+    def converged(self) -> bool:
+        """Python bool (concrete solutions only)."""
+        return bool(self.result == RESULTS.successful)
+
+    @property
+    def reason(self) -> str:
+        """The failure message, `""` on success (concrete solutions only)."""
+        return RESULTS[self.result]
+
+
+def circle_guess(params: RingParameters, shooting: Shooting):
+    """The circular state at the shooting nodes, `(M, 17)`."""
+    return circle_nodes(params, shooting)
+
+
+def mode_guess(params: RingParameters, shooting: Shooting, family: Family, n: int, amplitude: float):
+    r"""Circular state plus `amplitude` times the linear mode of wavenumber `n` (sec. 5):
+
+    - ridge (pure bending, `eq:strainIncrements-II-DiffEq`): $\hat\beta = a\cos ns$,
+      so $\beta'(0) = 0$ (phase condition);
+    - centerline (pure twist, `eq:eigenvalueProblemCenterline`): $\hat\psi_I = a\sin ns$,
+      $\hat\Omega_{III} = a(n^2 - 1)\sin ns$ (`eq:strainIncrements-III-v2`), $\Omega_{III}(0) = 0$.
+
+    Only the scalar fields are perturbed; Newton corrects the frame and position.
+    """
+    nodes = circle_nodes(params, shooting)
+    s = jnp.arange(shooting.num_segments, dtype=float) * shooting.segment_length
+    if family == "ridge":
+        beta = params.beta0 + amplitude * jnp.cos(n * s)
+        beta_pp = -amplitude * n**2 * jnp.cos(n * s)
+        Om2 = omega_II_from_beta(beta, params.kappa_g)
+        nodes = nodes.at[:, st.BETA].set(beta)
+        nodes = nodes.at[:, st.BETA_P].set(-amplitude * n * jnp.sin(n * s))
+        # the multiplier that keeps the ridge balanced to first order,
+        # eq:linearizedCaseEliminateLambdaPlus
+        nodes = nodes.at[:, st.LAMBDA_P].set(
+            lambda_plus_nearly_circular(Om2, beta, beta_pp, params.kappa_g, params.ridge))
+    elif family == "centerline":
+        nodes = nodes.at[:, st.OMEGA_III].add(amplitude * (n**2 - 1) * jnp.sin(n * s))
+    else:
+        raise ValueError(f"family must be 'ridge' or 'centerline', got {family!r}.")
+    return nodes
+
+
+def _outcome(opt_result, finite, beta_min, res_norm, residual_tol):
+    """Map the optimistix result and our own checks to one :class:`RESULTS` value."""
+    r = RESULTS.where(res_norm > residual_tol, RESULTS.not_converged, RESULTS.successful)
+    r = RESULTS.where(opt_result == optx.RESULTS.singular, RESULTS.singular_jacobian, r)
+    r = RESULTS.where(opt_result == optx.RESULTS.nonlinear_max_steps_reached, RESULTS.max_steps_reached, r)
+    r = RESULTS.where(beta_min < BETA_EDGE, RESULTS.beta_reached_zero, r)
+    return RESULTS.where(finite, r, RESULTS.nonfinite)
+
+
+@eqx.filter_jit
+def _solve(params, z0, shooting, family, newton, points_per_segment):
+    _TRACES["solve"] += 1
+    fn = lambda z, p: shooting_residual(z, p, shooting, family)
+    sol = optx.root_find(fn, newton.solver(), z0, params, max_steps=newton.max_steps, throw=False)
+    z = sol.value
+    F = fn(z, params)
+    res_norm = jnp.max(jnp.abs(F))
+    nodes, mu = nodes_from_unknowns(z, shooting.num_segments, state_scale(params))
+    s, X = postprocess.dense_states(shooting, nodes, params, points_per_segment)
+    finite = jnp.all(jnp.isfinite(X)) & jnp.isfinite(res_norm)
+    beta_min = jnp.min(X[:, st.BETA])
+    beta_min = jnp.where(jnp.isfinite(beta_min), beta_min, jnp.nanmin(z[jnp.array([3])]))
+    I_r, I_c = postprocess.indicators(X)
+    result = _outcome(sol.result, finite, beta_min, res_norm, newton.residual_tol)
+    return RingSolution(
+        params=params, z=z, nodes=nodes, mu=mu, s=s, X=X, I_r=I_r, I_c=I_c,
+        energy=postprocess.total_energy(X, params), residual_norm=res_norm,
+        iterations=sol.stats["num_steps"], beta_min=beta_min, result=result,
+        shooting=shooting, family=family,
+    )
+
+
+def _initial_nodes(params, guess, seed, n, amplitude, family, shooting):
+    if guess is None:
+        if seed in (None, "none"):
+            return circle_guess(params, shooting)
+        return mode_guess(params, shooting, seed, n, amplitude)
+    if isinstance(guess, RingSolution):
+        guess = guess.nodes
+    guess = np.asarray(guess)
+    if guess.shape != (shooting.num_segments, 17):
+        raise ValueError(
+            f"guess must have shape (num_segments, 17) = ({shooting.num_segments}, 17) (the state at "
+            f"the segment starts), got {guess.shape}. Pass a RingSolution of the same Shooting, or "
+            f"resample it."
+        )
+    if not np.all(np.isfinite(guess)):
+        raise ValueError("guess contains non-finite values (inf/NaN).")
+    return jnp.asarray(guess, dtype=float)
+
+
+def solve_ring(
+    params: RingParameters,
+    guess=None,
+    *,
+    seed: Seed | None = None,
+    n: int = 2,
+    amplitude: float = 0.05,
+    family: Family | None = None,
+    shooting: Shooting | None = None,
+    newton: NewtonOptions = NewtonOptions(),
+    points_per_segment: int = 8,
+    throw: bool = True,
+) -> RingSolution:
+    """Solve the ring BVP by multiple shooting and Newton.
+
+    **Arguments:**
+
+    - `params`: :class:`RingParameters` (`Kr_bar`, `beta0`, `beta_n`).
+    - `guess`: `None` (then `seed` decides), a previous :class:`RingSolution` or an array of
+      the states at the segment starts, `(M, 17)`.
+    - `seed`: `"none"` (circular state), `"ridge"` or `"centerline"` (circle plus
+      `amplitude` times the linear mode of wavenumber `n`, :func:`mode_guess`).
+    - `family`: which periodicity condition is relaxed to balance the phase condition
+      (default: the seed's family; `"ridge"` for the circle).
+    - `shooting`: :class:`Shooting` (default: `Tsit5`, 8 fixed steps per segment,
+      `default_num_segments(Kr_bar)` segments).
+    - `newton`: :class:`NewtonOptions`; `points_per_segment`: output grid density.
+    - `throw`: raise `RuntimeError` with the reason when the solve fails.
+
+    **Returns:** :class:`RingSolution`.
+
+    **Raises:** `ValueError` for bad input (before any compilation); `RuntimeError` on a
+    failed solve when `throw=True`.
+    """
+    check_x64()
+    if seed not in (None, "none", "ridge", "centerline"):
+        raise ValueError(f"seed must be 'none', 'ridge' or 'centerline', got {seed!r}.")
+    if guess is None and seed in ("ridge", "centerline"):
+        from .._validation import check_finite, check_n
+
+        check_n(n)
+        check_finite("amplitude", amplitude)
+    if family is None:
+        family = seed if seed in ("ridge", "centerline") else (
+            guess.family_name if isinstance(guess, RingSolution) else "ridge")
+    family_code(family)  # raises on an unknown family
+    if shooting is None:
+        shooting = guess.shooting if isinstance(guess, RingSolution) else Shooting(
+            num_segments=default_num_segments(float(params.Kr_bar)))
+    if not isinstance(points_per_segment, int) or points_per_segment < 1:
+        raise ValueError(f"points_per_segment must be an integer >= 1, got {points_per_segment!r}.")
+    nodes0 = _initial_nodes(params, guess, seed, int(n), amplitude, family, shooting)
+    z0 = unknowns_from_nodes(nodes0, state_scale(params), 0.0)
+    sol = _solve(params, z0, shooting, family_code(family), newton, points_per_segment)
+    if throw and not sol.converged:
+        raise RuntimeError(
+            f"solve_ring failed: {sol.reason} (residual {float(sol.residual_norm):.3e}, "
+            f"{int(sol.iterations)} Newton steps, beta_min {float(sol.beta_min):.3e})."
+        )
+    return sol
+
+
+def solution_derivatives(params: RingParameters, guess, *, family: Family = "ridge",
+                         shooting: Shooting | None = None, newton: NewtonOptions = NewtonOptions(),
+                         outputs=("I_r", "I_c", "energy")):
+    """Derivatives of solution outputs with respect to `(Kr_bar, beta0, beta_n)` by the
+    implicit function theorem through the root find (`optx.ImplicitAdjoint`), in forward
+    mode (`jax.jacfwd`; reverse mode cannot pass the ForwardMode diffrax solves).
+
+    Blows up at folds and bifurcations, where the Jacobian is singular: to fit a fold or a
+    threshold, differentiate the augmented system that defines it instead.
+
+    **Returns:** `dict` output name -> array `(3,)` (or `(..., 3)`), in the order
+    `(Kr_bar, beta0, beta_n)`.
+    """
+    if isinstance(guess, RingSolution):
+        shooting = shooting or guess.shooting
+        guess = guess.nodes
+    shooting = shooting or Shooting(num_segments=default_num_segments(float(params.Kr_bar)))
+    z0 = unknowns_from_nodes(jnp.asarray(guess), state_scale(params), 0.0)
+
+    def outs(theta):
+        p = RingParameters.__new__(RingParameters)
+        object.__setattr__(p, "Kr_bar", theta[0])
+        object.__setattr__(p, "beta0", theta[1])
+        object.__setattr__(p, "beta_n", theta[2])
+        sol = _solve(p, z0, shooting, family_code(family), newton, 8)
+        return {k: getattr(sol, k) for k in outputs}
+
+    theta = jnp.stack([params.Kr_bar, params.beta0, params.beta_n])
+    return jax.jacfwd(outs)(theta)

@@ -1,0 +1,337 @@
+"""Tests of `bistrip_jax.continuation` on toy residuals (no strips).
+
+Every expected number is a closed form of the toy problem. Newton tolerances are
+`1e-12` unless stated, so a converged point has `max|F| <= 1e-12`; location errors are
+compared with `1e-10` (fold, quadratic convergence of the augmented Newton) or `1e-8`
+(branch point, golden search to `locate_atol = 1e-14` in arclength on a V-shaped
+`sigma_min`, then one corrector at `1e-12`).
+"""
+
+import math
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+from bistrip_jax.continuation import (
+    STOP,
+    ContinuationProblem,
+    PseudoArclength,
+    continue_branch,
+    continue_branch_fixed,
+    count_sign_changes,
+    first_fold,
+    switch_branch,
+)
+
+TOL = dict(newton_rtol=1e-12, newton_atol=1e-12)
+
+
+# --- toy residuals (module level: one compilation per residual for the whole file) ---
+
+
+def pitchfork(u, p, args):
+    """`x**3 - p x`: trivial branch x = 0, branch point at p = 0, x**2 = p beyond."""
+    return u**3 - p * u
+
+
+def pitchfork_2d(u, p, args):
+    """`(x**3 - p x, y - x**2)`: simple branch point at p = 0, null vector (1, 0)."""
+    x, y = u[0], u[1]
+    return jnp.stack([x**3 - p * x, y - x**2])
+
+
+def o2_pitchfork(u, p, args):
+    """`(p - x**2 - y**2) (x, y)`: O(2)-symmetric, double branch point at p = 0."""
+    return (p - jnp.sum(u**2)) * u
+
+
+def circle(u, p, args):
+    """`x**2 + p**2 - 1`: folds at p = +-1, x = 0."""
+    return u**2 + p**2 - 1.0
+
+
+def s_curve(u, p, args):
+    """`p - x + a x**3`: folds at x = +-1/sqrt(3a), p = -+2/(3 sqrt(3a))."""
+    return p - u + args * u**3
+
+
+def scaled_line(u, p, args):
+    """`(s a - 600 (p + 0.1 p**2)) / s`: with s = 1, `da/dp ~ 600`; with s = 600 the
+    same curve in the scaled unknown `b = a / 600`."""
+    s = args
+    return (s * u - 600.0 * (p + 0.1 * p**2)) / s
+
+
+def stoppable_line(u, p, args):
+    """`u - p`, non-finite for `p > args['nan_above']`."""
+    return jnp.where(p > args["nan_above"], jnp.nan, u - p)
+
+
+def stop_when(u, p, args):
+    return u[0] > args["stop_above"]
+
+
+def _fold_p(a):
+    return 2.0 / (3.0 * math.sqrt(3.0 * a))
+
+
+# --- branch points and switching ---
+
+
+def test_pitchfork_branch_point_and_switch():
+    problem = ContinuationProblem(pitchfork)
+    alg = PseudoArclength(ds=0.05, ds_max=0.1, max_points=100, **TOL)
+    branch = continue_branch(problem, jnp.zeros(1), -0.47, alg, p_bounds=(-0.5, 0.5))
+    assert branch.result == STOP.p_bound
+    # the branch lands exactly on the bound (Newton at fixed p = 0.5)
+    assert branch.p[-1] == 0.5
+    bps = branch.branch_points()
+    assert len(bps) == 1 and not branch.folds()
+    bp = bps[0]
+    # closed form (0, 0); 1e-8 from the golden search (see module docstring)
+    assert abs(bp.p) < 1e-8 and abs(bp.u[0]) < 1e-8
+    assert bp.null_dim == 1
+    assert abs(abs(bp.right_null_vectors[0, 0]) - 1.0) < 1e-12  # N = 1: v = +-1
+    # a simple branch point: the bordered determinant changes sign there
+    assert "det_sign" in bp.detected_by
+    assert count_sign_changes(branch.det_sign) == 1
+
+    for amp in (0.1, -0.1):
+        new = switch_branch(
+            problem, bp.u, bp.p, bp.right_null_vectors[:, 0] * np.sign(bp.right_null_vectors[0, 0]),
+            alg, amp, tangent_old=bp.tangent, p_bounds=(-0.5, 0.5),
+        )
+        assert new.result == STOP.p_bound and new.num_points > 3
+        x, p = new.u[:, 0], new.p
+        # on x**2 = p: |x**2 - p| = |F| / |x| <= 1e-12 / 0.1 (x >= 0.1 on the new branch)
+        assert np.all(np.abs(x) >= 0.099)
+        assert np.all(np.sign(x) == np.sign(amp))
+        assert np.max(np.abs(x**2 - p)) < 1e-10
+        assert abs(p[-1] - 0.5) < 1e-15
+
+
+def test_pitchfork_2d_branch_point_null_vectors():
+    problem = ContinuationProblem(pitchfork_2d)
+    alg = PseudoArclength(ds=0.05, ds_max=0.1, max_points=100, **TOL)
+    branch = continue_branch(problem, jnp.zeros(2), -0.47, alg, p_bounds=(-0.5, 0.5))
+    (bp,) = branch.branch_points()
+    assert abs(bp.p) < 1e-8 and np.max(np.abs(bp.u)) < 1e-8
+    assert bp.null_dim == 1
+    # F_u(0, 0) = [[0, 0], [0, 1]]: right null vector (1, 0), left null vector (1, 0)
+    assert np.allclose(np.abs(bp.right_null_vectors[:, 0]), [1.0, 0.0], atol=1e-8)
+    assert np.allclose(np.abs(bp.left_null_vectors[:, 0]), [1.0, 0.0], atol=1e-8)
+    new = switch_branch(
+        problem, bp.u, bp.p, bp.right_null_vectors[:, 0], alg, 0.1,
+        tangent_old=bp.tangent, p_bounds=(-0.5, 0.4),
+    )
+    x, y, p = new.u[:, 0], new.u[:, 1], new.p
+    assert new.result == STOP.p_bound
+    # new branch: x**2 = p, y = x**2 (|x| >= 0.1 so the error is <= 1e-12 / 0.1)
+    assert np.all(np.abs(x) >= 0.099)
+    assert np.max(np.abs(x**2 - p)) < 1e-10 and np.max(np.abs(y - x**2)) < 1e-11
+
+
+def test_o2_double_branch_point_reports_null_dim_2():
+    problem = ContinuationProblem(o2_pitchfork)
+    alg = PseudoArclength(ds=0.05, ds_max=0.1, max_points=100, **TOL)
+    branch = continue_branch(problem, jnp.zeros(2), -0.47, alg, p_bounds=(-0.5, 0.5))
+    (bp,) = branch.branch_points()
+    assert abs(bp.p) < 1e-8 and np.max(np.abs(bp.u)) < 1e-8
+    assert bp.null_dim == 2
+    assert bp.right_null_vectors.shape == (2, 2)
+    # two eigenvalues cross together: the determinant keeps its sign (det = p**2), so only
+    # the sigma_min dip finds this point
+    assert count_sign_changes(branch.det_sign) == 0
+    assert bp.detected_by == "sigma_min"
+
+
+# --- folds ---
+
+
+def test_circle_folds_and_turning_back():
+    problem = ContinuationProblem(circle)
+    alg = PseudoArclength(ds=0.1, ds_max=0.2, max_points=40, **TOL)
+    branch = continue_branch(problem, jnp.ones(1), 0.0, alg)
+    assert branch.result == STOP.max_points and branch.num_points == 40
+    folds = branch.folds()
+    assert len(folds) >= 2 and not branch.branch_points()
+    for f in folds:
+        # closed form (x, p) = (0, +-1); the augmented Newton converges quadratically
+        assert f.located and abs(f.u[0]) < 1e-10 and abs(abs(f.p) - 1.0) < 1e-10
+        assert f.null_dim == 1
+    assert {round(f.p) for f in folds} == {-1, 1}
+    # it passes around the fold: p goes up to 1, then back
+    dp = np.diff(branch.p)
+    assert dp[0] > 0 and np.any(dp < 0)
+    assert np.max(branch.p) <= 1.0 and np.max(np.abs(branch.u[:, 0] ** 2 + branch.p**2 - 1)) < 1e-12
+
+
+def test_s_curve_folds_and_bound():
+    problem = ContinuationProblem(s_curve, args=jnp.array(1.0))
+    alg = PseudoArclength(ds=0.1, ds_max=0.2, max_points=200, **TOL)
+    branch = continue_branch(problem, jnp.array([1.5]), -1.875, alg, p_bounds=(-2.0, 2.0))
+    assert branch.result == STOP.p_bound
+    assert branch.p[-1] == 2.0  # landed exactly on pmax
+    folds = branch.folds()
+    assert len(folds) == 2
+    x_f = 1.0 / math.sqrt(3.0)
+    assert abs(folds[0].u[0] - x_f) < 1e-10 and abs(folds[0].p - _fold_p(1.0)) < 1e-10
+    assert abs(folds[1].u[0] + x_f) < 1e-10 and abs(folds[1].p + _fold_p(1.0)) < 1e-10
+    assert count_sign_changes(branch.tangents[:, -1]) == 2
+
+
+# --- scaled norm ---
+
+
+def test_weighted_norm_keeps_steps_in_p():
+    # constant steps (no growth) so the step in p per point is a direct measure
+    base = dict(ds=0.05, ds_min=1e-6, ds_max=0.05, step_growth=1.0, max_points=8, **TOL)
+    p_bounds = (-1.0, 10.0)
+    orig = ContinuationProblem(scaled_line, args=jnp.array(1.0))
+    scaled = ContinuationProblem(scaled_line, args=jnp.array(600.0))
+    unweighted = continue_branch(orig, jnp.zeros(1), 0.0, PseudoArclength(weights=jnp.ones(2), **base), p_bounds=p_bounds)
+    weighted = continue_branch(
+        orig, jnp.zeros(1), 0.0,
+        PseudoArclength(weights=jnp.array([1.0 / 600.0**2, 1.0]), **base), p_bounds=p_bounds,
+    )
+    rescaled = continue_branch(scaled, jnp.zeros(1), 0.0, PseudoArclength(weights=jnp.ones(2), **base), p_bounds=p_bounds)
+    dp_u, dp_w, dp_s = (np.diff(b.p) for b in (unweighted, weighted, rescaled))
+    # weighted norm == unweighted norm on the scaled unknown b = a / 600: the same
+    # iteration up to rounding and Newton's stopping point (<= 1e-12 absolute)
+    np.testing.assert_allclose(dp_w, dp_s, rtol=1e-8)
+    # and p moves by O(ds): dp = ds / sqrt(1 + (da/dp / 600)**2) ~ ds / sqrt(2) here
+    assert np.all(dp_w > 0.3 * 0.05)
+    # unweighted: dp ~ ds / 600, the collapse the weights fix
+    assert np.all(dp_u < 0.05 / 500)
+
+
+# --- stops ---
+
+
+def _stop_problem(nan_above=np.inf, stop_above=np.inf):
+    args = dict(nan_above=jnp.array(nan_above), stop_above=jnp.array(stop_above))
+    return ContinuationProblem(stoppable_line, args=args, stop_condition=stop_when)
+
+
+STOP_ALG = PseudoArclength(ds=0.05, ds_min=1e-6, ds_max=0.1, max_points=300, **TOL)
+
+
+def test_stop_max_points():
+    b = continue_branch(_stop_problem(), jnp.zeros(1), 0.0, PseudoArclength(max_points=7, **TOL))
+    assert b.result == STOP.max_points and b.num_points == 7
+    assert b.message == STOP[STOP.max_points]
+
+
+def test_stop_condition():
+    b = continue_branch(_stop_problem(stop_above=0.5), jnp.zeros(1), 0.0, STOP_ALG)
+    assert b.result == STOP.stop_condition
+    # the first point where it holds is kept, the one before does not satisfy it
+    assert b.u[-1, 0] > 0.5 and b.u[-2, 0] <= 0.5
+    # per-point status: an enumeration over points, compared elementwise
+    assert np.asarray(b.status == STOP.stop_condition).tolist() == [False] * (b.num_points - 1) + [True]
+
+
+def test_stop_step_too_small_on_nonfinite_residual():
+    b = continue_branch(_stop_problem(nan_above=0.3), jnp.zeros(1), 0.0, STOP_ALG)
+    assert b.result == STOP.step_too_small
+    # no point past the NaN region is accepted; the last one is within a few ds_min
+    # (times the arclength-to-p factor sqrt(2)) of p = 0.3
+    assert np.all(b.p <= 0.3) and b.p[-1] > 0.3 - 1e-5
+    assert np.all(np.isfinite(b.u)) and np.max(b.residual_norm) <= 1e-12
+
+
+def test_stop_nonfinite_start():
+    b = continue_branch(_stop_problem(nan_above=0.3), jnp.zeros(1), 0.5, STOP_ALG)
+    assert b.result == STOP.nonfinite and b.num_points == 0
+
+
+def test_callback_receives_every_point():
+    seen = []
+    b = continue_branch(
+        _stop_problem(), jnp.zeros(1), 0.0, PseudoArclength(max_points=7, **TOL),
+        callback=lambda i, u, p: seen.append((i, float(u[0]), p)),
+    )
+    assert [s[0] for s in seen] == list(range(7))
+    np.testing.assert_array_equal([s[2] for s in seen], b.p)
+
+
+def test_bad_input_raises():
+    with pytest.raises(ValueError, match="ds_min <= ds <= ds_max"):
+        PseudoArclength(ds=1.0, ds_max=0.5)
+    with pytest.raises(ValueError, match="weights must be"):
+        PseudoArclength(weights=jnp.array([1.0, -1.0]))
+    with pytest.raises(ValueError, match="must return shape"):
+        continue_branch(
+            ContinuationProblem(lambda u, p, a: jnp.concatenate([u, u])),
+            jnp.zeros(1), 0.0, PseudoArclength(),
+        )
+    with pytest.raises(ValueError, match="float64"):
+        continue_branch(_stop_problem(), jnp.zeros(1, dtype=jnp.float32), 0.0, PseudoArclength())
+
+
+# --- fixed-shape variant ---
+
+
+def test_fixed_variant_vmap_equals_loop_and_fold_matches():
+    a = jnp.array([0.8, 1.0, 1.25])
+    x0 = 1.5 / jnp.sqrt(a)
+    p0 = x0 - a * x0**3
+    alg = PseudoArclength(ds=0.1, ds_max=0.2, max_points=200, **TOL)
+
+    def run(ai, xi, pi):
+        problem = ContinuationProblem(s_curve, args=ai)
+        br = continue_branch_fixed(problem, xi[None], pi, alg, 30, p_bounds=(-3.0, 3.0))
+        return br, first_fold(problem, br, alg)
+
+    batched, folds = jax.vmap(run)(a, x0, p0)
+    for k in range(a.shape[0]):
+        # the loop: the adaptive driver, one member at a time (it runs the same jitted
+        # step, so its first 30 points must be the fixed variant's, to rounding)
+        single = continue_branch(
+            ContinuationProblem(s_curve, args=a[k]), x0[k][None], p0[k], alg, p_bounds=(-3.0, 3.0)
+        )
+        # 30 rows are fewer than the branch needs to reach the bound: every row is
+        # valid and the fixed variant stops with max_points
+        assert single.num_points > 30 and bool(np.all(np.asarray(batched.valid[k])))
+        assert bool(np.asarray(batched.result == STOP.max_points)[k])
+        np.testing.assert_allclose(np.asarray(batched.u[k]), single.u[:30], rtol=0, atol=1e-12)
+        np.testing.assert_allclose(np.asarray(batched.p[k]), single.p[:30], rtol=0, atol=1e-12)
+        # same first fold as the adaptive driver (both from the same augmented Newton)
+        assert bool(folds.located[k])
+        assert abs(single.folds()[0].p - float(folds.p[k])) < 1e-12
+        # and the closed form x = 1/sqrt(3a), p = 2/(3 sqrt(3a)) (quadratic Newton, 1e-10)
+        assert abs(float(folds.p[k]) - _fold_p(float(a[k]))) < 1e-10
+        assert abs(float(folds.u[k, 0]) - 1.0 / math.sqrt(3.0 * float(a[k]))) < 1e-10
+
+
+# --- compilation ---
+
+
+def test_step_is_traced_once_per_branch():
+    traces = []
+
+    def make():
+        def line(u, p, args):
+            traces.append(1)  # runs only while JAX traces
+            return u - args * p
+
+        return line
+
+    alg = PseudoArclength(ds=0.05, max_points=40, **TOL)
+    short = PseudoArclength(ds=0.05, max_points=5, **TOL)
+    line_a = make()
+    b = continue_branch(ContinuationProblem(line_a, args=jnp.array(2.0)), jnp.zeros(1), 0.0, alg)
+    n_long = len(traces)
+    assert b.num_points == 40
+    # same residual, new args values, start point and bounds: no new trace at all
+    b = continue_branch(
+        ContinuationProblem(line_a, args=jnp.array(3.0)), jnp.ones(1), 0.5, alg, p_bounds=(0.0, 1.0)
+    )
+    assert len(traces) == n_long and b.result == STOP.p_bound
+    # a fresh residual on a 5-point branch traces exactly as often as the 40-point one:
+    # the count does not depend on the number of steps
+    traces.clear()
+    continue_branch(ContinuationProblem(make(), args=jnp.array(2.0)), jnp.zeros(1), 0.0, short)
+    assert len(traces) == n_long

@@ -1,0 +1,222 @@
+"""The 17-dim ODE and its periodic BVP by multiple shooting (sec. 7)."""
+
+import diffrax
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+from bistrip_jax import analysis, model
+from bistrip_jax.base_state import RingParameters, circular_state
+from bistrip_jax.model import state as st
+from bistrip_jax.solvers import (
+    RESULTS,
+    NewtonOptions,
+    Shooting,
+    phi,
+    phi_unchecked,
+    shooting_jacobian,
+    solution_derivatives,
+    solve_ring,
+)
+from bistrip_jax.solvers import solve as solve_module
+from bistrip_jax.solvers.shooting import circle_nodes, family_code, state_scale, unknowns_from_nodes
+from scipy.optimize import minimize_scalar
+
+from .helpers import DEFAULT_SCENE, OTHER_SCENE
+
+SH = Shooting(num_segments=32, steps_per_segment=8)
+DEFAULT = RingParameters(beta_n=0.4, **DEFAULT_SCENE)
+
+
+def test_phi_at_circle_is_the_circles_derivative():
+    """R' = D_III, D' = Omega x D, and beta'' = Omega_III' = Lambda_+-' = 0 on the circle."""
+    for s in [0.0, 1.3, 4.0]:
+        X = circular_state(s, 155.0, 0.535, 0.3)
+        dX = jax.jit(phi)(X, DEFAULT.kappa_g, model.LinearRidge(Kr=155.0, beta_n=0.3))
+        exact = jax.jacfwd(lambda s: circular_state(s, 155.0, 0.535, 0.3))(s)
+        # closed form vs one jacfwd + 4x4 solve with O(100) entries: round-off ~1e-13
+        np.testing.assert_allclose(dX, exact, atol=1e-12)
+
+
+def _trajectory():
+    """A non-circular trajectory: circle at s = 0 with beta, beta', Omega_III, Lambda_-
+    kicked, integrated over s in [0, 0.3] (short: the dynamics grows like e^(12 s))."""
+    p = RingParameters(155.0, 0.535, 0.25)
+    X0 = circular_state(0.0, 155.0, 0.535, 0.25)
+    X0 = X0.at[st.BETA].add(0.03).at[st.BETA_P].set(0.1).at[st.OMEGA_III].set(0.05).at[st.LAMBDA_M].set(0.2)
+    X0 = X0.at[st.N].set(jnp.array([0.3, -0.2, 0.1]))
+    ts = jnp.linspace(0.0, 0.3, 61)
+    sol = diffrax.diffeqsolve(
+        diffrax.ODETerm(lambda s, X, a: phi_unchecked(X, *a)), diffrax.Dopri8(), 0.0, 0.3, 1e-3, X0,
+        args=(p.kappa_g, p.ridge), stepsize_controller=diffrax.PIDController(rtol=1e-12, atol=1e-12),
+        saveat=diffrax.SaveAt(ts=ts, dense=True),
+    )
+    return p, sol
+
+
+def test_phi_agrees_with_finite_differences_of_the_balance_laws():
+    """Along a non-circular solution of X' = Phi(X), the balance equations written with
+    the constitutive law and central finite differences in s hold: an independent route
+    (no 4x4 solve, no jacfwd of the law)."""
+    p, sol = _trajectory()
+    kg = p.kappa_g
+
+    def fields(s):
+        x = st.unpack(sol.evaluate(s))
+        Om2 = model.omega_II_from_beta(x.beta, kg)
+        law = model.constitutive_law(x.beta, x.beta_p, Om2, x.Omega_III, x.Lambda_p, x.Lambda_m)
+        frame = jnp.stack([jnp.cross(x.D_II, x.D_III), x.D_II, x.D_III])
+        return x, law.M @ frame, law.Delta, Om2
+
+    h = 1e-4
+    for s in [0.05, 0.15, 0.25]:
+        x, M, Delta, Om2 = fields(s)
+        dM = (fields(s + h)[1] - fields(s - h)[1]) / (2 * h)
+        dD3 = (fields(s + h)[2][2] - fields(s - h)[2][2]) / (2 * h)
+        dbeta = (fields(s + h)[0].beta - fields(s - h)[0].beta) / (2 * h)
+        # central differences of size h = 1e-4 on moments of size ~100: truncation
+        # O(h^2 M''') ~ 1e-6, round-off ~1e-12/h ~ 1e-8
+        scale = 1 + float(jnp.max(jnp.abs(M)))
+        np.testing.assert_allclose(dM + jnp.cross(x.D_III, x.N), 0.0, atol=1e-6 * scale)
+        ridge_res = dD3 - Delta[0] * Om2 - p.ridge.moment(2 * x.beta)
+        assert abs(ridge_res) < 1e-6 * scale
+        assert abs(dbeta - x.beta_p) < 1e-7
+
+
+def test_integration_around_the_circle_closes_and_converges():
+    """Integrate X0(0) over L = 2 pi (adaptive Dopri5); the gap to X0(0) falls as rtol
+    tightens: at least 30x over a 1000x tighter tolerance (5th order: ~250x expected)."""
+    p = RingParameters(155.0, 0.535, 0.3)
+    X0 = circular_state(0.0, 155.0, 0.535, 0.3)
+    gaps = []
+    for rtol in [1e-5, 1e-8]:
+        sh = Shooting(num_segments=2, solver=diffrax.Dopri5(), rtol=rtol, atol=rtol)
+        X = sh.integrate(sh.integrate(X0, (p.kappa_g, p.ridge)), (p.kappa_g, p.ridge))
+        gaps.append(float(jnp.max(jnp.abs(X - X0))))
+    assert gaps[1] < 1e-6 and gaps[0] / gaps[1] > 30, gaps
+
+
+def test_newton_returns_to_the_stable_circle():
+    """beta_n = 0.4 lies between the ridge (0.1775) and centerline (0.548) thresholds:
+    the circle is the only nearby solution, so a perturbed guess comes back to it."""
+    for seed in ["ridge", "centerline"]:
+        sol = solve_ring(DEFAULT, seed=seed, n=2, amplitude=0.05, shooting=SH)
+        assert sol.converged and sol.residual_norm < 1e-10
+        assert sol.I_r < 1e-8 and sol.I_c < 1e-8
+        np.testing.assert_allclose(sol.nodes, circle_nodes(DEFAULT, SH), atol=1e-8)
+        assert abs(sol.mu) < 1e-10  # the unfolding unknown vanishes on true solutions
+
+
+_JAC = jax.jit(shooting_jacobian, static_argnums=(2,))
+
+
+def _circle_singular_values(beta_n, scene, family="none"):
+    p = RingParameters(beta_n=beta_n, **scene)
+    z = unknowns_from_nodes(circle_nodes(p, SH), state_scale(p))
+    return np.linalg.svd(np.asarray(_JAC(z, p, SH, family_code(family))), compute_uv=False)
+
+
+@pytest.mark.parametrize("scene", [DEFAULT_SCENE, OTHER_SCENE])
+@pytest.mark.parametrize("family", ["ridge", "centerline"])
+@pytest.mark.parametrize("n", [2, 3])
+def test_jacobian_singular_exactly_at_closed_form_thresholds(scene, family, n):
+    """On the circle, the Jacobian of the plain BVP (all 17 conditions of eq:auto-bcs, no
+    phase condition) is regular away from thresholds and singular at the closed-form
+    threshold, with a two-dimensional null space (the O(2) double point: a mode and its
+    shifted copy).  The threshold is located by minimising the smallest singular value
+    over a bracket holding only this threshold, without using the closed form inside it.
+    The closed forms come from the nearly-circular law, the Jacobian from the full law."""
+    thr = analysis.ridge_threshold if family == "ridge" else analysis.centerline_threshold
+    bc = float(thr(scene["Kr_bar"], scene["beta0"], n))
+    nb = float(thr(scene["Kr_bar"], scene["beta0"], n + 1 if n == 2 else n - 1))
+    half = 0.4 * abs(nb - bc)
+    found = minimize_scalar(lambda b: _circle_singular_values(b, scene)[-1], bounds=(bc - half, bc + half),
+                            method="bounded", options=dict(xatol=1e-9))
+    # sigma_min is V-shaped with slope ~0.1-0.4 near the threshold: the minimiser resolves it
+    # to the bracket tolerance, the closed form holds to the discretisation error of the
+    # shooting (Tsit5, 8 x 32 steps: ~1e-8 on the circle's modes)
+    assert abs(found.x - bc) < 1e-6, (found.x, bc)
+    sv = _circle_singular_values(found.x, scene)
+    assert sv[-2] < 1e-3 * sv[-3], sv[-4:]  # two singular values vanish together: double point
+    # away from it the Jacobian is regular: condition number reported and bounded
+    sv_off = _circle_singular_values(bc + half, scene)
+    print(f"cond at beta_n = {bc + half:.4f}: {sv_off[0] / sv_off[-1]:.3e}")
+    assert sv_off[0] / sv_off[-1] < 1e7
+
+
+def test_phase_condition_removes_one_copy_at_a_double_point():
+    """With the phase condition and the family's relaxed condition, the double point of
+    the circle leaves a one-dimensional null space (the copy with beta'(0) + Omega_III(0)
+    != 0 is removed); with the other family's relaxation both copies stay."""
+    bc = float(analysis.ridge_threshold(155.0, 0.535, 2))
+    right = _circle_singular_values(bc, DEFAULT_SCENE, "ridge")
+    wrong = _circle_singular_values(bc, DEFAULT_SCENE, "centerline")
+    assert right[-1] < 1e-3 * right[-2]
+    assert wrong[-2] < 1e-3 * wrong[-3]
+
+
+def test_buckled_ridge_solution_and_implicit_derivatives():
+    """Between the ridge threshold (0.1775) and its fold, a small-amplitude n = 2 ridge
+    solution exists (the unstable subcritical branch).  It stays planar (I_c = 0, appendix
+    B symmetry), and its derivatives by implicit differentiation equal central finite
+    differences of re-solved problems."""
+    p = RingParameters(beta_n=0.18, **DEFAULT_SCENE)
+    sol = solve_ring(p, seed="ridge", n=2, amplitude=0.05, shooting=SH)
+    assert sol.converged and sol.I_r > 1e-2 and sol.I_c < 1e-12
+    assert abs(sol.mu) < 1e-8
+    d = solution_derivatives(p, sol, family="ridge")
+    h = 1e-5
+    for k, name in enumerate(["Kr_bar", "beta0", "beta_n"]):
+        up = solve_ring(p.replace(**{name: getattr(p, name) + h}), sol)
+        dn = solve_ring(p.replace(**{name: getattr(p, name) - h}), sol)
+        fd = (up.I_r - dn.I_r) / (2 * h)
+        # FD truncation O(h^2 I_r''') plus Newton tolerance 1e-10/h: ~1e-5 relative
+        np.testing.assert_allclose(d["I_r"][k], fd, rtol=1e-4, atol=1e-7)
+        fd_e = (up.energy - dn.energy) / (2 * h)
+        np.testing.assert_allclose(d["energy"][k], fd_e, rtol=1e-4, atol=1e-6)
+
+
+def test_trace_count_does_not_grow_with_parameter_values():
+    solve_ring(DEFAULT, shooting=SH)
+    n0 = solve_module._TRACES["solve"]
+    for Kr, b0, bn in [(150.0, 0.5, 0.3), (160.0, 0.6, 0.35), (155.0, 0.535, 0.45)]:
+        solve_ring(RingParameters(Kr, b0, bn), shooting=SH, seed="none")
+    assert solve_module._TRACES["solve"] == n0
+
+
+def test_failed_solve_is_flagged():
+    """A guess far from any solution with a step budget of 2 cannot converge: flagged,
+    never a success; with throw=True it raises with the reason."""
+    p = RingParameters(beta_n=0.19, **DEFAULT_SCENE)
+    few = NewtonOptions(max_steps=2)
+    sol = solve_ring(p, seed="ridge", amplitude=0.3, shooting=SH, newton=few, throw=False)
+    assert not sol.converged and sol.result != RESULTS.successful and sol.reason
+    with pytest.raises(RuntimeError, match="solve_ring failed"):
+        solve_ring(p, seed="ridge", amplitude=0.3, shooting=SH, newton=few)
+
+
+@pytest.mark.parametrize(
+    "kwargs, match",
+    [
+        (dict(guess=np.zeros((5, 17))), "guess must have shape"),
+        (dict(guess=np.full((32, 17), np.nan)), "non-finite"),
+        (dict(seed="twist"), "seed must be"),
+        (dict(seed="ridge", n=1), "n must be an integer >= 2"),
+        (dict(family="bend"), "family must be one of"),
+        (dict(newton=None), None),
+    ],
+)
+def test_bad_input_raises_before_compiling(kwargs, match):
+    if match is None:
+        with pytest.raises(ValueError, match="max_steps must be"):
+            NewtonOptions(max_steps=0)
+        with pytest.raises(ValueError, match="num_segments must be"):
+            Shooting(num_segments=1)
+        with pytest.raises(ValueError, match="rtol"):
+            Shooting(rtol=1e-6)
+        with pytest.raises(ValueError, match="beta0 must lie in"):
+            RingParameters(155.0, 2.0, 0.3)
+        return
+    with pytest.raises(ValueError, match=match):
+        solve_ring(DEFAULT, shooting=SH, **kwargs)
