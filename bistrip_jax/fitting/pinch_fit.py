@@ -191,7 +191,7 @@ def _fit_jit(z0, theta0, phi, beta_n_fixed, fit_beta_n, solver, rtol, atol, max_
     _, s, vt = jnp.linalg.svd(J, full_matrices=False)
     cond = s[0] / s[-1]
     singular = ~(cond < 1e12)  # beyond this, 1/s^2 is dominated by rounding (float64)
-    cov = sigma2 * (vt.T / s**2) @ vt
+    cov = sigma2 * (vt.T / s[None, :] ** 2) @ vt
     cov = jnp.where(singular, jnp.inf, cov)
     se = jnp.sqrt(jnp.diag(cov))
     log_Kr, beta_n, forces = _unpack(z, beta_n_fixed, fit_beta_n)

@@ -111,8 +111,8 @@ class PinchShooting(eqx.Module):
     **Arguments:**
 
     - `num_steps`: fixed number of Tsit5 steps on `0 <= S <= 1` (static).  The global error
-      falls as `num_steps**-5`; 64 steps give ~1e-11 on `theta0` for `|f_hat| <= 4`
-      (measured in `tests/test_pinch.py::test_grid_convergence`).
+      falls as `num_steps**-5`; with 64 steps the error on `phi` is below 1e-9 at
+      `Kr_hat = 4, beta_n = 0.5, f_hat = 3` (`tests/test_pinch.py::test_grid_convergence`).
     - `rtol`, `atol`: Newton tolerances on `theta0` (radians) and on the scaled residual.
     - `max_newton_steps`: Newton iteration cap (static).
     - `adjoint`: diffrax adjoint; `DirectAdjoint()` (forward and reverse mode) or

@@ -1,0 +1,220 @@
+r"""The closed ring scene: branches of equilibria in a parameter, their special points,
+and the bifurcation diagram of sec. 7 (fig. `PhaseDiagram`).
+
+Model: the full 17-dim system (`solvers/`), continued by the physics-free
+`continuation/` layer.  Three formulations of the same BVP are used (``docs/numerics.md``):
+
+- the circular branch: the plain BVP (all 17 conditions of `eq:auto-bcs`, no phase
+  condition, family ``"none"``).  It is regular on the circle away from thresholds, and at
+  a threshold its Jacobian has a two-dimensional null space (the O(2) double point: a
+  mode and its shifted copy), found by the smallest singular value, not by a determinant
+  sign.  Adding the phase condition on the circle, where it is not needed, creates
+  spurious singular points (e.g. `beta_n ~ 0.5423` for the default scene with the
+  centerline relaxation), which is why it is left out there.
+- the buckled branches: the phase condition $\beta'(0) + \Omega_{III}(0) = 0$ balanced by
+  the unfolding unknown $\mu$ (the family's relaxed periodicity condition).
+
+The family and wavenumber of a branch point are read off its null vectors: a ridge mode
+moves $\beta$ and leaves $\Omega_{III} = 0$, a centerline mode the reverse (sec. 5.6-5.7);
+`n` is the dominant Fourier index of that field along the ring.
+"""
+
+import math
+from typing import Callable, NamedTuple
+
+import equinox as eqx
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from ..base_state.params import RingParameters
+from ..continuation import (
+    Branch,
+    ContinuationProblem,
+    PseudoArclength,
+    continue_branch,
+    switch_branch,
+)
+from ..model import state as st
+from ..solvers import postprocess
+from ..stability import numeric_thresholds
+from ..solvers.shooting import (
+    Shooting,
+    circle_nodes,
+    family_code,
+    nodes_from_unknowns,
+    shooting_residual,
+    state_scale,
+    unknowns_from_nodes,
+)
+
+CONTINUATION_PARAMETERS = ("beta_n", "Kr_bar", "beta0")
+
+#: a ridge branch ends where beta reaches 0 (sec. 4.2, sec. 7); nodes below this stop it
+BETA_STOP = 2e-2
+
+
+class RingArgs(eqx.Module):
+    """Arguments of the ring residual as a continuation problem: the fixed parameters,
+    which one is continued (static), the discretisation (static), the family weights."""
+
+    params: RingParameters
+    family: jax.Array
+    shooting: Shooting = eqx.field(static=True)
+    parameter: str = eqx.field(static=True, default="beta_n")
+
+
+def _with(args: RingArgs, p) -> RingParameters:
+    values = dict(Kr_bar=args.params.Kr_bar, beta0=args.params.beta0, beta_n=args.params.beta_n)
+    values[args.parameter] = p
+    return RingParameters(**values)
+
+
+def ring_residual(u, p, args: RingArgs):
+    """`F(u, p)`: the shooting residual with the continued parameter set to `p`."""
+    return shooting_residual(u, _with(args, p), args.shooting, args.family)
+
+
+def beta_min_at_nodes(u, p, args: RingArgs):
+    nodes, _ = nodes_from_unknowns(u, args.shooting.num_segments, state_scale(_with(args, p)))
+    return jnp.min(nodes[:, st.BETA])
+
+
+def _beta_edge(u, p, args):
+    return beta_min_at_nodes(u, p, args) < BETA_STOP
+
+
+def ring_problem(params: RingParameters, shooting: Shooting, family: str, parameter: str = "beta_n"):
+    """The continuation problem of the ring for one formulation (module docstring).
+
+    **Raises:** `ValueError` for an unknown parameter or family.
+    """
+    if parameter not in CONTINUATION_PARAMETERS:
+        raise ValueError(f"parameter must be one of {CONTINUATION_PARAMETERS}, got {parameter!r}.")
+    args = RingArgs(params=params, family=family_code(family), shooting=shooting, parameter=parameter)
+    return ContinuationProblem(ring_residual, args, stop_condition=_beta_edge)
+
+
+def default_algorithm(shooting: Shooting, **overrides) -> PseudoArclength:
+    """Pseudo-arclength settings measured to work on the ring: the weighted norm averages
+    the (scaled) unknowns over the segments, so that the parameter is not swamped by the
+    `17 M` node values."""
+    n = 8 + 17 * (shooting.num_segments - 1) + 1
+    w = np.full(n + 1, 1.0 / shooting.num_segments)
+    w[-1] = 1.0
+    kw = dict(ds=0.02, ds_min=1e-6, ds_max=0.1, max_points=400, weights=jnp.asarray(w),
+              newton_max_steps=12, residual_tol=1e-8, null_rtol=1e-4)
+    kw.update(overrides)
+    return PseudoArclength(**kw)
+
+
+class BranchPointInfo(NamedTuple):
+    """A branch point of the circular branch, identified from its null vectors."""
+
+    beta_n: float
+    family: str
+    n: int
+    null_dim: int
+    u: np.ndarray
+    tangent: np.ndarray
+    null_vectors: np.ndarray
+
+
+def identify_mode(null_vectors, shooting: Shooting, params: RingParameters):
+    """Family and wavenumber of a null space at a circle bifurcation (module docstring).
+
+    **Arguments:** `null_vectors`: `(N, k)` right null vectors in shooting unknowns.
+
+    **Returns:** `(family, n)`.
+    """
+    scale = state_scale(params)
+    amp_beta, amp_om3, spectrum = 0.0, 0.0, 0.0
+    for v in np.asarray(null_vectors).T:
+        dnodes, _ = nodes_from_unknowns(jnp.asarray(v), shooting.num_segments, scale)
+        dnodes = np.asarray(dnodes)
+        # the fixed part of node 0 is not an unknown: its perturbation is zero by construction
+        db, dw = dnodes[:, st.BETA], dnodes[:, st.OMEGA_III]
+        amp_beta += float(np.sum(db**2))
+        amp_om3 += float(np.sum(dw**2))
+        field = db if np.sum(db**2) > np.sum(dw**2) else dw
+        spectrum = spectrum + np.abs(np.fft.rfft(field))
+    family = "ridge" if amp_beta > amp_om3 else "centerline"
+    spectrum[0] = 0.0  # n >= 2 (eq:n-larger-than-2)
+    return family, int(np.argmax(spectrum))
+
+
+def _circle_null_space(beta_n, params, shooting, k=2):
+    p = params.replace(beta_n=beta_n)
+    z = unknowns_from_nodes(circle_nodes(p, shooting), state_scale(p))
+    J = np.asarray(_jacobian(z, p, shooting, family_code("none")))
+    _, S, Vt = np.linalg.svd(J)
+    return np.asarray(z), S / S[0], Vt[-k:].T
+
+
+_jacobian = eqx.filter_jit(lambda z, p, sh, fam: jax.jacfwd(shooting_residual)(z, p, sh, fam))
+
+
+def circle_tangent(params: RingParameters, shooting: Shooting, beta_n):
+    """Tangent `(du/dbeta_n, 1)` of the circular branch (exact: the circle is known)."""
+    f = lambda b: unknowns_from_nodes(circle_nodes(params.replace(beta_n=b), shooting),
+                                      state_scale(params.replace(beta_n=b)))
+    return np.concatenate([np.asarray(jax.jacfwd(f)(jnp.asarray(beta_n, dtype=float))), [1.0]])
+
+
+def circle_bifurcations(params: RingParameters, shooting: Shooting, beta_n_bounds, ns=(2,),
+                        families=("ridge", "centerline"), null_tol=1e-6):
+    r"""Bifurcation points of the circular branch within `beta_n_bounds`, without the
+    closed forms: detected and located from the exact Jacobian of the ODE in the frame
+    co-rotating with the circle, one wavenumber at a time
+    (:func:`stability.numeric_thresholds`), family from its null vector.  Each point is
+    then checked in the shooting discretisation: the plain BVP's Jacobian must have a
+    two-dimensional null space there (the O(2) double point; its dimension is recorded).
+
+    **Returns:** list of :class:`BranchPointInfo` sorted by `beta_n`.
+    """
+    found = []
+    for n in ns:
+        for bn, fam in numeric_thresholds(params.Kr_bar, params.beta0, n, beta_n_bounds):
+            if fam not in families:
+                continue
+            z, S, V = _circle_null_space(bn, params, shooting)
+            found.append(BranchPointInfo(bn, fam, int(n), int(np.sum(S < null_tol)), z,
+                                         circle_tangent(params, shooting, bn), V))
+    found.sort(key=lambda b: b.beta_n)
+    return found
+
+
+def augmented_null_vector(bp: BranchPointInfo, params: RingParameters, shooting: Shooting, family: str):
+    """The null vector of the phase-conditioned Jacobian at a circle branch point (the
+    copy of the mode that satisfies the phase condition), `(N,)`."""
+    at = params.replace(beta_n=bp.beta_n)
+    J = _jacobian(jnp.asarray(bp.u), at, shooting, family_code(family))
+    _, S, Vt = np.linalg.svd(np.asarray(J))
+    return Vt[-1], S
+
+
+def switch_at(bp: BranchPointInfo, params: RingParameters, shooting: Shooting, algorithm=None,
+              amplitude=0.05, beta_n_bounds=(-math.pi / 2, math.pi / 2), callback=None) -> Branch:
+    """Branch switching at a circle branch point onto its buckled family, and continuation
+    of that branch until a stop (bound, `beta -> 0`, step too small, max points)."""
+    algorithm = algorithm or default_algorithm(shooting)
+    v, _ = augmented_null_vector(bp, params, shooting, bp.family)
+    problem = ring_problem(params, shooting, bp.family)
+    return switch_branch(problem, bp.u, bp.beta_n, v, algorithm, amplitude,
+                         tangent_old=bp.tangent, p_bounds=beta_n_bounds, callback=callback)
+
+
+@eqx.filter_jit
+def branch_observables(u, p, args: RingArgs, points_per_segment: int = 8):
+    """`I_r, I_c` (`eq:auto-buckling-indicators`), energy, `mu`, min beta and the
+    `beta(s)` profile of each point of a branch, `u` `(P, N)`, `p` `(P,)`."""
+
+    def one(u, p):
+        params = _with(args, p)
+        nodes, mu = nodes_from_unknowns(u, args.shooting.num_segments, state_scale(params))
+        s, X = postprocess.dense_states(args.shooting, nodes, params, points_per_segment)
+        I_r, I_c = postprocess.indicators(X)
+        return dict(I_r=I_r, I_c=I_c, energy=postprocess.total_energy(X, params), mu=mu,
+                    beta_min=jnp.min(X[:, st.BETA]), beta=X[:, st.BETA], s=s)
+
+    return jax.lax.map(lambda a: one(*a), (u, p))

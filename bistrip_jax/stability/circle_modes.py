@@ -1,0 +1,128 @@
+r"""Linear stability of the circular ring from the exact Jacobian of the ODE, one Fourier
+mode at a time, without the closed forms of sec. 5.
+
+The circle is a relative equilibrium: rotating the ring about its axis shifts it along
+$s$.  In the frame co-rotating with the circle, $Y = Q(s)^T X$ (vectors $R - c$,
+$D_{III}$, $D_{II}$, $N$ rotated back by $Q(s)$, the rotation by angle $s$ about the
+normal $D_{II}^0 = e_y$; scalars unchanged), the equations become autonomous with the
+constant solution $Y_0$:
+
+$$Y' = G(Y) = \Phi(Y) - e_y \times Y \quad\text{(on each vector block)},$$
+
+because $\Phi$ is equivariant under rotations and independent of $R$.  A perturbation
+$\delta X = Q\,\delta Y$ is $2\pi$-periodic iff $\delta Y$ is, so the circle bifurcates
+with wavenumber $n$ exactly where $A = \partial G/\partial Y(Y_0)$ (one `jax.jacfwd`) has
+the eigenvalue $i n$.  The linearised system is reversible ($s \to -s$), so the
+characteristic polynomial is even or odd and $\det(A - i n I)$, divided by its constant
+phase ($\pm 1$ or $\pm i$), is a real function of the parameters that changes sign at
+each simple threshold.  The null vector says which family: a ridge mode moves $\beta$
+with $\Omega_{III} = 0$, a centerline mode the reverse (appendix B).
+"""
+
+import math
+
+import equinox as eqx
+import jax
+import jax.numpy as jnp
+import numpy as np
+from scipy.optimize import brentq
+
+from ..base_state.params import RingParameters
+from ..base_state.ring import circular_state
+from ..model import state as st
+from ..solvers.rhs import phi_unchecked
+
+_E_Y = jnp.array([0.0, 1.0, 0.0])
+_CENTRE = jnp.array([0.0, 0.0, -1.0])
+
+
+def corotating_rhs(Y, kappa_g, ridge):
+    """$G(Y) = \\Phi(Y) - e_y \\times Y$ on the vector blocks (module docstring)."""
+    dY = phi_unchecked(Y, kappa_g, ridge)
+    for block in (st.R, st.D_III, st.D_II, st.N):
+        dY = dY.at[block].add(-jnp.cross(_E_Y, Y[block]))
+    return dY
+
+
+def corotating_state(params: RingParameters):
+    """$Y_0$: the circle at $s = 0$ with $R$ measured from the centre of the ring."""
+    X0 = circular_state(0.0, params.Kr_bar, params.beta0, params.beta_n)
+    return X0.at[st.R].add(-_CENTRE)
+
+
+@eqx.filter_jit
+def corotating_jacobian(params: RingParameters):
+    """$A = \\partial G / \\partial Y$ at $Y_0$, `(17, 17)`, by `jax.jacfwd`."""
+    return jax.jacfwd(corotating_rhs)(corotating_state(params), params.kappa_g, params.ridge)
+
+
+@eqx.filter_jit
+def _dets(beta_n, Kr_bar, beta0, n):
+    def one(b):
+        p = RingParameters.__new__(RingParameters)
+        object.__setattr__(p, "Kr_bar", Kr_bar)
+        object.__setattr__(p, "beta0", beta0)
+        object.__setattr__(p, "beta_n", b)
+        return jnp.linalg.det(corotating_jacobian(p) - 1j * n * jnp.eye(17))
+
+    return jax.vmap(one)(beta_n)
+
+
+def _phase_of(raw):
+    """The constant phase of the determinants: the nearest of 1, i, -1, -i to the phase of
+    the largest one (the polynomial is even or odd in i n, module docstring)."""
+    big = raw[np.argmax(np.abs(raw))]
+    return np.exp(1j * np.round(np.angle(big) / (np.pi / 2)) * np.pi / 2)
+
+
+def _raw_dets(Kr_bar, beta0, n, beta_n):
+    b = jnp.atleast_1d(jnp.asarray(beta_n, dtype=float))
+    return np.asarray(_dets(b, jnp.asarray(Kr_bar, dtype=float), jnp.asarray(beta0, dtype=float), float(n)))
+
+
+def mode_test_function(Kr_bar, beta0, n, beta_n):
+    """The real test function of wavenumber `n` at the natural angles `beta_n` (array):
+    $\det(A - i n I)$ divided by its constant phase and scaled to `max |f| = 1`; it
+    changes sign at the thresholds of both families for this `n`.
+
+    **Returns:** `(f, raw)`: real `(len(beta_n),)` and the complex determinants.
+    """
+    raw = _raw_dets(Kr_bar, beta0, n, beta_n)
+    f = np.real(raw / _phase_of(raw))
+    return f / np.max(np.abs(f)), raw
+
+
+def mode_family(Kr_bar, beta0, n, beta_n) -> str:
+    """'ridge' or 'centerline' from the null vector of $A - i n I$ at a threshold."""
+    A = np.asarray(corotating_jacobian(RingParameters(Kr_bar, beta0, beta_n)))
+    _, _, Vh = np.linalg.svd(A - 1j * n * np.eye(17))
+    v = Vh[-1].conj()
+    return "ridge" if abs(v[st.BETA]) > abs(v[st.OMEGA_III]) else "centerline"
+
+
+def numeric_thresholds(Kr_bar, beta0, n, beta_n_bounds=(-math.pi / 2, math.pi / 2), num=2001, xtol=1e-13):
+    """Thresholds of wavenumber `n` found from the exact Jacobian: sign changes of
+    :func:`mode_test_function` on a grid of `num` natural angles in `beta_n_bounds`,
+    refined by Brent's method, classified by :func:`mode_family`.
+
+    **Returns:** list of `(beta_n, family)` sorted by `beta_n`.
+    """
+    grid = np.linspace(*map(float, beta_n_bounds), num)
+    raw = _raw_dets(Kr_bar, beta0, n, grid)
+    phase = _phase_of(raw)
+    f = np.real(raw / phase)
+    g = lambda b: float(np.real(_raw_dets(Kr_bar, beta0, n, [b])[0] / phase))
+    out = []
+    for i in np.nonzero(np.sign(f[1:]) * np.sign(f[:-1]) < 0)[0]:
+        root = brentq(g, grid[i], grid[i + 1], xtol=xtol)
+        out.append((float(root), mode_family(Kr_bar, beta0, n, root)))
+    return out
+
+
+def numeric_threshold(Kr_bar, beta0, n, family, **kw):
+    """The threshold of one family and `n` from :func:`numeric_thresholds` (`nan` if
+    none lies in the bounds)."""
+    roots = [b for b, fam in numeric_thresholds(Kr_bar, beta0, n, **kw) if fam == family]
+    if not roots:
+        return float("nan")
+    return roots[0] if family == "centerline" else roots[-1]
