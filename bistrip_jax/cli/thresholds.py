@@ -41,6 +41,9 @@ def add_parser(subparsers):
     p.add_argument("--n-max", type=_common.number, default=None,
                    help=f"table for n = 2..N (default max({DEFAULT_N_MAX}, n))")
     p.add_argument("--json", action="store_true", help="print one JSON object")
+    p.add_argument("--numeric", action="store_true",
+                   help="also find the thresholds from the exact Jacobian of the full ODE about the "
+                        "circle, without the closed forms (keys ridge_numeric, centerline_numeric)")
     return p
 
 
@@ -137,10 +140,30 @@ def format_report(r: dict) -> str:
     return "\n".join(lines)
 
 
+def numeric_report(Kr_bar, beta0, n) -> dict:
+    """Thresholds of wavenumber `n` from the co-rotating Jacobian of the full ODE
+    (:func:`bistrip_jax.stability.numeric_thresholds`), scanned over the admissible
+    range `|beta_n| <= pi/2`; `None` where a family has no threshold there."""
+    from ..stability import numeric_threshold
+
+    out = {}
+    for fam in ("ridge", "centerline"):
+        v = numeric_threshold(Kr_bar, beta0, int(n), fam)
+        out[f"{fam}_numeric"] = None if not math.isfinite(v) else v
+    return out
+
+
 def run(args) -> int:
     report = closed_form_report(args.Kr_bar, args.beta0, args.n, args.n_max)
+    if args.numeric:
+        report.update(numeric_report(args.Kr_bar, args.beta0, args.n))
     if args.json:
         _common.print_json(report)
     else:
         print(format_report(report))
+        if args.numeric:
+            print(f"\n  from the exact Jacobian of the full ODE (no closed form), n = {int(args.n)}:")
+            for fam in ("ridge", "centerline"):
+                v = report[f"{fam}_numeric"]
+                print(f"    {fam:10s} beta_n = " + ("none in |beta_n| <= pi/2" if v is None else f"{v:.10f}"))
     return 0

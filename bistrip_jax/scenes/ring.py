@@ -102,7 +102,7 @@ def default_algorithm(shooting: Shooting, **overrides) -> PseudoArclength:
     n = 8 + 17 * (shooting.num_segments - 1) + 1
     w = np.full(n + 1, 1.0 / shooting.num_segments)
     w[-1] = 1.0
-    kw = dict(ds=0.02, ds_min=1e-6, ds_max=0.1, max_points=400, weights=jnp.asarray(w),
+    kw = dict(ds=0.02, ds_min=1e-5, ds_max=0.1, max_points=400, weights=jnp.asarray(w),
               newton_max_steps=12, residual_tol=1e-8, null_rtol=1e-4)
     kw.update(overrides)
     return PseudoArclength(**kw)
@@ -218,3 +218,81 @@ def branch_observables(u, p, args: RingArgs, points_per_segment: int = 8):
                     beta_min=jnp.min(X[:, st.BETA]), beta=X[:, st.BETA], s=s)
 
     return jax.lax.map(lambda a: one(*a), (u, p))
+
+
+#: |mu| above this: the discretisation no longer resolves the solution (mu = 0 on true
+#: solutions, so mu measures the shooting's error); the branch stops with that reason
+MU_STOP = 1e-4
+
+
+def _edge_or_unresolved(u, p, args):
+    nodes, mu = nodes_from_unknowns(u, args.shooting.num_segments, state_scale(_with(args, p)))
+    return (jnp.min(nodes[:, st.BETA]) < BETA_STOP) | (jnp.abs(mu) > MU_STOP)
+
+
+class RingBranch(NamedTuple):
+    """A buckled branch of the ring with its observables (host-side NumPy arrays)."""
+
+    family: str
+    n: int
+    bifurcation: float
+    beta_n: np.ndarray
+    u: np.ndarray
+    I_r: np.ndarray
+    I_c: np.ndarray
+    energy: np.ndarray
+    beta_min: np.ndarray
+    mu: np.ndarray
+    s: np.ndarray
+    beta: np.ndarray
+    folds: list
+    end_reason: str
+    newton_steps: np.ndarray
+
+
+def end_reason(branch: Branch, beta_min_last: float, mu_last: float) -> str:
+    """A specific reason for the end of a buckled branch."""
+    msg = branch.message
+    if "stop_condition" in msg:
+        if beta_min_last < 5 * BETA_STOP and abs(mu_last) <= MU_STOP:
+            return "beta reached 0 (edge of the model's domain, sec. 4.2)"
+        if abs(mu_last) > MU_STOP:
+            return (f"|mu| = {abs(mu_last):.1e} > {MU_STOP:g}: the discretisation no longer resolves "
+                    "the solution (more segments needed)")
+        return "beta reached 0 (edge of the model's domain, sec. 4.2)"
+    return msg
+
+
+def follow_branch(bp: BranchPointInfo, params: RingParameters, shooting: Shooting, algorithm=None,
+                  amplitude=0.05, beta_n_bounds=(-math.pi / 2, math.pi / 2), callback=None) -> RingBranch:
+    """Switch onto the buckled family at `bp` and continue it (stops: parameter bound,
+    beta -> 0, |mu| growing past :data:`MU_STOP`, step too small, max points); folds are
+    located by the bordered solve of `continuation/`."""
+    algorithm = algorithm or default_algorithm(shooting, detect_branch_points=False)
+    v, _ = augmented_null_vector(bp, params, shooting, bp.family)
+    problem = ring_problem(params, shooting, bp.family)
+    problem = ContinuationProblem(problem.residual, problem.args, stop_condition=_edge_or_unresolved)
+    br = switch_branch(problem, bp.u, bp.beta_n, v, algorithm, amplitude,
+                       tangent_old=bp.tangent, p_bounds=beta_n_bounds, callback=callback)
+    if br.num_points == 0:
+        empty = np.zeros((0,))
+        return RingBranch(bp.family, bp.n, bp.beta_n, empty, np.zeros((0, len(bp.u))), empty, empty,
+                          empty, empty, empty, empty, np.zeros((0, 0)), [], br.message, empty)
+    obs = branch_observables(jnp.asarray(br.u), jnp.asarray(br.p), problem.args)
+    obs = {k: np.asarray(v) for k, v in obs.items()}
+    folds = [float(f.p) for f in br.folds() if f.located]
+    return RingBranch(
+        family=bp.family, n=bp.n, bifurcation=bp.beta_n, beta_n=np.asarray(br.p), u=np.asarray(br.u),
+        I_r=obs["I_r"], I_c=obs["I_c"], energy=obs["energy"], beta_min=obs["beta_min"], mu=obs["mu"],
+        s=obs["s"][0], beta=obs["beta"], folds=folds,
+        end_reason=end_reason(br, float(obs["beta_min"][-1]), float(obs["mu"][-1])),
+        newton_steps=np.asarray(br.newton_steps),
+    )
+
+
+def solution_states(u, beta_n, params: RingParameters, shooting: Shooting, points_per_segment: int = 16):
+    """The state `(s, X)` of one point `(u, beta_n)` of a branch on a fine grid."""
+    p = params.replace(beta_n=float(beta_n))
+    nodes, _ = nodes_from_unknowns(jnp.asarray(u), shooting.num_segments, state_scale(p))
+    s, X = postprocess.dense_states(shooting, nodes, p, points_per_segment)
+    return np.asarray(s), np.asarray(X)

@@ -63,7 +63,8 @@ def _dets(beta_n, Kr_bar, beta0, n):
         object.__setattr__(p, "Kr_bar", Kr_bar)
         object.__setattr__(p, "beta0", beta0)
         object.__setattr__(p, "beta_n", b)
-        return jnp.linalg.det(corotating_jacobian(p) - 1j * n * jnp.eye(17))
+        A = corotating_jacobian(p).astype(jnp.complex128)
+        return jnp.linalg.det(A - (1j * n) * jnp.eye(17, dtype=jnp.complex128))
 
     return jax.vmap(one)(beta_n)
 
@@ -81,7 +82,7 @@ def _raw_dets(Kr_bar, beta0, n, beta_n):
 
 
 def mode_test_function(Kr_bar, beta0, n, beta_n):
-    """The real test function of wavenumber `n` at the natural angles `beta_n` (array):
+    r"""The real test function of wavenumber `n` at the natural angles `beta_n` (array):
     $\det(A - i n I)$ divided by its constant phase and scaled to `max |f| = 1`; it
     changes sign at the thresholds of both families for this `n`.
 

@@ -1,0 +1,201 @@
+r"""``bistrip diagram``: the main job, the bifurcation diagram of the closed ring
+(fig. `PhaseDiagram`, sec. 7).
+
+1. Bifurcation points of the circular branch from the exact Jacobian (no closed form),
+   checked as double points of the shooting discretisation.
+2. For each requested family and ``n``: branch switching and pseudo-arclength
+   continuation in ``beta_n``, folds located by a bordered solve.
+3. Files in ``--out``: ``branches/<family>_n<n>.npz`` and ``.csv`` (one per finished branch,
+   written as soon as it is finished: an interrupted run keeps them and a rerun with the
+   same settings resumes from them), ``diagram.png``, ``beta_profiles.png``,
+   ``solution_*.png`` (3-D pictures), ``diagram.json`` (parameters, tolerances, versions,
+   special points).
+
+``--json`` prints a summary with, per branch, ``family, n, bifurcation, folds, end_reason``.
+"""
+
+import csv
+import math
+import time
+from pathlib import Path
+
+import numpy as np
+
+from ..base_state import RingParameters, transition_beta_n
+from ..solvers import Shooting
+from . import _common
+
+FAMILIES = ("ridge", "centerline")
+
+
+def add_parser(subparsers):
+    p = subparsers.add_parser("diagram", help="bifurcation diagram of the ring (main job, sec. 7)",
+                              description=__doc__.split("\n\n")[0])
+    p.add_argument("--Kr", dest="Kr_bar", type=float, default=155.0, help="Kr_bar > 0 (default 155)")
+    p.add_argument("--beta0", type=float, default=0.535, help="beta0 in (0, pi/2) (default 0.535)")
+    p.add_argument("--n", type=_common.number, nargs="+", default=[2], help="wavenumbers (default 2)")
+    p.add_argument("--families", default="ridge,centerline", help="comma list of ridge,centerline")
+    p.add_argument("--out", default="out/diagram", help="output folder (default out/diagram)")
+    p.add_argument("--segments", type=int, default=64, help="shooting segments (default 64)")
+    p.add_argument("--steps-per-segment", type=int, default=8, help="fixed steps per segment (default 8)")
+    p.add_argument("--max-points", type=int, default=150, help="most points per branch (default 150)")
+    p.add_argument("--beta-n-min", type=float, default=-0.2, help="lower bound of beta_n (default -0.2)")
+    p.add_argument("--beta-n-max", type=float, default=math.pi / 2,
+                   help="upper bound of beta_n (default pi/2: the flaps interpenetrate beyond)")
+    p.add_argument("--amplitude", type=float, default=0.05, help="branch-switching distance (default 0.05)")
+    p.add_argument("--json", action="store_true", help="print one JSON summary on stdout")
+    p.add_argument("--no-plots", action="store_true", help="skip the pictures")
+    return p
+
+
+def _settings(args, params, shooting):
+    return dict(Kr_bar=float(params.Kr_bar), beta0=float(params.beta0), segments=shooting.num_segments,
+                steps_per_segment=shooting.steps_per_segment, solver=type(shooting.solver).__name__,
+                max_points=args.max_points, beta_n_bounds=[args.beta_n_min, args.beta_n_max],
+                amplitude=args.amplitude)
+
+
+def _save_branch(folder: Path, name: str, b, settings):
+    np.savez(folder / f"{name}.npz", beta_n=b.beta_n, u=b.u, I_r=b.I_r, I_c=b.I_c, energy=b.energy,
+             beta_min=b.beta_min, mu=b.mu, s=b.s, beta=b.beta, folds=np.asarray(b.folds, dtype=float),
+             newton_steps=b.newton_steps)
+    with open(folder / f"{name}.csv", "w", newline="") as f:
+        w = csv.writer(f)
+        w.writerow(["beta_n", "I_r", "I_c", "energy", "beta_min", "mu"])
+        for row in zip(b.beta_n, b.I_r, b.I_c, b.energy, b.beta_min, b.mu):
+            w.writerow([f"{x:.12g}" for x in row])
+    meta = dict(family=b.family, n=b.n, bifurcation=b.bifurcation, folds=b.folds, end_reason=b.end_reason,
+                num_points=len(b.beta_n), settings=settings)
+    _common.write_json(folder / f"{name}.json", meta)  # written last: marks the branch finished
+
+
+def _load_branch(folder: Path, name: str, settings):
+    meta_path = folder / f"{name}.json"
+    if not meta_path.exists() or not (folder / f"{name}.npz").exists():
+        return None
+    import json
+
+    meta = json.loads(meta_path.read_text())
+    if meta.get("settings") != _common.to_jsonable(settings):
+        return None  # other settings: recompute
+    data = dict(np.load(folder / f"{name}.npz"))
+    data.update(family=meta["family"], n=meta["n"], bifurcation=meta["bifurcation"],
+                folds=meta["folds"], end_reason=meta["end_reason"])
+    return data
+
+
+def _as_dict(b):
+    return dict(beta_n=b.beta_n, u=b.u, I_r=b.I_r, I_c=b.I_c, energy=b.energy, beta_min=b.beta_min,
+                mu=b.mu, s=b.s, beta=b.beta, folds=b.folds, family=b.family, n=b.n,
+                bifurcation=b.bifurcation, end_reason=b.end_reason)
+
+
+def run(args) -> int:
+    from ..scenes import ring
+
+    families = tuple(f.strip() for f in args.families.split(",") if f.strip())
+    for f in families:
+        if f not in FAMILIES:
+            raise ValueError(f"--families takes a comma list of {FAMILIES}, got {f!r}.")
+    from .._validation import check_n
+
+    for n in args.n:
+        check_n(n)
+    if not args.beta_n_min < args.beta_n_max:
+        raise ValueError(f"--beta-n-min must be below --beta-n-max, got {args.beta_n_min} and {args.beta_n_max}.")
+    params = RingParameters(args.Kr_bar, args.beta0, args.beta0)
+    shooting = Shooting(num_segments=args.segments, steps_per_segment=args.steps_per_segment)
+    out = _common.ensure_out_dir(args.out)
+    folder = _common.ensure_out_dir(out / "branches")
+    settings = _settings(args, params, shooting)
+    t0 = time.time()
+    bounds = (args.beta_n_min, args.beta_n_max)
+
+    _common.info(f"circle: bifurcation points for n = {list(args.n)} in beta_n {bounds}")
+    bps = ring.circle_bifurcations(params, shooting, bounds, ns=tuple(int(n) for n in args.n), families=families)
+    for bp in bps:
+        _common.info(f"  {bp.family} n={bp.n} at beta_n = {bp.beta_n:.10f} (null dim {bp.null_dim})")
+    algorithm = ring.default_algorithm(shooting, detect_branch_points=False, max_points=args.max_points)
+
+    branches = {}
+    for bp in bps:
+        name = f"{bp.family}_n{bp.n}"
+        old = _load_branch(folder, name, settings)
+        if old is not None:
+            _common.info(f"{name}: loaded from {folder} (finished earlier)")
+            branches[name] = old
+            continue
+        bar = _common.progress(total=args.max_points, desc=name)
+
+        def tick(i, u, p, bar=bar):
+            bar.update(1)
+            bar.set_postfix(beta_n=f"{p:.4f}")
+
+        b = ring.follow_branch(bp, params, shooting, algorithm, amplitude=args.amplitude,
+                               beta_n_bounds=bounds, callback=tick)
+        bar.close()
+        _save_branch(folder, name, b, settings)
+        _common.info(f"{name}: {len(b.beta_n)} points, folds {['%.6f' % f for f in b.folds]}, end: {b.end_reason}")
+        branches[name] = _as_dict(b)
+
+    files = {"branches": str(folder)}
+    if not args.no_plots:
+        files.update(_plots(out, branches, bps, params, shooting, bounds))
+    summary = dict(
+        Kr_bar=float(params.Kr_bar), beta0=float(params.beta0),
+        transition=float(transition_beta_n(params.Kr_bar, params.beta0)),
+        circle_bifurcations=[dict(family=b.family, n=b.n, beta_n=b.beta_n, null_dim=b.null_dim) for b in bps],
+        branches=[dict(family=b["family"], n=b["n"], bifurcation=b["bifurcation"], folds=b["folds"],
+                       end_reason=b["end_reason"], num_points=len(b["beta_n"]),
+                       beta_n_range=[float(np.min(b["beta_n"])), float(np.max(b["beta_n"]))] if len(b["beta_n"]) else None,
+                       max_abs_mu=float(np.max(np.abs(b["mu"]))) if len(b["mu"]) else None)
+                  for b in branches.values()],
+        settings=settings, newton=dict(rtol=algorithm.newton_rtol, atol=algorithm.newton_atol,
+                                       residual_tol=algorithm.residual_tol),
+        versions=_common.versions(), files=files, wall_time_s=time.time() - t0,
+    )
+    _common.write_json(out / "diagram.json", summary)
+    if args.json:
+        _common.print_json(summary)
+    else:
+        for b in summary["branches"]:
+            print(f"{b['family']:10s} n={b['n']}  bifurcation {b['bifurcation']:.6f}  folds "
+                  f"{[round(f, 6) for f in b['folds']]}  end: {b['end_reason']}")
+        print(f"wrote {out}")
+    return 0
+
+
+def _plots(out, branches, bps, params, shooting, bounds):
+    from ..plotting import close_figure
+    from ..plotting.diagram import plot_beta_profiles, plot_diagram
+    from ..plotting.surfaces import plot_solution_3d
+    from ..scenes import ring
+
+    files = {}
+    lo = min([bounds[0]] + [float(np.min(b["beta_n"])) for b in branches.values() if len(b["beta_n"])])
+    hi_data = [float(np.max(b["beta_n"])) for b in branches.values() if len(b["beta_n"])]
+    hi = min(bounds[1], max(hi_data + [bp.beta_n for bp in bps] + [float(params.beta0)]) + 0.05)
+    fig = plot_diagram(branches, [(b.beta_n, b.family, b.n) for b in bps], (max(lo, bounds[0]), hi),
+                       transition=float(transition_beta_n(params.Kr_bar, params.beta0)),
+                       title=rf"$\bar K_r = {float(params.Kr_bar):g}$, $\beta_0 = {float(params.beta0):g}$")
+    fig.savefig(out / "diagram.png", dpi=130)
+    close_figure(fig)
+    files["diagram"] = str(out / "diagram.png")
+    for name, b in branches.items():
+        if len(b["beta_n"]) == 0:
+            continue
+        if b["family"] == "ridge":
+            fig = plot_beta_profiles(b["s"], b["beta"], b["beta_n"], title=f"beta(s) along {name}")
+            fig.savefig(out / f"beta_profiles_{name}.png", dpi=130)
+            close_figure(fig)
+            files[f"beta_profiles_{name}"] = str(out / f"beta_profiles_{name}.png")
+        # 3-D picture of the point of largest I_r + I_c, i.e. far along the branch
+        k = int(np.argmax(np.asarray(b["I_r"]) + np.asarray(b["I_c"])))
+        p = params.replace(beta_n=float(b["beta_n"][k]))
+        _, X = ring.solution_states(b["u"][k], float(b["beta_n"][k]), params, shooting)
+        fig = plot_solution_3d((np.asarray(X), float(p.kappa_g)))
+        fig.suptitle(f"{name} at beta_n = {float(b['beta_n'][k]):.4f}")
+        fig.savefig(out / f"solution_{name}.png", dpi=120)
+        close_figure(fig)
+        files[f"solution_{name}"] = str(out / f"solution_{name}.png")
+    return files
