@@ -88,3 +88,23 @@ def test_appendix_B_symmetry_maps_a_solution_to_a_solution():
     assert np.max(np.abs(nodes[:, st.OMEGA_III])) > 1e-3  # a different solution
     res = np.asarray(shooting_residual(z, pk, SH, family_code("centerline")))
     assert np.max(np.abs(res[:-1])) < 1e-9, np.max(np.abs(res[:-1]))
+
+
+@pytest.mark.slow
+def test_ridge_fold_converges_as_the_discretisation_tightens(capsys):
+    """The ridge fold of the default scene (paper: 0.196), located by the bordered fold
+    solve, for three discretisations: the change between successive refinements must
+    shrink, and the finest two agree to 1e-6."""
+    folds = []
+    for segs, steps in [(32, 4), (32, 8), (64, 8)]:
+        sh = Shooting(num_segments=segs, steps_per_segment=steps)
+        p = RingParameters(beta_n=0.535, **DEFAULT_SCENE)
+        bp = next(b for b in ring.circle_bifurcations(p, sh, (0.0, 0.4), ns=(2,)) if b.family == "ridge")
+        br = ring.follow_branch(bp, p, sh, ring.default_algorithm(sh, detect_branch_points=False, max_points=12))
+        assert br.folds, br.end_reason
+        folds.append(br.folds[0])
+    changes = np.abs(np.diff(folds))
+    with capsys.disabled():
+        print(f"\nridge fold: {folds}, changes {changes}")
+    assert changes[1] < changes[0] and changes[1] < 1e-6
+    assert abs(folds[-1] - 0.196) < 5e-4  # the paper's value, to its 3 digits

@@ -36,9 +36,10 @@ def add_parser(subparsers):
     p.add_argument("--n", type=_common.number, nargs="+", default=[2], help="wavenumbers (default 2)")
     p.add_argument("--families", default="ridge,centerline", help="comma list of ridge,centerline")
     p.add_argument("--out", default="out/diagram", help="output folder (default out/diagram)")
-    p.add_argument("--segments", type=int, default=64, help="shooting segments (default 64)")
+    p.add_argument("--segments", type=int, default=32,
+                   help="shooting segments (default 32; 64 resolves the ridge branch down to beta_n ~ 0, ~25 min)")
     p.add_argument("--steps-per-segment", type=int, default=8, help="fixed steps per segment (default 8)")
-    p.add_argument("--max-points", type=int, default=150, help="most points per branch (default 150)")
+    p.add_argument("--max-points", type=int, default=80, help="most points per branch (default 80)")
     p.add_argument("--beta-n-min", type=float, default=-0.2, help="lower bound of beta_n (default -0.2)")
     p.add_argument("--beta-n-max", type=float, default=math.pi / 2,
                    help="upper bound of beta_n (default pi/2: the flaps interpenetrate beyond)")
@@ -127,9 +128,11 @@ def run(args) -> int:
             continue
         bar = _common.progress(total=args.max_points, desc=name)
 
-        def tick(i, u, p, bar=bar):
+        def tick(i, u, p, bar=bar, name=name):
             bar.update(1)
             bar.set_postfix(beta_n=f"{p:.4f}")
+            if bar.disable and i % 10 == 0:  # no terminal: a log line every 10 points
+                _common.info(f"  {name}: point {i}, beta_n = {p:.6f}, {time.time() - t0:.0f} s")
 
         b = ring.follow_branch(bp, params, shooting, algorithm, amplitude=args.amplitude,
                                beta_n_bounds=bounds, callback=tick)

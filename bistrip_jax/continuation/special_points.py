@@ -1,14 +1,18 @@
 r"""Folds and branch points along a branch: detection, location, null vectors.
 
 **Folds** (limit points, `dp/ds = 0`). Detected by a sign change of the `p`-component of
-the oriented tangent between consecutive points; located by `optimistix.Newton` on the
-standard augmented system in `(u, p, v)`, `2N + 1` unknowns:
+the oriented tangent between consecutive points; located (in :func:`find_special_points`)
+as the zero of that component along the branch: each probe solves the bordered
+pseudo-arclength system on a hyperplane between the two bracketing points with the
+continuation's own compiled step, which also returns the tangent from the bordered
+solve, and Brent's method finds where its `p` component vanishes (accurate in `p` to the
+square of the error in arclength).  The standard augmented system in `(u, p, v)`,
 
     F(u, p) = 0,    F_u(u, p) v = 0,    <v, v0> = 1,
 
-from the linear interpolation (in `dp/ds`) of the two bracketing points, with `v0` the
-interpolated `du/ds` (at a fold the tangent is `(v, 0)`). `F_u v` is one forward-mode JVP.
-This system is regular at a quadratic fold, so Newton converges quadratically.
+is kept for the fixed-shape, vmappable :func:`first_fold` (small problems): it needs
+second derivatives of `F`, which on the ring (1000+ unknowns through diffrax) cost
+minutes of compilation and run time, against a few probes for the route above.
 
 **Branch points** (`J = [F_u F_p]` loses rank). Test function: `sigma_min`, the smallest
 singular value of `J W^{-1/2}`, which vanishes at branch points but not at folds (where
@@ -43,6 +47,7 @@ import math
 import equinox as eqx
 import jax.numpy as jnp
 import numpy as np
+from scipy.optimize import brentq
 from jaxtyping import Array, Bool, Float, Int
 
 from .branch import Branch, SpecialPoint
@@ -173,6 +178,54 @@ def _locate_branch_point(problem, alg, xa, ta, xb, w):
     return np.asarray(pt.x), bool(pt.record), float(pt.sigma_min)
 
 
+def _locate_fold_along_branch(problem, alg, xa, ta, xb, w):
+    """The fold between `xa` and `xb` as the zero of `dp/ds` along the branch.
+
+    Each probe is the continuation's own jitted step in hyperplane mode (the bordered
+    pseudo-arclength system on `t_a^T W (x - x_a - s t_a) = 0`), which returns the point
+    and its tangent from the bordered solve; Brent's method finds the `s` where the
+    tangent's `p` component vanishes.  Near a fold `p(s) = p* - c (s - s*)^2`, so an
+    error `e` in `s` moves `p` by only `c e^2`.  This reuses the compiled step (no second
+    derivatives, no new compilation): on the application (1000+ unknowns through
+    diffrax) the augmented fold system `F = 0, F_u v = 0` of :func:`_locate_fold` costs
+    minutes to compile and run, this a few probes.
+
+    **Returns:** `(x, ok)`.
+    """
+    S_len = float(np.sum(w * ta * (xb - xa)))
+    wt = jnp.asarray(w * ta)
+    tj = jnp.asarray(ta)
+    ds0 = jnp.asarray(alg.ds, dtype=jnp.float64)
+    free = jnp.asarray([-np.inf, np.inf])
+    cache = {}
+
+    def probe(s):
+        if s not in cache:
+            cache[s] = _step_jit(problem, alg, jnp.asarray(xa + s * ta), tj, ds0, free, jnp.array(True), wt)
+        return cache[s]
+
+    def tp(s):
+        pt = probe(s)
+        if not bool(pt.record):
+            raise _ProbeFailed
+        return float(pt.t[-1])
+
+    try:
+        a, b = min(0.0, S_len), max(0.0, S_len)
+        fa, fb = tp(a), tp(b)
+        if fa * fb > 0:
+            return np.asarray(xb), False
+        root = brentq(tp, a, b, xtol=alg.locate_atol, rtol=max(alg.locate_rtol, 4 * np.finfo(float).eps),
+                      maxiter=alg.locate_max_steps)
+        return np.asarray(probe(root).x), True
+    except (_ProbeFailed, RuntimeError, ValueError):
+        return np.asarray(xb), False
+
+
+class _ProbeFailed(Exception):
+    pass
+
+
 def _null_info(U, S, Vt, scale, rtol):
     null_dim = int(np.sum(S <= rtol * float(scale)))
     k = max(null_dim, 1)
@@ -204,8 +257,7 @@ def find_special_points(
     if algorithm.detect_folds:
         tp = T[:, -1]
         for i in np.nonzero(tp[:-1] * tp[1:] < 0)[0]:
-            x, _, ok = _locate_fold_jit(problem, algorithm, X[i], T[i], X[i + 1], T[i + 1])
-            x = np.asarray(x)
+            x, ok = _locate_fold_along_branch(problem, algorithm, X[i], T[i], X[i + 1], w)
             t, U, S, Vt, scale, _, _ = _host_info(problem, x, T[i], w, (X[i], X[i + 1]))
             null_dim, right, left = _null_info(U, S, Vt, scale, algorithm.null_rtol)
             out.append(

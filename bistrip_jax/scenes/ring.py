@@ -102,8 +102,13 @@ def default_algorithm(shooting: Shooting, **overrides) -> PseudoArclength:
     n = 8 + 17 * (shooting.num_segments - 1) + 1
     w = np.full(n + 1, 1.0 / shooting.num_segments)
     w[-1] = 1.0
+    # Newton's step criterion at 1e-8: near folds the bordered Jacobian's condition number
+    # (~1e7 measured) puts round-off jitter of ~1e-9 on the iterates, and a 1e-10 criterion
+    # then never triggers (measured: 9-12 iterations, then step collapse); the residual
+    # itself is still checked at residual_tol.
     kw = dict(ds=0.02, ds_min=1e-5, ds_max=0.1, max_points=400, weights=jnp.asarray(w),
-              newton_max_steps=12, residual_tol=1e-8, null_rtol=1e-4)
+              newton_rtol=1e-8, newton_atol=1e-8, newton_max_steps=12, residual_tol=1e-8,
+              null_rtol=1e-4)
     kw.update(overrides)
     return PseudoArclength(**kw)
 

@@ -44,6 +44,10 @@ FREE0 = np.array([9, 10, 11, 12, 13, 14, 15, 16])
 _FIXED0 = np.array([0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 1.0, 0.0])  # R, D_III, D_II at s=0
 
 
+#: tolerance of the stage equations of implicit solvers (e.g. Kvaerno5) on fixed steps
+IMPLICIT_STAGE_TOL = 1e-12
+
+
 def default_num_segments(Kr_bar: float) -> int:
     """Segment count for a stiffness: segments of at most ~2.5/sqrt(Kr_bar) (transition
     matrices grow by at most ~e^2.5 per segment), rounded up to a power of two >= 16 so
@@ -105,8 +109,13 @@ class Shooting(eqx.Module):
             controller = diffrax.PIDController(rtol=self.rtol, atol=self.atol)
             dt0, max_steps = h / self.steps_per_segment, self.max_steps
         saveat = diffrax.SaveAt(t1=True) if ts is None else diffrax.SaveAt(ts=ts)
+        solver = self.solver
+        if self.rtol is None and isinstance(solver, diffrax.AbstractImplicitSolver):
+            # fixed steps: the implicit stages' Newton needs tolerances of its own
+            solver = eqx.tree_at(lambda s: s.root_finder, solver,
+                                 diffrax.VeryChord(rtol=IMPLICIT_STAGE_TOL, atol=IMPLICIT_STAGE_TOL))
         sol = diffrax.diffeqsolve(
-            term, self.solver, 0.0, h, dt0, X0, args=args, stepsize_controller=controller,
+            term, solver, 0.0, h, dt0, X0, args=args, stepsize_controller=controller,
             saveat=saveat, adjoint=diffrax.ForwardMode(), max_steps=max_steps, throw=False,
         )
         ys = sol.ys if ts is not None else sol.ys[-1]

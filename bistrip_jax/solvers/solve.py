@@ -289,10 +289,7 @@ def solution_derivatives(params: RingParameters, guess, *, family: Family = "rid
     z0 = unknowns_from_nodes(jnp.asarray(guess), state_scale(params), 0.0)
 
     def outs(theta):
-        p = RingParameters.__new__(RingParameters)
-        object.__setattr__(p, "Kr_bar", theta[0])
-        object.__setattr__(p, "beta0", theta[1])
-        object.__setattr__(p, "beta_n", theta[2])
+        p = RingParameters(theta[0], theta[1], theta[2])  # tracers: range checks skipped
         sol = _solve(p, z0, shooting, family_code(family), newton, 8)
         return {k: getattr(sol, k) for k in outputs}
 

@@ -59,10 +59,7 @@ def corotating_jacobian(params: RingParameters):
 @eqx.filter_jit
 def _dets(beta_n, Kr_bar, beta0, n):
     def one(b):
-        p = RingParameters.__new__(RingParameters)
-        object.__setattr__(p, "Kr_bar", Kr_bar)
-        object.__setattr__(p, "beta0", beta0)
-        object.__setattr__(p, "beta_n", b)
+        p = RingParameters(Kr_bar, beta0, b)  # tracers: range checks skipped
         A = corotating_jacobian(p).astype(jnp.complex128)
         return jnp.linalg.det(A - (1j * n) * jnp.eye(17, dtype=jnp.complex128))
 

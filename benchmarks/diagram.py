@@ -1,0 +1,72 @@
+"""Wall time of the full default diagram (`bistrip diagram`), cold and warm, and points
+per second along the branches.
+
+cold: a fresh persistent-compilation cache and a fresh output folder (everything
+compiles); warm: the same cache, a fresh output folder (compiled code is loaded, every
+branch is recomputed).  Each run is a separate process, as a user would run it.
+
+    python benchmarks/diagram.py [--segments 64] [--max-points 150]
+
+Prints a table and writes benchmarks/results/diagram.json.
+"""
+
+import argparse
+import json
+import os
+import platform
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+RESULTS = Path(__file__).parent / "results"
+
+
+def run_once(out, cache, extra):
+    env = dict(os.environ, BISTRIP_JAX_CACHE=str(cache), MPLBACKEND="Agg")
+    cmd = [sys.executable, "-m", "bistrip_jax.cli.main", "diagram", "--json", "--no-plots", "--out", str(out), *extra]
+    t0 = time.perf_counter()
+    r = subprocess.run(cmd, env=env, capture_output=True, text=True)
+    wall = time.perf_counter() - t0
+    if r.returncode != 0:
+        raise SystemExit(r.stderr)
+    return wall, json.loads(r.stdout)
+
+
+def main():
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("--segments", type=int, default=64)
+    ap.add_argument("--max-points", type=int, default=150)
+    a = ap.parse_args()
+    extra = ["--segments", str(a.segments), "--max-points", str(a.max_points)]
+    with tempfile.TemporaryDirectory() as tmp:
+        tmp = Path(tmp)
+        cold, summary = run_once(tmp / "cold", tmp / "cache", extra)
+        warm, summary_w = run_once(tmp / "warm", tmp / "cache", extra)
+    points = sum(b["num_points"] for b in summary_w["branches"])
+    import jax
+
+    record = dict(
+        benchmark="diagram", settings=summary["settings"], cold_s=cold, warm_s=warm,
+        points=points, points_per_s_warm=points / warm,
+        branches=[{k: b[k] for k in ("family", "n", "bifurcation", "folds", "end_reason", "num_points")}
+                  for b in summary_w["branches"]],
+        jax=jax.__version__, device=str(jax.devices()[0]), dtype="float64", python=platform.python_version(),
+        targets=dict(warm_s=20.0, cold_s=60.0),
+    )
+    RESULTS.mkdir(exist_ok=True)
+    (RESULTS / "diagram.json").write_text(json.dumps(record, indent=2))
+    print(f"bistrip diagram, default scene, {a.segments} segments, max {a.max_points} points/branch "
+          f"({record['device']}, float64, jax {record['jax']})")
+    print(f"{'run':8s} {'wall [s]':>10s} {'target [s]':>11s}")
+    print(f"{'cold':8s} {cold:10.1f} {60.0:11.1f}")
+    print(f"{'warm':8s} {warm:10.1f} {20.0:11.1f}")
+    print(f"points computed (warm run): {points}, {points / warm:.2f} points/s")
+    for b in record["branches"]:
+        print(f"  {b['family']:10s} n={b['n']} bifurcation {b['bifurcation']:.6f} folds {b['folds']} "
+              f"({b['num_points']} points; {b['end_reason']})")
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,75 @@
+"""`bistrip diagram`: files, JSON summary, and resuming an interrupted run."""
+
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+
+import numpy as np
+import pytest
+
+ARGS = ["diagram", "--segments", "32", "--max-points", "4", "--families", "ridge,centerline",
+        "--no-plots", "--json"]
+
+
+def _run(out, cache, wait_for=None):
+    env = dict(os.environ, BISTRIP_JAX_CACHE=str(cache), MPLBACKEND="Agg")
+    cmd = [sys.executable, "-m", "bistrip_jax.cli.main", *ARGS, "--out", str(out)]
+    if wait_for is None:
+        r = subprocess.run(cmd, env=env, capture_output=True, text=True, timeout=900)
+        assert r.returncode == 0, r.stderr
+        return json.loads(r.stdout), r.stderr
+    proc = subprocess.Popen(cmd, env=env, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    t0 = time.time()
+    while not (out / "branches" / wait_for).exists():
+        assert proc.poll() is None, "finished before it could be interrupted"
+        assert time.time() - t0 < 900
+        time.sleep(0.05)
+    proc.send_signal(signal.SIGKILL)
+    proc.wait()
+    return None, None
+
+
+@pytest.mark.slow  # three CLI runs: ~3 min on 2 cores
+def test_interrupted_run_resumes_to_the_same_result(tmp_path):
+    """Kill a run as soon as its first branch is on disk; the rerun loads that branch
+    (says so) and computes the rest; its summary equals an uninterrupted run's."""
+    cache = tmp_path / "cache"
+    ref, _ = _run(tmp_path / "ref", cache)
+    out = tmp_path / "run"
+    _run(out, cache, wait_for="ridge_n2.json")
+    assert not (out / "branches" / "centerline_n2.json").exists()  # really interrupted
+    got, err = _run(out, cache)
+    assert "ridge_n2: loaded" in err
+    key = lambda b: (b["family"], b["n"])
+    for a, b in zip(sorted(ref["branches"], key=key), sorted(got["branches"], key=key)):
+        assert key(a) == key(b) and a["num_points"] == b["num_points"] == 4
+        np.testing.assert_allclose(a["bifurcation"], b["bifurcation"], rtol=1e-12)
+        np.testing.assert_allclose(a["beta_n_range"], b["beta_n_range"], rtol=1e-10)
+    for name in ("ridge_n2", "centerline_n2"):
+        r = np.load(tmp_path / "ref" / "branches" / f"{name}.npz")
+        g = np.load(out / "branches" / f"{name}.npz")
+        np.testing.assert_allclose(g["I_r"], r["I_r"], rtol=1e-9, atol=1e-14)
+        np.testing.assert_allclose(g["I_c"], r["I_c"], rtol=1e-9, atol=1e-14)
+    # the summary's required keys, per branch
+    for b in got["branches"]:
+        assert {"family", "n", "bifurcation", "folds", "end_reason"} <= set(b)
+    # the ridge branch is planar, the centerline branch twisted (sec. 5.6-5.7)
+    r = np.load(out / "branches" / "ridge_n2.npz")
+    c = np.load(out / "branches" / "centerline_n2.npz")
+    assert np.all(r["I_c"] < 1e-10) and np.all(r["I_r"] > 1e-3)
+    assert np.all(c["I_c"] > 1e-3)
+    assert (out / "branches" / "ridge_n2.csv").read_text().startswith("beta_n,I_r,I_c")
+
+
+def test_bad_input_exit_2(capsys):
+    from bistrip_jax.cli.main import main
+
+    assert main(["diagram", "--families", "twist"]) == 2
+    assert "--families" in capsys.readouterr().err
+    assert main(["diagram", "--n", "1"]) == 2
+    assert "n must be an integer >= 2" in capsys.readouterr().err
+    assert main(["diagram", "--beta0", "2"]) == 2
+    assert "beta0 must lie in" in capsys.readouterr().err
