@@ -170,8 +170,9 @@ def _rhs(S, y, f_hat):
     return jnp.stack([kappa, f_hat * jnp.cos(theta), jnp.cos(theta), jnp.sin(theta)])
 
 
-def _integrate(theta0, law, f_hat, solver: PinchShooting):
-    """State at the tip `S = 1` for a given root angle `theta0`."""
+def _integrate(theta0, law, f_hat, solver: PinchShooting, ts=None):
+    """State at the tip `S = 1` for a given root angle `theta0`, or at the arc lengths
+    `ts` when given."""
     kappa0 = -law.moment(jnp.pi - 2.0 * theta0)
     zero = jnp.zeros_like(theta0)
     y0 = jnp.stack([theta0, kappa0, zero, zero])
@@ -184,11 +185,11 @@ def _integrate(theta0, law, f_hat, solver: PinchShooting):
         y0=y0,
         args=f_hat,
         stepsize_controller=diffrax.ConstantStepSize(),
-        saveat=diffrax.SaveAt(t1=True),
+        saveat=diffrax.SaveAt(t1=True) if ts is None else diffrax.SaveAt(ts=ts),
         max_steps=solver.num_steps,
         adjoint=solver.adjoint,
     )
-    return sol.ys[-1]
+    return sol.ys[-1] if ts is None else sol.ys
 
 
 def _hinge_stiffness(law, theta):
@@ -385,21 +386,7 @@ def pinch_curve(
 
 @eqx.filter_jit
 def _shape_jit(law, f_hat, theta0, num_points, solver):
-    kappa0 = -law.moment(jnp.pi - 2.0 * theta0)
-    y0 = jnp.stack([theta0, kappa0, 0.0 * theta0, 0.0 * theta0])
-    sol = diffrax.diffeqsolve(
-        diffrax.ODETerm(_rhs),
-        diffrax.Tsit5(),
-        t0=0.0,
-        t1=1.0,
-        dt0=1.0 / solver.num_steps,
-        y0=y0,
-        args=f_hat,
-        stepsize_controller=diffrax.ConstantStepSize(),
-        saveat=diffrax.SaveAt(ts=jnp.linspace(0.0, 1.0, num_points), dense=False),
-        max_steps=solver.num_steps,
-    )
-    return sol.ys[:, 2:4]
+    return _integrate(theta0, law, f_hat, solver, ts=jnp.linspace(0.0, 1.0, num_points))[:, 2:4]
 
 
 def pinch_shape(
