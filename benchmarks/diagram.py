@@ -5,7 +5,7 @@ cold: a fresh persistent-compilation cache and a fresh output folder (everything
 compiles); warm: the same cache, a fresh output folder (compiled code is loaded, every
 branch is recomputed).  Each run is a separate process, as a user would run it.
 
-    python benchmarks/diagram.py [--segments 64] [--max-points 150]
+    python benchmarks/diagram.py [--segments 32] [--max-points 80]   (the CLI defaults)
 
 Prints a table and writes benchmarks/results/diagram.json.
 """
@@ -36,8 +36,8 @@ def run_once(out, cache, extra):
 
 def main():
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    ap.add_argument("--segments", type=int, default=64)
-    ap.add_argument("--max-points", type=int, default=150)
+    ap.add_argument("--segments", type=int, default=32)
+    ap.add_argument("--max-points", type=int, default=80)
     a = ap.parse_args()
     extra = ["--segments", str(a.segments), "--max-points", str(a.max_points)]
     with tempfile.TemporaryDirectory() as tmp:
