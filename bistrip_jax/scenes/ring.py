@@ -20,7 +20,7 @@ moves $\beta$ and leaves $\Omega_{III} = 0$, a centerline mode the reverse (sec.
 """
 
 import math
-from typing import Callable, NamedTuple
+from typing import NamedTuple
 
 import equinox as eqx
 import jax
@@ -29,10 +29,10 @@ import numpy as np
 
 from ..base_state.params import RingParameters
 from ..continuation import (
+    STOP,
     Branch,
     ContinuationProblem,
     PseudoArclength,
-    continue_branch,
     switch_branch,
 )
 from ..model import state as st
@@ -75,13 +75,14 @@ def ring_residual(u, p, args: RingArgs):
     return shooting_residual(u, _with(args, p), args.shooting, args.family)
 
 
-def beta_min_at_nodes(u, p, args: RingArgs):
-    nodes, _ = nodes_from_unknowns(u, args.shooting.num_segments, state_scale(_with(args, p)))
-    return jnp.min(nodes[:, st.BETA])
+#: |mu| above this: the discretisation no longer resolves the solution (mu = 0 on true
+#: solutions, so mu measures the shooting's error); the branch stops with that reason
+MU_STOP = 1e-4
 
 
-def _beta_edge(u, p, args):
-    return beta_min_at_nodes(u, p, args) < BETA_STOP
+def _edge_or_unresolved(u, p, args):
+    nodes, mu = nodes_from_unknowns(u, args.shooting.num_segments, state_scale(_with(args, p)))
+    return (jnp.min(nodes[:, st.BETA]) < BETA_STOP) | (jnp.abs(mu) > MU_STOP)
 
 
 def ring_problem(params: RingParameters, shooting: Shooting, family: str, parameter: str = "beta_n"):
@@ -92,7 +93,7 @@ def ring_problem(params: RingParameters, shooting: Shooting, family: str, parame
     if parameter not in CONTINUATION_PARAMETERS:
         raise ValueError(f"parameter must be one of {CONTINUATION_PARAMETERS}, got {parameter!r}.")
     args = RingArgs(params=params, family=family_code(family), shooting=shooting, parameter=parameter)
-    return ContinuationProblem(ring_residual, args, stop_condition=_beta_edge)
+    return ContinuationProblem(ring_residual, args, stop_condition=_edge_or_unresolved)
 
 
 def default_algorithm(shooting: Shooting, **overrides) -> PseudoArclength:
@@ -198,17 +199,6 @@ def augmented_null_vector(bp: BranchPointInfo, params: RingParameters, shooting:
     return Vt[-1], S
 
 
-def switch_at(bp: BranchPointInfo, params: RingParameters, shooting: Shooting, algorithm=None,
-              amplitude=0.05, beta_n_bounds=(-math.pi / 2, math.pi / 2), callback=None) -> Branch:
-    """Branch switching at a circle branch point onto its buckled family, and continuation
-    of that branch until a stop (bound, `beta -> 0`, step too small, max points)."""
-    algorithm = algorithm or default_algorithm(shooting)
-    v, _ = augmented_null_vector(bp, params, shooting, bp.family)
-    problem = ring_problem(params, shooting, bp.family)
-    return switch_branch(problem, bp.u, bp.beta_n, v, algorithm, amplitude,
-                         tangent_old=bp.tangent, p_bounds=beta_n_bounds, callback=callback)
-
-
 @eqx.filter_jit
 def branch_observables(u, p, args: RingArgs, points_per_segment: int = 8):
     """`I_r, I_c` (`eq:auto-buckling-indicators`), energy, `mu`, min beta and the
@@ -223,16 +213,6 @@ def branch_observables(u, p, args: RingArgs, points_per_segment: int = 8):
                     beta_min=jnp.min(X[:, st.BETA]), beta=X[:, st.BETA], s=s)
 
     return jax.lax.map(lambda a: one(*a), (u, p))
-
-
-#: |mu| above this: the discretisation no longer resolves the solution (mu = 0 on true
-#: solutions, so mu measures the shooting's error); the branch stops with that reason
-MU_STOP = 1e-4
-
-
-def _edge_or_unresolved(u, p, args):
-    nodes, mu = nodes_from_unknowns(u, args.shooting.num_segments, state_scale(_with(args, p)))
-    return (jnp.min(nodes[:, st.BETA]) < BETA_STOP) | (jnp.abs(mu) > MU_STOP)
 
 
 class RingBranch(NamedTuple):
@@ -255,17 +235,15 @@ class RingBranch(NamedTuple):
     newton_steps: np.ndarray
 
 
-def end_reason(branch: Branch, beta_min_last: float, mu_last: float) -> str:
-    """A specific reason for the end of a buckled branch."""
-    msg = branch.message
-    if "stop_condition" in msg:
-        if beta_min_last < 5 * BETA_STOP and abs(mu_last) <= MU_STOP:
-            return "beta reached 0 (edge of the model's domain, sec. 4.2)"
-        if abs(mu_last) > MU_STOP:
-            return (f"|mu| = {abs(mu_last):.1e} > {MU_STOP:g}: the discretisation no longer resolves "
-                    "the solution (more segments needed)")
-        return "beta reached 0 (edge of the model's domain, sec. 4.2)"
-    return msg
+def end_reason(branch: Branch, mu_last: float) -> str:
+    """A specific reason for the end of a buckled branch (which half of the stop
+    condition fired)."""
+    if branch.result != STOP.stop_condition:
+        return branch.message
+    if abs(mu_last) > MU_STOP:
+        return (f"|mu| = {abs(mu_last):.1e} > {MU_STOP:g}: the discretisation no longer resolves "
+                "the solution (more segments needed)")
+    return "beta reached 0 (edge of the model's domain, sec. 4.2)"
 
 
 def follow_branch(bp: BranchPointInfo, params: RingParameters, shooting: Shooting, algorithm=None,
@@ -276,7 +254,6 @@ def follow_branch(bp: BranchPointInfo, params: RingParameters, shooting: Shootin
     algorithm = algorithm or default_algorithm(shooting, detect_branch_points=False)
     v, _ = augmented_null_vector(bp, params, shooting, bp.family)
     problem = ring_problem(params, shooting, bp.family)
-    problem = ContinuationProblem(problem.residual, problem.args, stop_condition=_edge_or_unresolved)
     br = switch_branch(problem, bp.u, bp.beta_n, v, algorithm, amplitude,
                        tangent_old=bp.tangent, p_bounds=beta_n_bounds, callback=callback)
     if br.num_points == 0:
@@ -290,7 +267,7 @@ def follow_branch(bp: BranchPointInfo, params: RingParameters, shooting: Shootin
         family=bp.family, n=bp.n, bifurcation=bp.beta_n, beta_n=np.asarray(br.p), u=np.asarray(br.u),
         I_r=obs["I_r"], I_c=obs["I_c"], energy=obs["energy"], beta_min=obs["beta_min"], mu=obs["mu"],
         s=obs["s"][0], beta=obs["beta"], folds=folds,
-        end_reason=end_reason(br, float(obs["beta_min"][-1]), float(obs["mu"][-1])),
+        end_reason=end_reason(br, float(obs["mu"][-1])),
         newton_steps=np.asarray(br.newton_steps),
     )
 
