@@ -1,4 +1,5 @@
-"""Stability of equilibria: the circle's Fourier modes from the exact Jacobian."""
+"""Stability of equilibria: the circle's Fourier modes from the exact Jacobian; any equilibrium from the
+second variation of the discrete energy (`energy`, `equilibrium`)."""
 
 from .circle_modes import (
     corotating_jacobian,
@@ -7,3 +8,4 @@ from .circle_modes import (
     numeric_threshold,
     numeric_thresholds,
 )
+from .equilibrium import branch_stability, circle_spectrum, circle_stable_interval, point_stability, sample_state

@@ -1,0 +1,257 @@
+r"""Stability of an equilibrium from the second variation of a discrete total energy.
+
+**Energy** (units of sec. 7: `r0 = 1`, `B = 1`, $\kappa_g = \cos\beta_0$, `L = 2 pi`):
+$\mathcal{E} = \int_0^L \big[\sum_{\epsilon=\pm1} w_S(\omega^{(\epsilon)}) + U_r(\beta)\big]\,ds$,
+with Sadowsky's density $w_S$ (`eq:bendingEnergy3`) of the flap strains of
+`eq:MaterialAndBisectingFrame2` and the ridge energy $U_r$, $dU_r/d\beta = 2Q_r(2\beta)$
+(`eq:ridgeConstitutiveLaw`).  The density is `solvers.postprocess.energy_density`
+(model functions `flap_strains`, `sadowsky_energy_density`, `LinearRidge.energy`): no
+formula is retyped here.
+
+**Unknowns** on a staggered periodic grid of `N` cells of length `h = L/N`: $\beta_i$ at
+the nodes $s_i = ih$ and $\Omega_{III,i}$ at the cell midpoints $s_{i+1/2}$, packed as
+`x = (beta_0..beta_{N-1}, Omega_III_0..Omega_III_{N-1})`.  In cell `i`:
+$\beta = (\beta_i + \beta_{i+1})/2$, $\beta' = (\beta_{i+1} - \beta_i)/h$.  The
+constraints $\Omega_I = 0$ (`eq:OmegaICancels`) and $\Omega_{II}\cos\beta = \kappa_g$
+(`eq:kappaG-OmegaII`) are eliminated: $\Omega_{II} = \kappa_g/\cos\beta$ in each cell.
+$\mathcal{E}_h = h\sum_i(\ldots)$ (midpoint rule, second order).
+
+**Kinematics**: the bisecting frame $F = (D_I | D_{II} | D_{III})$ (columns, lab basis)
+is advanced cell by cell by the exact rotation of the constant body Darboux vector
+$\omega_i = (0, \Omega_{II}, \Omega_{III})$: $F_{i+1} = F_i \exp(h\,\hat\omega_i)$
+(Rodrigues), and the centreline by the exact integral of $R' = D_{III}$ over the cell,
+$R_{i+1} = R_i + F_i \int_0^h \exp(t\hat\omega_i)\,dt\; e_3$.  $F_0 = I$, $R_0 = 0$
+(this removes the rigid motions).  **Closure** of the ring, 6 constraints $g(x) = 0$:
+the frame after one turn is the identity (the axial vector of the skew part of $F_N$, 3
+components; same tangent space as the rotation's log) and $R_N = 0$ (3 components).
+
+**Second variation**: at a KKT point ($\nabla\mathcal{E}_h + J^T\lambda = 0$, $g = 0$,
+$J = \partial g/\partial x$, $\lambda$ by least squares), the second variation on the
+admissible perturbations is the Hessian of the Lagrangian $\mathcal{E}_h + \lambda\cdot g$
+projected on the null space of $J$ (an orthonormal basis `Z` from the SVD).  Divided by
+`h` (the mass matrix of the grid is `h I`), its eigenvalues approximate those of the
+continuum second variation in the metric $\int(\delta\beta^2 + \delta\Omega_{III}^2)\,ds$.
+The shift along `s` is a symmetry of the continuum problem (of the discrete one only for
+shifts by whole cells): its direction, the spectral derivative of the fields along `s`,
+is projected out of the basis (moved to the top of the spectrum, where it is not counted)
+whenever it is not negligible (on the circle it vanishes).
+"""
+
+from typing import NamedTuple
+
+import equinox as eqx
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from ..base_state.params import RING_LENGTH, RingParameters
+from ..base_state.ring import circular_state
+from ..model import omega_II_from_beta
+from ..model import state as st
+from ..solvers.postprocess import energy_density
+
+#: an eigenvalue counts as negative below -UNSTABLE_RTOL * max|eigenvalue| (module doc
+#: of `stability.equilibrium`): the largest eigenvalue grows like 1/h^2, round-off on the
+#: projected Hessian is ~1e-16 of it, grid and polish errors far below this relative level
+UNSTABLE_RTOL = 1e-10
+
+#: the shift direction is removed when its norm (per unit length, relative to the state's
+#: own norm) exceeds this; on the circle it is ~0 and nothing is removed
+SHIFT_ATOL = 1e-9
+
+
+class EnergyGrid(eqx.Module):
+    """The staggered periodic grid: `num_cells` cells over `L = 2 pi` (static: changing it
+    recompiles).
+
+    **Raises:** `ValueError` unless `num_cells` is an integer >= 8.
+    """
+
+    num_cells: int = eqx.field(static=True, default=128)
+
+    def __check_init__(self):
+        if not (isinstance(self.num_cells, int) and self.num_cells >= 8):
+            raise ValueError(f"num_cells must be an integer >= 8, got {self.num_cells!r}.")
+
+    @property
+    def h(self) -> float:
+        return RING_LENGTH / self.num_cells
+
+    @property
+    def nodes(self) -> np.ndarray:
+        """$s_i = ih$, where $\\beta$ lives."""
+        return np.arange(self.num_cells) * self.h
+
+    @property
+    def midpoints(self) -> np.ndarray:
+        """$s_{i+1/2}$, where $\\Omega_{III}$ lives."""
+        return (np.arange(self.num_cells) + 0.5) * self.h
+
+
+def split(x, grid: EnergyGrid):
+    """`(beta (N,), Omega_III (N,))` from the packed unknowns `x` `(2N,)`."""
+    return x[: grid.num_cells], x[grid.num_cells:]
+
+
+def join(beta, Omega_III):
+    """Inverse of :func:`split`."""
+    return jnp.concatenate([beta, Omega_III])
+
+
+def cell_fields(x, grid: EnergyGrid):
+    r"""$(\beta, \beta', \Omega_{III})$ in each cell, each `(N,)` (module docstring)."""
+    beta, Om3 = split(x, grid)
+    nxt = jnp.roll(beta, -1)
+    return 0.5 * (beta + nxt), (nxt - beta) / grid.h, Om3
+
+
+def _cell_states(x, grid):
+    """17-component states carrying only the cell's `beta, beta', Omega_III` (the energy
+    density reads nothing else)."""
+    b, bp, w = cell_fields(x, grid)
+    X = jnp.zeros(b.shape + (st.STATE_SIZE,), b.dtype)
+    return X.at[:, st.BETA].set(b).at[:, st.BETA_P].set(bp).at[:, st.OMEGA_III].set(w)
+
+
+def discrete_energy(x, params: RingParameters, grid: EnergyGrid):
+    r"""$\mathcal{E}_h = h\sum_i$ (two flaps, `eq:bendingEnergy3`, + ridge $U_r$) over the
+    cells, `B = 1` (module docstring)."""
+    return grid.h * jnp.sum(energy_density(_cell_states(x, grid), params))
+
+
+def _hat(w):
+    return jnp.array([[0.0, -w[2], w[1]], [w[2], 0.0, -w[0]], [-w[1], w[0], 0.0]])
+
+
+def _cell_maps(w, h):
+    r"""$\exp(h\hat\omega)$ and $\int_0^h\exp(t\hat\omega)dt$ in closed form (Rodrigues);
+    $|\omega| \ge \Omega_{II} > 0$ here, so no small-angle branch is needed."""
+    a = jnp.sqrt(w @ w)
+    K = _hat(w)
+    K2 = K @ K
+    th = h * a
+    I = jnp.eye(3, dtype=w.dtype)
+    expo = I + (jnp.sin(th) / a) * K + ((1.0 - jnp.cos(th)) / a**2) * K2
+    integ = h * I + ((1.0 - jnp.cos(th)) / a**2) * K + ((th - jnp.sin(th)) / a**3) * K2
+    return expo, integ
+
+
+def frame_and_centreline(x, params: RingParameters, grid: EnergyGrid):
+    """Frames `F_i` (columns `D_I, D_II, D_III`) and positions `R_i` at the nodes
+    `i = 0..N` (`F_0 = I`, `R_0 = 0`): `(N+1, 3, 3)`, `(N+1, 3)`."""
+    b, _, Om3 = cell_fields(x, grid)
+    Om2 = omega_II_from_beta(b, params.kappa_g)
+    ws = jnp.stack([jnp.zeros_like(Om2), Om2, Om3], axis=-1)
+    expo, integ = jax.vmap(lambda w: _cell_maps(w, grid.h))(ws)
+
+    def step(carry, m):
+        F, R = carry
+        E, G = m
+        return (F @ E, R + F @ G[:, 2]), (F, R)
+
+    I, zero = jnp.eye(3, dtype=x.dtype), jnp.zeros(3, x.dtype)
+    (FN, RN), (Fs, Rs) = jax.lax.scan(step, (I, zero), (expo, integ))
+    return jnp.concatenate([Fs, FN[None]]), jnp.concatenate([Rs, RN[None]])
+
+
+def closure(x, params: RingParameters, grid: EnergyGrid):
+    """The 6 closure constraints (module docstring): axial vector of the skew part of
+    `F_N`, then `R_N`; `(6,)`, zero on a closed ring."""
+    F, R = frame_and_centreline(x, params, grid)
+    FN = F[-1]
+    A = 0.5 * (FN - FN.T)
+    return jnp.concatenate([jnp.stack([A[2, 1], A[0, 2], A[1, 0]]), R[-1]])
+
+
+def lagrangian(x, lam, params: RingParameters, grid: EnergyGrid):
+    r"""$\mathcal{E}_h(x) + \lambda\cdot g(x)$."""
+    return discrete_energy(x, params, grid) + lam @ closure(x, params, grid)
+
+
+def multipliers(x, params: RingParameters, grid: EnergyGrid):
+    r"""$\lambda$ minimising $|\nabla\mathcal{E}_h + J^T\lambda|$ (least squares), `(6,)`."""
+    gE = jax.grad(discrete_energy)(x, params, grid)
+    J = jax.jacfwd(closure)(x, params, grid)
+    return jnp.linalg.lstsq(J.T, -gE)[0]
+
+
+def kkt_residual(x, params: RingParameters, grid: EnergyGrid):
+    r"""`(stationarity, closure)`: $\max|\nabla\mathcal{E}_h + J^T\lambda| / h$ with the
+    least-squares $\lambda$ (the discrete Euler-Lagrange residual per unit length, comparable
+    across grids) and $\max|g|$."""
+    lam = multipliers(x, params, grid)
+    gL = jax.grad(lagrangian)(x, lam, params, grid)
+    return jnp.max(jnp.abs(gL)) / grid.h, jnp.max(jnp.abs(closure(x, params, grid)))
+
+
+def _periodic_derivative(f, length):
+    n = f.shape[-1]
+    k = np.fft.fftfreq(n, d=1.0 / n)
+    if n % 2 == 0:
+        k[n // 2] = 0.0  # the Nyquist mode has no odd derivative on the grid
+    ik = jnp.asarray(1j * (2.0 * np.pi / length) * k)
+    return jnp.real(jnp.fft.ifft(ik * jnp.fft.fft(f.astype(ik.dtype))))
+
+
+def shift_direction(x, grid: EnergyGrid):
+    r"""$d x / ds$: the spectral derivative along `s` of both sampled fields, `(2N,)` (the
+    tangent of the shift symmetry)."""
+    beta, Om3 = split(x, grid)
+    return join(_periodic_derivative(beta, RING_LENGTH), _periodic_derivative(Om3, RING_LENGTH))
+
+
+class SecondVariation(NamedTuple):
+    """The projected second variation at one KKT point (arrays; see :func:`second_variation`).
+
+    **Attributes:** `eigenvalues` `(2N - 6,)` ascending (the shift direction, when removed,
+    sits at the top with a placeholder value and is excluded from `num_unstable`);
+    `num_unstable`; `threshold` (the eigenvalue bound below which a direction counts as
+    unstable); `shift_removed` (bool); `shift_rayleigh` (the Rayleigh quotient of the
+    removed shift direction: ~0 on a branch, a check); `lam` (multipliers).
+    """
+
+    eigenvalues: jax.Array
+    num_unstable: jax.Array
+    threshold: jax.Array
+    shift_removed: jax.Array
+    shift_rayleigh: jax.Array
+    lam: jax.Array
+
+
+def second_variation(x, params: RingParameters, grid: EnergyGrid, lam=None) -> SecondVariation:
+    """Eigenvalues of the second variation of the energy on the admissible perturbations
+    at a KKT point `x` (module docstring); `lam`: the multipliers (default: least squares).
+
+    Unstable directions: eigenvalues below `-UNSTABLE_RTOL * max|eigenvalue|`.
+    """
+    if lam is None:
+        lam = multipliers(x, params, grid)
+    H = jax.hessian(lagrangian)(x, lam, params, grid) / grid.h
+    J = jax.jacfwd(closure)(x, params, grid)
+    _, _, Vt = jnp.linalg.svd(J, full_matrices=True)
+    Z = Vt[J.shape[0]:].T  # (2N, 2N - 6), orthonormal basis of the null space of J
+    HZ = Z.T @ H @ Z
+    HZ = 0.5 * (HZ + HZ.T)
+    t = Z.T @ shift_direction(x, grid)
+    # norm per unit length of the shift direction vs the state's deviation scale
+    tnorm = jnp.sqrt(grid.h * (t @ t))
+    removed = tnorm > SHIFT_ATOL
+    q = jnp.where(removed, t / jnp.where(removed, jnp.linalg.norm(t), 1.0), 0.0)
+    rayleigh = q @ HZ @ q
+    P = jnp.eye(HZ.shape[0], dtype=HZ.dtype) - jnp.outer(q, q)
+    top = 2.0 * jnp.linalg.norm(HZ) + 1.0  # above every eigenvalue (Frobenius >= spectral)
+    ev = jnp.linalg.eigvalsh(P @ HZ @ P + top * jnp.outer(q, q))
+    # the largest |eigenvalue| of the projected Hessian, the shift's placeholder excluded
+    scale = jnp.maximum(jnp.abs(ev[0]), jnp.abs(jnp.where(removed, ev[-2], ev[-1])))
+    threshold = -UNSTABLE_RTOL * scale
+    num_unstable = jnp.sum(ev < threshold)
+    return SecondVariation(ev, num_unstable, threshold, removed, rayleigh, lam)
+
+
+def circle_unknowns(params: RingParameters, grid: EnergyGrid):
+    """The circular state (`base_state.circular_state`: $\\beta = \\beta_0$,
+    $\\Omega_{III} = 0$) sampled on the grid, `(2N,)`: an exact discrete equilibrium (by
+    the grid's symmetry) that closes exactly ($Nh\\Omega_{II} = 2\\pi$)."""
+    Xn = circular_state(jnp.asarray(grid.nodes), params.Kr_bar, params.beta0, params.beta_n)
+    Xm = circular_state(jnp.asarray(grid.midpoints), params.Kr_bar, params.beta0, params.beta_n)
+    return join(Xn[:, st.BETA], Xm[:, st.OMEGA_III])

@@ -1,0 +1,337 @@
+r"""Stability of computed equilibria (circle and buckled branches) from the second
+variation of the discrete energy of :mod:`stability.energy`.
+
+Route, per point of a branch:
+
+1. the shooting solution `(u, beta_n)` (`solvers`, `scenes.ring.follow_branch`) gives the
+   dense state $\mathcal{X}(s)$ on a uniform grid (`solvers.postprocess.dense_states`);
+2. $\beta$ (nodes) and $\Omega_{III}$ (midpoints) are sampled onto the energy grid by
+   trigonometric interpolation (spectral: the fields are smooth and periodic);
+3. the KKT residual of the sampled state is recorded (a consistency check between the two
+   discretisations: it is the grid's truncation error, ~h^2), then the state is
+   **polished** to a discrete equilibrium by Newton (`optimistix`) on the KKT system
+   $\nabla\mathcal{E}_h + J^T\lambda + c\,\hat t = 0$, $g = 0$, $\hat t\cdot(x - x_0) = 0$:
+   the phase condition pins the shift along `s` (an exact symmetry of the continuum, not of
+   the grid), balanced by the unknown $c$, which is ~0 on a discrete equilibrium (like
+   `mu` of the shooting) and is reported;
+4. the projected Hessian of the Lagrangian (:func:`stability.energy.second_variation`)
+   gives the number of unstable directions and the lowest eigenvalues.
+
+**What counts as unstable**: an eigenvalue below `-UNSTABLE_RTOL * max|eigenvalue|`
+(`1e-10` of the largest, which grows like `1/h^2`: round-off is ~1e-16 of it); the shift
+direction along a branch is removed before counting.  Eigenvalues are in the metric
+$\int(\delta\beta^2 + \delta\Omega_{III}^2)ds$ (units `B = r0 = 1`).
+"""
+
+import functools
+import math
+from typing import NamedTuple
+
+import equinox as eqx
+import jax
+import jax.numpy as jnp
+import numpy as np
+import optimistix as optx
+from scipy.optimize import brentq
+
+from .._validation import check_beta0, check_Kr_bar
+from ..base_state.params import RING_LENGTH, RingParameters
+from ..model import state as st
+from ..solvers import postprocess
+from ..solvers.shooting import Shooting, nodes_from_unknowns, state_scale
+from . import energy as en
+
+#: Newton's polish: accepted when max|KKT residual| (stationarity / h, and closure) is below
+POLISH_TOL = 1e-8
+#: Newton's step criterion (optimistix Cauchy termination); the residual is checked apart
+POLISH_STEP_TOL = 1e-10
+POLISH_MAX_STEPS = 20
+
+
+@functools.lru_cache(maxsize=16)
+def _interpolation_matrices(K: int, N: int):
+    grid = en.EnergyGrid(N)
+    return interpolation_matrix(K, grid.nodes), interpolation_matrix(K, grid.midpoints)
+
+
+def interpolation_matrix(K: int, targets, length=RING_LENGTH) -> np.ndarray:
+    r"""Trigonometric interpolation from `K` uniform periodic samples at $s_j = jL/K$ to
+    the points `targets`: `(len(targets), K)` (the Nyquist term as a cosine, so that the
+    interpolant is real and exact at the samples)."""
+    t = np.asarray(targets, dtype=float)[:, None]
+    sj = np.arange(K)[None, :] * (length / K)
+    k = np.fft.fftfreq(K, d=1.0 / K)
+    w = 2.0 * np.pi / length
+    d = t - sj
+    W = np.zeros((t.shape[0], K))
+    for kk in k:  # the imaginary parts cancel between +k and -k; Nyquist listed once
+        W += np.cos(kk * w * d)
+    return W / K
+
+
+def sample_state(s, X, grid: en.EnergyGrid):
+    r"""$\beta$ at the nodes and $\Omega_{III}$ at the midpoints of `grid` from a dense
+    state `X` `(K, 17)` on the uniform periodic grid `s = jL/K`, `(2N,)`.
+
+    **Raises:** `ValueError` if `s` is not that grid or `X` has the wrong shape.
+    """
+    s, X = np.asarray(s, dtype=float), np.asarray(X, dtype=float)
+    if X.ndim != 2 or X.shape[1] != st.STATE_SIZE or X.shape[0] != s.shape[0]:
+        raise ValueError(f"X must have shape (len(s), 17), got {X.shape} for len(s) = {s.shape[0]}.")
+    K = s.shape[0]
+    if not np.allclose(s, np.arange(K) * (RING_LENGTH / K), atol=1e-12):
+        raise ValueError("s must be the uniform periodic grid j L / K, j = 0..K-1 (as from dense_states).")
+    Tn, Tm = _interpolation_matrices(K, grid.num_cells)
+    return jnp.asarray(np.concatenate([Tn @ X[:, st.BETA], Tm @ X[:, st.OMEGA_III]]))
+
+
+def _amplitude(x, grid):
+    r"""$a(x) = h\sum_i[(\beta_i - \bar\beta)^2 + \Omega_{III,i}^2]$: the squared distance
+    from a uniform state, which grows monotonically through the folds of a branch."""
+    beta, Om3 = en.split(x, grid)
+    return grid.h * (jnp.sum((beta - jnp.mean(beta)) ** 2) + jnp.sum(Om3**2))
+
+
+def _kkt_system(y, args):
+    x0, t_hat, has_shift, params, grid, free_beta_n, a_target = args
+    n = 2 * grid.num_cells
+    x, lam, c, bn = y[:n], y[n:n + 6], y[n + 6], y[n + 7]
+    p = RingParameters(params.Kr_bar, params.beta0, jnp.where(free_beta_n, bn, params.beta_n))
+    gL = jax.grad(en.lagrangian)(x, lam, p, grid) / grid.h
+    g = en.closure(x, p, grid)
+    phase = jnp.where(has_shift, t_hat @ (x - x0), c)
+    # fixed beta_n, or (fallback near folds) fixed amplitude with beta_n free
+    last = jnp.where(free_beta_n, _amplitude(x, grid) - a_target, bn - params.beta_n)
+    return jnp.concatenate([gL + c * t_hat, g, phase[None], last[None]])
+
+
+class PointStability(NamedTuple):
+    """Stability of one equilibrium (arrays; host values after :func:`point_stability`).
+
+    **Attributes:** `num_unstable`; `eigenvalues` (the lowest `k`, ascending, shift
+    excluded); `kkt_sampled` (stationarity residual of the sampled shooting state, before
+    polish: the consistency of the two discretisations); `kkt` (after polish);
+    `closure_sampled`, `closure` (max|g|); `phase_force` (`c`, ~0 on a discrete
+    equilibrium); `polished` (bool: Newton converged below :data:`POLISH_TOL`);
+    `shift_removed`, `shift_rayleigh` (see `energy.SecondVariation`); `threshold`;
+    `x` (the polished unknowns).
+    """
+
+    num_unstable: jax.Array
+    eigenvalues: jax.Array
+    kkt_sampled: jax.Array
+    kkt: jax.Array
+    closure_sampled: jax.Array
+    closure: jax.Array
+    phase_force: jax.Array
+    polished: jax.Array
+    shift_removed: jax.Array
+    shift_rayleigh: jax.Array
+    threshold: jax.Array
+    beta_n_shift: jax.Array
+    fixed_amplitude: jax.Array
+    dbeta_n_da: jax.Array
+    amplitude: jax.Array
+    newton_steps: jax.Array
+    x: jax.Array
+
+
+@eqx.filter_jit
+def _polish_and_analyse(x0, params, grid, k, free_beta_n, a_target):
+    n = 2 * grid.num_cells
+    kkt0, clo0 = en.kkt_residual(x0, params, grid)
+    t = en.shift_direction(x0, grid)
+    has_shift = jnp.sqrt(grid.h * (t @ t)) > en.SHIFT_ATOL
+    t_hat = jnp.where(has_shift, t / jnp.where(has_shift, jnp.linalg.norm(t), 1.0), 0.0)
+    lam0 = en.multipliers(x0, params, grid)
+    y0 = jnp.concatenate([x0, lam0, jnp.zeros((1,), x0.dtype), params.beta_n[None]])
+    args = (x0, t_hat, has_shift, params, grid, free_beta_n, a_target)
+    sol = optx.root_find(_kkt_system, optx.Newton(rtol=POLISH_STEP_TOL, atol=POLISH_STEP_TOL), y0, args,
+                         max_steps=POLISH_MAX_STEPS, throw=False)
+    y = sol.value
+    F = _kkt_system(y, args)
+    x, lam, c, bn = y[:n], y[n:n + 6], y[n + 6], y[n + 7]
+    kkt = jnp.max(jnp.abs(F[:n]))
+    clo = jnp.max(jnp.abs(F[n:n + 6]))
+    ok = jnp.all(jnp.isfinite(F)) & (kkt < POLISH_TOL) & (clo < POLISH_TOL)
+    # tangent of the discrete branch at fixed amplitude: d y / d a = -F_y^{-1} F_a, F_a = -e_last
+    Fy = jax.jacfwd(_kkt_system)(y, args)
+    dy = jnp.linalg.solve(Fy, jnp.zeros_like(y).at[-1].set(1.0))
+    dbn_da = jnp.where(free_beta_n, dy[-1], jnp.nan)
+    p = RingParameters(params.Kr_bar, params.beta0, bn)
+    sv = en.second_variation(x, p, grid, lam)
+    return PointStability(sv.num_unstable, sv.eigenvalues[:k], kkt0, kkt, clo0, clo, c, ok,
+                          sv.shift_removed, sv.shift_rayleigh, sv.threshold, bn - params.beta_n,
+                          jnp.asarray(free_beta_n), dbn_da, _amplitude(x, grid),
+                          sol.stats["num_steps"], x)
+
+
+def point_stability(x0, params: RingParameters, grid: en.EnergyGrid, k: int = 6,
+                    mode: str = "auto", amplitude=None) -> PointStability:
+    r"""Polish the sampled state `x0` `(2N,)` to a discrete equilibrium and count its
+    unstable directions (module docstring).  One compilation per `(grid, k)` and mode.
+
+    `mode`: `"beta_n"` (polish at the given `beta_n`), `"amplitude"` (polish at the
+    amplitude $a = h\sum[(\beta_i - \bar\beta)^2 + \Omega_{III,i}^2]$ of `x0`, or `amplitude`
+    if given, with `beta_n` free: regular through folds, where the grid's own fold may lie on
+    the other side of the shooting point), or `"auto"` (the first, then the second if it
+    fails).  In amplitude mode the tangent `dbeta_n_da` of the discrete branch is returned
+    (its sign change marks the discrete fold).
+
+    **Returns:** :class:`PointStability` with host (NumPy) values.  A failed polish is
+    flagged by `polished = False` (its counts are then not to be trusted).
+
+    **Raises:** `ValueError` for a wrong shape, `k` or `mode`.
+    """
+    x0 = jnp.asarray(x0, dtype=float)
+    if x0.shape != (2 * grid.num_cells,):
+        raise ValueError(f"x0 must have shape (2 num_cells,) = ({2 * grid.num_cells},), got {x0.shape}.")
+    if not (isinstance(k, int) and 1 <= k <= 2 * grid.num_cells - 7):
+        raise ValueError(f"k must be an integer in [1, 2 num_cells - 7], got {k!r}.")
+    if mode not in ("auto", "beta_n", "amplitude"):
+        raise ValueError(f"mode must be 'auto', 'beta_n' or 'amplitude', got {mode!r}.")
+    a = _amplitude(x0, grid) if amplitude is None else jnp.asarray(amplitude, dtype=float)
+    out = None
+    if mode in ("auto", "beta_n"):
+        out = _polish_and_analyse(x0, params, grid, k, False, a)
+    if mode == "amplitude" or (mode == "auto" and not bool(out.polished)):
+        out = _polish_and_analyse(x0, params, grid, k, True, a)
+    return PointStability(*(np.asarray(v) for v in out))
+
+
+def dense_state(u, beta_n, params: RingParameters, shooting: Shooting, points_per_segment: int = 16):
+    """`(s, X)` of one point `(u, beta_n)` of a shooting branch on a uniform grid of
+    `M * points_per_segment` points (`solvers.postprocess.dense_states`)."""
+    p = params.replace(beta_n=float(beta_n))
+    nodes, _ = nodes_from_unknowns(jnp.asarray(u), shooting.num_segments, state_scale(p))
+    s, X = _dense(shooting, nodes, p, points_per_segment)
+    return np.asarray(s), np.asarray(X)
+
+
+_dense = eqx.filter_jit(postprocess.dense_states)
+
+
+class BranchStability(NamedTuple):
+    """Per-point stability along a branch, NumPy arrays of length `P` (first axis).
+
+    `stable = (num_unstable == 0) & polished`."""
+
+    beta_n: np.ndarray
+    num_unstable: np.ndarray
+    eigenvalues: np.ndarray  # (P, k)
+    kkt_sampled: np.ndarray
+    kkt: np.ndarray
+    phase_force: np.ndarray
+    polished: np.ndarray
+    shift_rayleigh: np.ndarray
+    beta_n_shift: np.ndarray
+    fixed_amplitude: np.ndarray
+    dbeta_n_da: np.ndarray
+    amplitude: np.ndarray
+    newton_steps: np.ndarray
+    stable: np.ndarray
+
+
+def branch_stability(u, beta_n, params: RingParameters, shooting: Shooting,
+                     grid: en.EnergyGrid = en.EnergyGrid(128), k: int = 6,
+                     points_per_segment: int = 16, mode: str = "auto") -> BranchStability:
+    """Stability of every point of a shooting branch: `u` `(P, num_unknowns)`,
+    `beta_n` `(P,)` (as in `scenes.ring.RingBranch`).  Compiles once (same shapes for all
+    points); cost per point measured in ``docs/stability.md``.
+    """
+    u, beta_n = np.atleast_2d(np.asarray(u)), np.atleast_1d(np.asarray(beta_n, dtype=float))
+    if u.shape[0] != beta_n.shape[0]:
+        raise ValueError(f"u and beta_n must have the same number of points, got {u.shape[0]} and {beta_n.shape[0]}.")
+    rows = []
+    for ui, bi in zip(u, beta_n):
+        s, X = dense_state(ui, bi, params, shooting, points_per_segment)
+        rows.append(point_stability(sample_state(s, X, grid), params.replace(beta_n=float(bi)), grid, k, mode))
+    if not rows:
+        z = np.zeros((0,))
+        return BranchStability(beta_n, z.astype(int), np.zeros((0, k)), z, z, z, z.astype(bool), z, z,
+                               z.astype(bool), z, z, z.astype(int), z.astype(bool))
+    col = lambda name: np.stack([getattr(r, name) for r in rows])
+    num, pol = col("num_unstable"), col("polished")
+    return BranchStability(beta_n, num, col("eigenvalues"), col("kkt_sampled"), col("kkt"),
+                           col("phase_force"), pol, col("shift_rayleigh"), col("beta_n_shift"),
+                           col("fixed_amplitude"), col("dbeta_n_da"), col("amplitude"),
+                           col("newton_steps"), (num == 0) & pol)
+
+
+# ---------------------------------------------------------------- the circle
+
+
+@eqx.filter_jit
+def _circle_spectrum(params, grid, k):
+    x = en.circle_unknowns(params, grid)
+    sv = en.second_variation(x, params, grid)
+    return sv.num_unstable, sv.eigenvalues[:k]
+
+
+def circle_spectrum(params: RingParameters, grid: en.EnergyGrid, k: int = 6):
+    """`(num_unstable, lowest k eigenvalues)` of the circular state
+    (`base_state.circular_state`, an exact discrete equilibrium: no polish)."""
+    n, ev = _circle_spectrum(params, grid, k)
+    return int(n), np.asarray(ev)
+
+
+def circle_stable_interval(Kr_bar, beta0, grid: en.EnergyGrid, step=0.05, xtol=1e-12):
+    r"""The interval of $\beta_n$ around $\beta_0$ where the discrete circle is stable:
+    from $\beta_0$ the lowest eigenvalue is followed outwards in steps of `step` until it
+    changes sign, and each end is refined by Brent's method.  No closed form is used.
+
+    **Returns:** `(lower, upper)`; compare with `analysis.ridge_threshold` (lower) and
+    `analysis.centerline_threshold` (upper) for `n = 2`.
+    """
+    check_Kr_bar(Kr_bar)
+    check_beta0(beta0)
+    base = RingParameters(Kr_bar, beta0, beta0)
+    lowest = lambda b: float(_circle_spectrum(base.replace(beta_n=b), grid, 1)[1][0])
+    if lowest(float(beta0)) <= 0:
+        raise ValueError(f"the circle is not stable at beta_n = beta0 = {beta0} on this grid.")
+    ends = []
+    for sign in (-1.0, 1.0):
+        a = float(beta0)
+        while True:
+            b = a + sign * step
+            if abs(b) > math.pi / 2 + step:
+                ends.append(float("nan"))
+                break
+            if lowest(b) < 0:
+                ends.append(brentq(lowest, min(a, b), max(a, b), xtol=xtol))
+                break
+            a = b
+    return ends[0], ends[1]
+
+
+# ------------------------------------------------- a branch of the discrete problem alone
+
+
+def discrete_ridge_branch(params: RingParameters, grid: en.EnergyGrid, amplitudes, n: int = 2, k: int = 4):
+    r"""A ridge branch of the discrete problem alone (no shooting), parametrised by the
+    amplitude $a$ (:func:`point_stability`, mode `"amplitude"`): seeded by the circle plus
+    $\sqrt{a/\pi}\cos ns$ in $\beta$, each next point from the previous one rescaled to the
+    next amplitude, `beta_n` free (starting from `params.beta_n`).  Regular through folds.
+
+    **Returns:** `(beta_n (P,), rows)`: the discrete `beta_n` and the
+    :class:`PointStability` of each amplitude (stops at the first failed polish).
+    """
+    amplitudes = [float(a) for a in amplitudes]
+    if not amplitudes or min(amplitudes) <= 0:
+        raise ValueError("amplitudes must be a non-empty sequence of numbers > 0.")
+    circle = np.asarray(en.circle_unknowns(params, grid))
+    N = grid.num_cells
+    x = circle.copy()
+    x[:N] += np.sqrt(amplitudes[0] / np.pi) * np.cos(n * grid.nodes)
+    bn, a_prev, out_bn, rows = float(params.beta_n), amplitudes[0], [], []
+    for a in amplitudes:
+        mean = np.concatenate([np.full(N, np.mean(x[:N])), np.zeros(N)])
+        guess = mean + (x - mean) * np.sqrt(a / a_prev)
+        r = point_stability(guess, params.replace(beta_n=bn), grid, k, mode="amplitude", amplitude=a)
+        if not bool(r.polished):
+            break
+        bn = bn + float(r.beta_n_shift)
+        x, a_prev = np.asarray(r.x), a
+        out_bn.append(bn)
+        rows.append(r)
+    return np.asarray(out_bn), rows

@@ -1,0 +1,105 @@
+"""Stability of equilibria from the second variation of the discrete energy
+(`stability.energy`, `stability.equilibrium`; docs/stability.md)."""
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+from bistrip_jax import analysis
+from bistrip_jax.base_state import RingParameters
+from bistrip_jax.stability import energy as en
+from bistrip_jax.stability import equilibrium as eq
+
+from .helpers import DEFAULT_SCENE
+
+K, B0 = DEFAULT_SCENE["Kr_bar"], DEFAULT_SCENE["beta0"]
+RIDGE = float(analysis.ridge_threshold(K, B0, 2))
+CTL = float(analysis.centerline_threshold(K, B0, 2))
+
+
+def test_discrete_circle_is_a_closed_equilibrium_and_energy_matches_postprocess():
+    """The circle sampled on the grid closes (6 constraints ~1e-15) and is a KKT point
+    (the grid's symmetry; residual at round-off); its discrete energy equals the
+    solvers' energy of the same state (one density, eq:bendingEnergy3 + U_r)."""
+    from bistrip_jax.base_state import circular_state
+    from bistrip_jax.solvers import postprocess
+
+    p = RingParameters(K, B0, 0.3)
+    g = en.EnergyGrid(32)
+    x = en.circle_unknowns(p, g)
+    assert float(jnp.max(jnp.abs(en.closure(x, p, g)))) < 1e-13
+    stat, clo = en.kkt_residual(x, p, g)
+    assert float(stat) < 1e-10 and float(clo) < 1e-13
+    X = circular_state(jnp.asarray(g.nodes), K, B0, 0.3)
+    e_ref = float(postprocess.total_energy(X, p))
+    assert abs(float(en.discrete_energy(x, p, g)) - e_ref) < 1e-10 * abs(e_ref)
+
+
+def test_closure_detects_an_open_ring():
+    """A uniform beta other than beta0 gives Omega_II != 1: the frame turns by
+    2 pi Omega_II != 2 pi and the ring does not close (constraints of order the gap)."""
+    p = RingParameters(K, B0, 0.3)
+    g = en.EnergyGrid(32)
+    x = en.circle_unknowns(p, g).at[:32].add(0.05)
+    assert float(jnp.max(jnp.abs(en.closure(x, p, g)))) > 1e-2
+
+
+def test_circle_stability_changes_at_the_closed_form_thresholds_with_rate_h2(capsys):
+    """The discrete circle is stable on an interval of beta_n found from its lowest
+    eigenvalue alone; its ends converge to the closed forms (eq:RidgeModeCriterion,
+    eq:centerlineModeCriterion, n = 2) like h^2: the error ratio between N = 32 and 64
+    must be 4 within 10% (measured 4.07 and 4.02; docs/stability.md), and the errors
+    below 3e-4 at N = 32 (measured 2.4e-4, 1.5e-4).  Just inside the interval there are
+    0 unstable directions, just outside 2 (the O(2) pair cos 2s, sin 2s)."""
+    errs = []
+    for N in (32, 64):
+        g = en.EnergyGrid(N)
+        lo, hi = eq.circle_stable_interval(K, B0, g)
+        errs.append((lo - RIDGE, hi - CTL))
+        for b, want in ((lo + 2e-4, 0), (lo - 2e-4, 2), (hi - 2e-4, 0), (hi + 2e-4, 2)):
+            assert eq.circle_spectrum(RingParameters(K, B0, b), g, 1)[0] == want, (N, b)
+    errs = np.abs(np.asarray(errs))
+    with capsys.disabled():
+        print(f"\ncircle threshold errors (ridge, centerline) N=32: {errs[0]}, N=64: {errs[1]}")
+    assert np.all(errs[0] < 3e-4)
+    ratio = errs[0] / errs[1]
+    assert np.all(np.abs(ratio - 4.0) < 0.4), ratio
+
+
+def test_discrete_ridge_branch_index_changes_at_its_branch_point_and_its_fold():
+    """The ridge branch n = 2 of the discrete problem alone (beta_n free, amplitude
+    fixed), N = 64.  (1) Branch point: extrapolated to zero amplitude (quadratic fit of
+    beta_n in a, a <= 1.5e-3, extrapolation error ~a^3 terms ~1e-7), beta_n equals the
+    discrete circle's stability threshold found from the circle's eigenvalue alone (an
+    independent route on the same grid) to 1e-5.  (2) Fold: on every point, 1 unstable
+    direction exactly where beta_n still grows with the amplitude (dbeta_n/da > 0, between
+    the subcritical bifurcation and the fold), 0 where it decreases (after the fold): the
+    index changes where the discrete branch turns, and nowhere else."""
+    g = en.EnergyGrid(64)
+    lo, _ = eq.circle_stable_interval(K, B0, g)
+    amps = [5e-4, 1e-3, 1.5e-3, 0.01, 0.03, 0.05, 0.07, 0.09, 0.12, 0.2]
+    bn, rows = eq.discrete_ridge_branch(RingParameters(K, B0, lo), g, amps)
+    assert len(rows) == len(amps)
+    a = np.array([float(r.amplitude) for r in rows])
+    assert np.allclose(a, amps, rtol=1e-8)
+    beta_c = np.polyfit(a[:3], bn[:3], 2)[-1]
+    assert abs(beta_c - lo) < 1e-5, (beta_c, lo)
+    nu = np.array([int(r.num_unstable) for r in rows])
+    slope = np.array([float(r.dbeta_n_da) for r in rows])
+    assert np.all(np.array([bool(r.polished) for r in rows]))
+    assert np.all((nu == 1) == (slope > 0)) and np.all((nu == 0) == (slope < 0)), (nu, slope)
+    assert nu[0] == 1 and nu[-1] == 0  # both sides of the fold are sampled
+
+
+def test_bad_input_raises():
+    with pytest.raises(ValueError, match="num_cells"):
+        en.EnergyGrid(4)
+    g = en.EnergyGrid(16)
+    p = RingParameters(K, B0, 0.3)
+    with pytest.raises(ValueError, match="x0"):
+        eq.point_stability(np.zeros(10), p, g)
+    with pytest.raises(ValueError, match="mode"):
+        eq.point_stability(np.zeros(32), p, g, mode="nope")
+    with pytest.raises(ValueError, match="s must be"):
+        eq.sample_state(np.linspace(0, 1, 8), np.zeros((8, 17)), g)
