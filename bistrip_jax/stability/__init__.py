@@ -1,5 +1,4 @@
-"""Stability of equilibria: the circle's Fourier modes from the exact Jacobian; any equilibrium from the
-second variation of the discrete energy (`energy`, `equilibrium`)."""
+"""Stability of equilibria: the circle's Fourier modes from the exact Jacobian."""
 
 from .circle_modes import (
     corotating_jacobian,
