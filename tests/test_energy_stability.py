@@ -103,3 +103,34 @@ def test_bad_input_raises():
         eq.point_stability(np.zeros(32), p, g, mode="nope")
     with pytest.raises(ValueError, match="s must be"):
         eq.sample_state(np.linspace(0, 1, 8), np.zeros((8, 17)), g)
+
+
+def test_plot_diagram_draws_unstable_parts_dashed():
+    """A toy branch unstable on its first 3 points and stable on the last 3: in each
+    panel one dashed run (points 0..3, up to the first stable point) and one solid run
+    (points 3..5); the circle dashed outside its stable interval, solid inside.  Without
+    `stability` the old call draws the branch in one solid line."""
+    from bistrip_jax.plotting import close_figure
+    from bistrip_jax.plotting.diagram import plot_diagram
+
+    bn = np.array([0.18, 0.185, 0.19, 0.195, 0.19, 0.185])
+    b = dict(beta_n=bn, I_r=np.linspace(0.05, 0.5, 6), I_c=np.zeros(6), family="ridge", n=2,
+             folds=[0.1956], bifurcation=0.1775)
+    stable = np.array([False, False, False, True, True, True])
+    fig = plot_diagram({"ridge_n2": b}, [(0.1775, "ridge", 2)], (0.1, 0.6),
+                       stability={"ridge_n2": stable, "circle": (0.1775, 0.5484)})
+    lines = [ln for ln in fig.axes[0].lines if len(ln.get_xdata()) > 1]
+    orange = [ln for ln in lines if ln.get_color() == "tab:orange"]
+    dashed = [ln for ln in orange if ln.get_linestyle() == "--"]
+    solid = [ln for ln in orange if ln.get_linestyle() == "-"]
+    assert len(dashed) == 1 and np.allclose(dashed[0].get_xdata(), bn[:4])
+    assert len(solid) == 1 and np.allclose(solid[0].get_xdata(), bn[3:])
+    grey = [ln for ln in lines if ln.get_color() == "0.6"]
+    assert sorted(ln.get_linestyle() for ln in grey) == ["-", "--", "--"]
+    close_figure(fig)
+    fig = plot_diagram({"ridge_n2": b}, [], (0.1, 0.6))
+    orange = [ln for ln in fig.axes[0].lines if ln.get_color() == "tab:orange" and len(ln.get_xdata()) > 1]
+    assert len(orange) == 1 and orange[0].get_linestyle() == "-"
+    close_figure(fig)
+    with pytest.raises(ValueError, match="stability"):
+        plot_diagram({"ridge_n2": b}, [], (0.1, 0.6), stability={"ridge_n2": stable[:2]})

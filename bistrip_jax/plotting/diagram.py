@@ -7,29 +7,81 @@ from . import ensure_backend
 COLORS = {"ridge": "tab:orange", "centerline": "navy"}
 
 
-def plot_diagram(branches, thresholds, beta_n_range, transition=None, title=None):
+def _runs(stable):
+    """Maximal runs `(i, j, flag)` of equal values in a boolean array (`j` exclusive)."""
+    stable = np.asarray(stable, dtype=bool)
+    cuts = np.nonzero(stable[1:] != stable[:-1])[0] + 1
+    edges = np.concatenate([[0], cuts, [len(stable)]])
+    return [(int(a), int(b), bool(stable[a])) for a, b in zip(edges[:-1], edges[1:])]
+
+
+def _plot_by_stability(ax, x, y, stable, **kw):
+    """Solid where `stable`, dashed where not (fig. `PhaseDiagram`(b)); each run is drawn up
+    to the first point of the next one, so the curve stays connected (the segment where
+    stability changes takes the style of the run before it)."""
+    x, y = np.asarray(x), np.asarray(y)
+    for i, j, flag in _runs(stable):
+        k = min(j + 1, len(x))
+        ax.plot(x[i:k], y[i:k], "-" if flag else "--", **kw)
+
+
+def _plot_circle(ax, beta_n_range, interval):
+    """The circular branch (grey, `I = 0`): solid on its stable interval `(lo, hi)`,
+    dashed outside, or solid throughout when `interval` is `None` (not computed)."""
+    a, b = beta_n_range
+    if interval is None:
+        ax.plot([a, b], [0, 0], color="0.6", lw=2, label="circle")
+        return
+    lo, hi = max(a, interval[0]), min(b, interval[1])
+    kw = dict(color="0.6", lw=2)
+    if lo < hi:
+        ax.plot([lo, hi], [0, 0], "-", label="circle (stable)", **kw)
+    for u, v in ((a, min(b, interval[0])), (max(a, interval[1]), b)):
+        if u < v:
+            ax.plot([u, v], [0, 0], "--", **kw)
+
+
+def plot_diagram(branches, thresholds, beta_n_range, transition=None, title=None, stability=None):
     r"""$I_r$ and $I_c$ (`eq:auto-buckling-indicators`) against $\beta_n$: circular branch
     (grey, both zero), buckled branches, bifurcation points (circles) and folds (crosses).
 
     **Arguments:** `branches`: mapping name -> dict with `beta_n`, `I_r`, `I_c`, `family`,
     `n`, `folds`, `bifurcation`; `thresholds`: list of `(beta_n, family, n)` on the circle;
-    `beta_n_range`: x-limits; `transition`: over/undercurved transition, dashed.
+    `beta_n_range`: x-limits; `transition`: over/undercurved transition, dotted;
+    `stability` (optional): mapping branch name -> boolean array `stable`, one per point
+    of that branch (e.g. `stability.branch_stability(...).stable`), and optionally
+    `"circle"` -> `(lo, hi)`, the circle's stable interval
+    (`stability.circle_stable_interval`).  Branches with an entry are drawn solid where
+    stable and dashed where unstable (fig. `PhaseDiagram`(b)), the others as before
+    (solid for `n = 2`, dashed otherwise).
 
     **Returns:** the figure.
+
+    **Raises:** `ValueError` when a `stable` array does not match its branch's length.
     """
+    stability = dict(stability or {})
+    for name, st in stability.items():
+        if name != "circle" and name in branches and len(np.asarray(st)) != len(branches[name]["beta_n"]):
+            raise ValueError(f"stability[{name!r}] has {len(np.asarray(st))} values for "
+                             f"{len(branches[name]['beta_n'])} points of that branch.")
     ensure_backend()
     import matplotlib.pyplot as plt
 
     fig, axes = plt.subplots(1, 2, figsize=(11, 4.2), sharex=True)
     for ax, key, label in zip(axes, ("I_r", "I_c"), (r"$I_r = \langle\beta'^2\rangle^{1/2}$",
                                                     r"$I_c = \langle\Omega_{III}^2\rangle^{1/2}$")):
-        ax.plot(beta_n_range, [0, 0], color="0.6", lw=2, label="circle")
+        _plot_circle(ax, beta_n_range, stability.get("circle"))
         for name, b in branches.items():
             if len(b["beta_n"]) == 0:
                 continue
-            style = "-" if b["n"] == 2 else "--"
-            ax.plot(b["beta_n"], b[key], style, color=COLORS.get(b["family"], "k"), lw=1.6,
-                    label=f"{b['family']} n={b['n']}")
+            color = COLORS.get(b["family"], "k")
+            if name in stability:
+                lw = 1.6 if b["n"] == 2 else 1.0
+                _plot_by_stability(ax, b["beta_n"], b[key], stability[name], color=color, lw=lw)
+                ax.plot([], [], "-", color=color, lw=lw, label=f"{b['family']} n={b['n']}")
+            else:
+                style = "-" if b["n"] == 2 else "--"
+                ax.plot(b["beta_n"], b[key], style, color=color, lw=1.6, label=f"{b['family']} n={b['n']}")
             for f in b["folds"]:
                 i = int(np.argmin(np.abs(np.asarray(b["beta_n"]) - f)))
                 ax.plot([f], [b[key][i]], "kx", ms=8)
@@ -40,6 +92,9 @@ def plot_diagram(branches, thresholds, beta_n_range, transition=None, title=None
         ax.set_xlabel(r"natural ridge angle $\beta_n$")
         ax.set_ylabel(label)
         ax.set_xlim(*beta_n_range)
+    if stability:
+        axes[0].plot([], [], "k-", lw=1, label="stable")
+        axes[0].plot([], [], "k--", lw=1, label="unstable")
     axes[0].legend(fontsize=8, loc="upper right")
     fig.suptitle(title or "bifurcation diagram (o: bifurcation from the circle, x: fold)")
     fig.tight_layout()
