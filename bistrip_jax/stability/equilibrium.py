@@ -13,7 +13,9 @@ Route, per point of a branch:
    $\nabla\mathcal{E}_h + J^T\lambda + c\,\hat t = 0$, $g = 0$, $\hat t\cdot(x - x_0) = 0$:
    the phase condition pins the shift along `s` (an exact symmetry of the continuum, not of
    the grid), balanced by the unknown $c$, which is ~0 on a discrete equilibrium (like
-   `mu` of the shooting) and is reported;
+   `mu` of the shooting) and is reported.  A point closer to a fold than the grid's own
+   fold shift (O(h^2)) has no discrete equilibrium at its `beta_n`: it is then polished
+   at fixed amplitude with `beta_n` free (:func:`point_stability`, mode `"auto"`);
 4. the projected Hessian of the Lagrangian (:func:`stability.energy.second_variation`)
    gives the number of unstable directions and the lowest eigenvalues.
 
