@@ -49,16 +49,16 @@ def test_interrupted_run_resumes_to_the_same_result(tmp_path):
         np.testing.assert_allclose(a["bifurcation"], b["bifurcation"], rtol=1e-12)
         np.testing.assert_allclose(a["beta_n_range"], b["beta_n_range"], rtol=1e-10)
     for name in ("ridge_n2", "centerline_n2"):
-        r = np.load(tmp_path / "ref" / "branches" / f"{name}.npz")
-        g = np.load(out / "branches" / f"{name}.npz")
+        r = dict(np.load(tmp_path / "ref" / "branches" / f"{name}.npz"))
+        g = dict(np.load(out / "branches" / f"{name}.npz"))
         np.testing.assert_allclose(g["I_r"], r["I_r"], rtol=1e-9, atol=1e-14)
         np.testing.assert_allclose(g["I_c"], r["I_c"], rtol=1e-9, atol=1e-14)
     # the summary's required keys, per branch
     for b in got["branches"]:
         assert {"family", "n", "bifurcation", "folds", "end_reason"} <= set(b)
     # the ridge branch is planar, the centerline branch twisted (sec. 5.6-5.7)
-    r = np.load(out / "branches" / "ridge_n2.npz")
-    c = np.load(out / "branches" / "centerline_n2.npz")
+    r = dict(np.load(out / "branches" / "ridge_n2.npz"))
+    c = dict(np.load(out / "branches" / "centerline_n2.npz"))
     assert np.all(r["I_c"] < 1e-10) and np.all(r["I_r"] > 1e-3)
     assert np.all(c["I_c"] > 1e-3)
     assert (out / "branches" / "ridge_n2.csv").read_text().startswith("beta_n,I_r,I_c")

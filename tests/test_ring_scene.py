@@ -8,7 +8,14 @@ from bistrip_jax.base_state import RingParameters
 from bistrip_jax.model import state as st
 from bistrip_jax.scenes import ring
 from bistrip_jax.solvers import Shooting
-from bistrip_jax.solvers.shooting import family_code, nodes_from_unknowns, shooting_residual, state_scale, unknowns_from_nodes
+from bistrip_jax.solvers.shooting import (
+    circle_nodes,
+    family_code,
+    nodes_from_unknowns,
+    shooting_residual,
+    state_scale,
+    unknowns_from_nodes,
+)
 
 from .helpers import DEFAULT_SCENE, OTHER_SCENE
 
@@ -39,15 +46,17 @@ def test_circle_bifurcations_match_closed_forms_and_are_double(scene):
 
 @pytest.mark.parametrize("scene", [DEFAULT_SCENE, OTHER_SCENE])
 @pytest.mark.parametrize("family", ["ridge", "centerline"])
-def test_branches_leave_the_circle_at_the_closed_form_threshold(scene, family):
+@pytest.mark.parametrize("n", [2, 3])
+def test_branches_leave_the_circle_at_the_closed_form_threshold(scene, family, n):
     """Follow the switched branch a few points and extrapolate back to zero amplitude: a
     pitchfork has beta_n - beta_c = a I^2 + b I^4, so a fit of beta_n against I^2 gives
     where the branch leaves the circle, independently of where the switch started.  It
     must equal the closed-form threshold to 1e-6.  Along the ridge branch I_c = 0 (the
     centerline stays planar: appendix B); along the centerline branch I_r / I_c^2 stays
     bounded (pure twist to first order, sec. 5.7).  mu stays ~0: true solutions."""
-    p, bps = _bps(scene, ns=(2,))
+    p, bps = _bps(scene, ns=(n,))
     bp = next(b for b in bps if b.family == family)
+    assert bp.n == n
     br = ring.follow_branch(bp, p, SH, ALG, amplitude=0.004)
     assert len(br.beta_n) >= 4, br.end_reason
     print(br.beta_n, br.I_r, br.I_c)
@@ -55,7 +64,7 @@ def test_branches_leave_the_circle_at_the_closed_form_threshold(scene, family):
     coef = np.polyfit(I**2, br.beta_n, 2)
     beta_c = float(coef[-1])
     thr = analysis.ridge_threshold if family == "ridge" else analysis.centerline_threshold
-    assert abs(beta_c - float(thr(scene["Kr_bar"], scene["beta0"], 2))) < 1e-6, (beta_c, br.beta_n, I)
+    assert abs(beta_c - float(thr(scene["Kr_bar"], scene["beta0"], n))) < 1e-6, (beta_c, br.beta_n, I)
     assert np.all(np.abs(br.mu) < 1e-7)
     if family == "ridge":
         assert np.all(br.I_c < 1e-10) and np.all(br.I_r > 1e-3)
@@ -108,3 +117,78 @@ def test_ridge_fold_converges_as_the_discretisation_tightens(capsys):
         print(f"\nridge fold: {folds}, changes {changes}")
     assert changes[1] < changes[0] and changes[1] < 1e-6
     assert abs(folds[-1] - 0.196) < 5e-4  # the paper's value, to its 3 digits
+
+
+def test_switch_puts_a_maximum_of_beta_at_s0():
+    """Whatever the sign of the null vector from the SVD, the ridge branch is entered with
+    beta(0) growing (s = 0 at a maximum of beta: the well-conditioned phase, see
+    `switch_amplitude`); flipping the vector flips the amplitude, and a centerline switch
+    makes Omega_III grow just after s = 0."""
+    p, bps = _bps(DEFAULT_SCENE, ns=(2,))
+    for bp in bps:
+        v, _ = ring.augmented_null_vector(bp, p, SH, bp.family)
+        scale = state_scale(p.replace(beta_n=bp.beta_n))
+        for vv in (v, -v):
+            a = ring.switch_amplitude(vv, bp, p, SH, 0.05)
+            dnodes, _ = nodes_from_unknowns(a * vv, SH.num_segments, scale)
+            lead = dnodes[0, st.BETA] if bp.family == "ridge" else dnodes[1, st.OMEGA_III]
+            assert abs(a) == 0.05 and float(lead) > 0
+
+
+def test_covered_circle_is_recognised_only_when_beta_is_uniform_at_beta_m():
+    """The m-times covered circle has uniform beta with cos(beta) = kappa_g / m
+    (Omega_II = m, eq:kappaG-OmegaII); the simple circle (m = 1) and a buckled state are
+    not reported."""
+    import math
+
+    p = RingParameters(beta_n=1.2, **DEFAULT_SCENE)
+    args = ring.ring_problem(p, SH, "centerline").args
+    scale = state_scale(p)
+    nodes = np.asarray(circle_nodes(p, SH)).copy()
+    for m in (2, 3, 5):
+        nodes[:, st.BETA] = math.acos(math.cos(0.535) / m)
+        assert ring.covered_circle_multiplicity(unknowns_from_nodes(nodes, scale), 1.2, args) == m
+    nodes[:, st.BETA] += 1e-2 * np.cos(2 * np.arange(SH.num_segments) * SH.segment_length)
+    assert ring.covered_circle_multiplicity(unknowns_from_nodes(nodes, scale), 1.2, args) == 0
+    nodes[:, st.BETA] = 0.535
+    assert ring.covered_circle_multiplicity(unknowns_from_nodes(nodes, scale), 1.2, args) == 0
+
+
+@pytest.mark.slow  # 32 x 64 steps, ~16 points: ~2 min on 2 cores
+def test_ridge_branch_goes_through_its_fold_to_beta_zero():
+    """The default scene's ridge branch n = 2 from its threshold through its fold (paper:
+    0.196) to the end of the model's domain, where beta reaches 0 at two opposite points
+    (paper: beta_n ~ 0).  Measured with 32 x 64 Tsit5 steps: fold 0.1956087, end at
+    beta_n = -0.014 with min beta 0.019; |mu| <= 1.2e-6 all along (mu = 0 on true
+    solutions: it measures the discretisation error)."""
+    sh = Shooting(num_segments=32, steps_per_segment=64)
+    p = RingParameters(beta_n=0.535, **DEFAULT_SCENE)
+    bp = next(b for b in ring.circle_bifurcations(p, sh, (0.0, 0.4), ns=(2,)) if b.family == "ridge")
+    br = ring.follow_branch(bp, p, sh, ring.default_algorithm(sh, detect_branch_points=False, max_points=40))
+    assert "beta reached 0" in br.end_reason, br.end_reason
+    assert len(br.folds) == 1 and abs(br.folds[0] - 0.196) < 5e-4  # the paper's 3 digits
+    assert float(br.beta_min[-1]) < ring.BETA_STOP and abs(float(br.beta_n[-1])) < 0.05
+    assert np.max(np.abs(br.mu)) < 1e-5
+    # the two minima of beta sit half a turn apart (n = 2), maxima at s = 0 and pi
+    beta = br.beta[-1]
+    k = np.argsort(beta)[:2]
+    assert abs(abs(br.s[k[0]] - br.s[k[1]]) - np.pi) < 0.2
+    assert beta[0] > 1.0
+
+
+@pytest.mark.slow  # 80 points of the centerline branch: ~3 min on 2 cores
+def test_centerline_branch_turns_at_the_triply_covered_circle_not_at_a_fold():
+    """The centerline branch n = 2 of the default scene turns back in beta_n at 1.2692
+    where it passes through the circle covered three times (uniform beta =
+    arccos(kappa_g / 3) = 1.27996, no twist): reported as a crossing, not a fold."""
+    import math
+
+    p = RingParameters(beta_n=0.535, **DEFAULT_SCENE)
+    bp = next(b for b in ring.circle_bifurcations(p, SH, (0.4, 0.7), ns=(2,)) if b.family == "centerline")
+    br = ring.follow_branch(bp, p, SH, ring.default_algorithm(SH, detect_branch_points=False, max_points=80))
+    assert br.folds == [], br.folds
+    assert len(br.covered_circles) == 1, br.covered_circles
+    beta_n, m = br.covered_circles[0]
+    assert m == 3 and abs(beta_n - 1.2692) < 1e-3
+    k = int(np.argmin(np.abs(br.beta_n - beta_n) + br.I_c))
+    assert abs(float(np.mean(br.beta[k])) - math.acos(math.cos(0.535) / 3)) < 1e-3

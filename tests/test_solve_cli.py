@@ -57,15 +57,15 @@ def test_circle_json_keys_and_outputs(capsys, tmp_path):
     # circular state: beta = beta0 everywhere (sec. 4), to Newton's tolerance
     assert abs(r["beta_min"] - 0.535) < 1e-8
 
-    npz = np.load(tmp_path / "solution.npz")
-    K = 32 * 8  # segments x points_per_segment (the solve_ring default of 8)
-    assert npz["s"].shape == (K,) and npz["X"].shape == (K, 17)
-    assert npz["nodes"].shape == (32, 17)
-    assert bool(npz["converged"]) and float(npz["I_r"]) == r["I_r"]
-    # the saved ridge is the unit circle R = (sin s, 0, cos s - 1) of base_state (sec. 4)
-    s = npz["s"]
-    circle = np.stack([np.sin(s), 0 * s, np.cos(s) - 1], axis=1)
-    np.testing.assert_allclose(npz["X"][:, 0:3], circle, atol=1e-8)  # Newton tolerance
+    with np.load(tmp_path / "solution.npz") as npz:  # closed: no ResourceWarning later
+        K = 32 * 8  # segments x points_per_segment (the solve_ring default of 8)
+        assert npz["s"].shape == (K,) and npz["X"].shape == (K, 17)
+        assert npz["nodes"].shape == (32, 17)
+        assert bool(npz["converged"]) and float(npz["I_r"]) == r["I_r"]
+        # the saved ridge is the unit circle R = (sin s, 0, cos s - 1) of base_state (sec. 4)
+        s = npz["s"]
+        circle = np.stack([np.sin(s), 0 * s, np.cos(s) - 1], axis=1)
+        np.testing.assert_allclose(npz["X"][:, 0:3], circle, atol=1e-8)  # Newton tolerance
     png = (tmp_path / "solution.png").read_bytes()
     assert png[:8] == b"\x89PNG\r\n\x1a\n"
     summary = json.loads((tmp_path / "solution.json").read_text())

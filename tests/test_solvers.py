@@ -196,6 +196,24 @@ def test_failed_solve_is_flagged():
         solve_ring(p, seed="ridge", amplitude=0.3, shooting=SH, newton=few)
 
 
+def test_converged_point_with_nonzero_unfolding_is_flagged():
+    """Newton can converge (residual at round-off) to a solution of the *relaxed* problem
+    with mu far from 0: a centerline seed just above the centerline threshold (0.5484)
+    lands there.  mu = 0 on every true solution, so such a point is a failure
+    (`unfolding_nonzero`), and a tolerance above |mu| accepts the same iterate: the flag,
+    not Newton, decides."""
+    p = RingParameters(beta_n=0.552, **DEFAULT_SCENE)
+    sol = solve_ring(p, seed="centerline", amplitude=0.05, shooting=SH, throw=False)
+    assert float(sol.residual_norm) < 1e-8  # Newton itself converged
+    assert abs(float(sol.mu)) > 1e-2, float(sol.mu)
+    assert sol.result == RESULTS.unfolding_nonzero and "mu" in sol.reason
+    loose = NewtonOptions(mu_tol=10.0)
+    assert solve_ring(p, seed="centerline", amplitude=0.05, shooting=SH, newton=loose,
+                      throw=False).converged
+    with pytest.raises(RuntimeError, match="unfolding"):
+        solve_ring(p, seed="centerline", amplitude=0.05, shooting=SH)
+
+
 @pytest.mark.parametrize(
     "kwargs, match",
     [

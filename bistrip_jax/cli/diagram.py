@@ -37,8 +37,9 @@ def add_parser(subparsers):
     p.add_argument("--families", default="ridge,centerline", help="comma list of ridge,centerline")
     p.add_argument("--out", default="out/diagram", help="output folder (default out/diagram)")
     p.add_argument("--segments", type=int, default=32,
-                   help="shooting segments (default 32; 64 resolves the ridge branch down to beta_n ~ 0, ~25 min)")
-    p.add_argument("--steps-per-segment", type=int, default=8, help="fixed steps per segment (default 8)")
+                   help="shooting segments (default 32)")
+    p.add_argument("--steps-per-segment", type=int, default=64,
+                   help="fixed Tsit5 steps per segment (default 64: 8 lose the localising ridge profile after the fold)")
     p.add_argument("--max-points", type=int, default=80, help="most points per branch (default 80)")
     p.add_argument("--beta-n-min", type=float, default=-0.2, help="lower bound of beta_n (default -0.2)")
     p.add_argument("--beta-n-max", type=float, default=math.pi / 2,
@@ -65,7 +66,8 @@ def _save_branch(folder: Path, name: str, b, settings):
         w.writerow(["beta_n", "I_r", "I_c", "energy", "beta_min", "mu"])
         for row in zip(b.beta_n, b.I_r, b.I_c, b.energy, b.beta_min, b.mu):
             w.writerow([f"{x:.12g}" for x in row])
-    meta = dict(family=b.family, n=b.n, bifurcation=b.bifurcation, folds=b.folds, end_reason=b.end_reason,
+    meta = dict(family=b.family, n=b.n, bifurcation=b.bifurcation, folds=b.folds,
+                covered_circles=_covered(b.covered_circles), end_reason=b.end_reason,
                 num_points=len(b.beta_n), settings=settings)
     _common.write_json(folder / f"{name}.json", meta)  # written last: marks the branch finished
 
@@ -79,16 +81,24 @@ def _load_branch(folder: Path, name: str, settings):
     meta = json.loads(meta_path.read_text())
     if meta.get("settings") != _common.to_jsonable(settings):
         return None  # other settings: recompute
-    data = dict(np.load(folder / f"{name}.npz"))
+    with np.load(folder / f"{name}.npz") as z:
+        data = dict(z)
     data.update(family=meta["family"], n=meta["n"], bifurcation=meta["bifurcation"],
-                folds=meta["folds"], end_reason=meta["end_reason"])
+                folds=meta["folds"], covered_circles=meta.get("covered_circles", []),
+                end_reason=meta["end_reason"])
     return data
 
 
 def _as_dict(b):
     return dict(beta_n=b.beta_n, u=b.u, I_r=b.I_r, I_c=b.I_c, energy=b.energy, beta_min=b.beta_min,
                 mu=b.mu, s=b.s, beta=b.beta, folds=b.folds, family=b.family, n=b.n,
-                bifurcation=b.bifurcation, end_reason=b.end_reason)
+                bifurcation=b.bifurcation, covered_circles=_covered(b.covered_circles),
+                end_reason=b.end_reason)
+
+
+def _covered(points):
+    """`[(beta_n, m)]` -> JSON-friendly `[{"beta_n", "m"}]`."""
+    return [dict(beta_n=float(bn), m=int(m)) for bn, m in points]
 
 
 def run(args) -> int:
@@ -138,7 +148,8 @@ def run(args) -> int:
                                beta_n_bounds=bounds, callback=tick)
         bar.close()
         _save_branch(folder, name, b, settings)
-        _common.info(f"{name}: {len(b.beta_n)} points, folds {['%.6f' % f for f in b.folds]}, end: {b.end_reason}")
+        _common.info(f"{name}: {len(b.beta_n)} points, folds {['%.6f' % f for f in b.folds]}, "
+                     f"covered circles {b.covered_circles}, end: {b.end_reason}")
         branches[name] = _as_dict(b)
 
     files = {"branches": str(folder)}
@@ -149,6 +160,7 @@ def run(args) -> int:
         transition=float(transition_beta_n(params.Kr_bar, params.beta0)),
         circle_bifurcations=[dict(family=b.family, n=b.n, beta_n=b.beta_n, null_dim=b.null_dim) for b in bps],
         branches=[dict(family=b["family"], n=b["n"], bifurcation=b["bifurcation"], folds=b["folds"],
+                       covered_circles=b["covered_circles"],
                        end_reason=b["end_reason"], num_points=len(b["beta_n"]),
                        beta_n_range=[float(np.min(b["beta_n"])), float(np.max(b["beta_n"]))] if len(b["beta_n"]) else None,
                        max_abs_mu=float(np.max(np.abs(b["mu"]))) if len(b["mu"]) else None)
@@ -162,8 +174,10 @@ def run(args) -> int:
         _common.print_json(summary)
     else:
         for b in summary["branches"]:
+            crossings = "".join(f"  through the {c['m']}-covered circle at {c['beta_n']:.6f}"
+                                for c in b["covered_circles"])
             print(f"{b['family']:10s} n={b['n']}  bifurcation {b['bifurcation']:.6f}  folds "
-                  f"{[round(f, 6) for f in b['folds']]}  end: {b['end_reason']}")
+                  f"{[round(f, 6) for f in b['folds']]}{crossings}  end: {b['end_reason']}")
         print(f"wrote {out}")
     return 0
 

@@ -40,6 +40,7 @@ from ..solvers import postprocess
 from ..stability import numeric_thresholds
 from ..solvers.shooting import (
     Shooting,
+    check_dense_size,
     circle_nodes,
     family_code,
     nodes_from_unknowns,
@@ -88,10 +89,12 @@ def _edge_or_unresolved(u, p, args):
 def ring_problem(params: RingParameters, shooting: Shooting, family: str, parameter: str = "beta_n"):
     """The continuation problem of the ring for one formulation (module docstring).
 
-    **Raises:** `ValueError` for an unknown parameter or family.
+    **Raises:** `ValueError` for an unknown parameter or family, or a discretisation too
+    large for a dense Jacobian (:func:`solvers.shooting.check_dense_size`).
     """
     if parameter not in CONTINUATION_PARAMETERS:
         raise ValueError(f"parameter must be one of {CONTINUATION_PARAMETERS}, got {parameter!r}.")
+    check_dense_size(shooting)
     args = RingArgs(params=params, family=family_code(family), shooting=shooting, parameter=parameter)
     return ContinuationProblem(ring_residual, args, stop_condition=_edge_or_unresolved)
 
@@ -233,6 +236,36 @@ class RingBranch(NamedTuple):
     folds: list
     end_reason: str
     newton_steps: np.ndarray
+    covered_circles: list = []  # [(beta_n, m)]: where the branch crosses an m-covered circle
+
+
+#: a located turning point whose beta varies by less than this along the ring, and whose
+#: mean sits this close to arccos(kappa_g / m), is an m-times covered circle
+COVERED_CIRCLE_TOL = 1e-3
+
+
+def covered_circle_multiplicity(u, p, args: RingArgs, tol: float = COVERED_CIRCLE_TOL) -> int:
+    r"""`m >= 2` when the point `(u, p)` of a branch is the circle covered `m` times, else 0.
+
+    Such a circle has uniform $\beta = \beta_m$ with $\Omega_{II} = m$, i.e.
+    $\cos\beta_m = \kappa_g / m$ (`eq:kappaG-OmegaII`), no twist, and solves the BVP
+    for every natural angle, like the simple circle (sec. 4).  A buckled branch that
+    reaches it meets that second circular branch at one of its bifurcation points: the
+    turning point in `beta_n` there is where the branch passes through the covered circle
+    and comes back as its own shifted copy (measured on the default scene's centerline
+    branch n = 2: beta spread 9e-6 and mean 1.27994 = arccos(kappa_g/3) - 2e-5 at the point
+    nearest the turn), not a fold of the solution set, and is reported apart from folds.
+    """
+    params = _with(args, p)
+    nodes, _ = nodes_from_unknowns(jnp.asarray(u), args.shooting.num_segments, state_scale(params))
+    beta = np.asarray(nodes[:, st.BETA])
+    if np.ptp(beta) > tol:
+        return 0
+    m = float(params.kappa_g) / math.cos(float(np.mean(beta)))
+    k = int(round(m))
+    if k >= 2 and abs(float(np.mean(beta)) - math.acos(float(params.kappa_g) / k)) < tol:
+        return k
+    return 0
 
 
 def end_reason(branch: Branch, mu_last: float) -> str:
@@ -246,14 +279,34 @@ def end_reason(branch: Branch, mu_last: float) -> str:
     return "beta reached 0 (edge of the model's domain, sec. 4.2)"
 
 
+def switch_amplitude(null_vector, bp: BranchPointInfo, params: RingParameters, shooting: Shooting,
+                     amplitude: float) -> float:
+    r"""The signed switching amplitude that puts the solution's phase where the
+    continuation stays well conditioned: `|amplitude|` with the sign that makes the mode
+    grow $\beta(0)$ (ridge family: $s = 0$ at a *maximum* of $\beta$) or
+    $\Omega_{III}$ just after $s = 0$ (centerline family).  The null vector's sign from an
+    SVD is arbitrary, and both signs give shifted copies of one branch, but not equally
+    good ones: with $s = 0$ at a minimum of $\beta$ on the ridge branch, the pinned node
+    sits where $\beta$ localises towards 0 after the fold, and the branch stalls there
+    (measured: the smallest singular value of the weighted Jacobian drops from 5e-4 to
+    3e-7 at the fold, then the steps collapse; ``docs/numerics.md``)."""
+    dnodes, _ = nodes_from_unknowns(jnp.asarray(null_vector), shooting.num_segments,
+                                    state_scale(params.replace(beta_n=bp.beta_n)))
+    dnodes = np.asarray(dnodes)
+    lead = dnodes[0, st.BETA] if bp.family == "ridge" else dnodes[1, st.OMEGA_III]
+    return abs(float(amplitude)) * (1.0 if lead >= 0 else -1.0)
+
+
 def follow_branch(bp: BranchPointInfo, params: RingParameters, shooting: Shooting, algorithm=None,
                   amplitude=0.05, beta_n_bounds=(-math.pi / 2, math.pi / 2), callback=None) -> RingBranch:
     """Switch onto the buckled family at `bp` and continue it (stops: parameter bound,
     beta -> 0, |mu| growing past :data:`MU_STOP`, step too small, max points); folds are
-    located by the bordered solve of `continuation/`."""
+    located by the bordered solve of `continuation/`.  The sign of `amplitude` is chosen
+    by :func:`switch_amplitude` (only its size is used)."""
     algorithm = algorithm or default_algorithm(shooting, detect_branch_points=False)
     v, _ = augmented_null_vector(bp, params, shooting, bp.family)
     problem = ring_problem(params, shooting, bp.family)
+    amplitude = switch_amplitude(v, bp, params, shooting, amplitude)
     br = switch_branch(problem, bp.u, bp.beta_n, v, algorithm, amplitude,
                        tangent_old=bp.tangent, p_bounds=beta_n_bounds, callback=callback)
     if br.num_points == 0:
@@ -262,13 +315,21 @@ def follow_branch(bp: BranchPointInfo, params: RingParameters, shooting: Shootin
                           empty, empty, empty, empty, np.zeros((0, 0)), [], br.message, empty)
     obs = branch_observables(jnp.asarray(br.u), jnp.asarray(br.p), problem.args)
     obs = {k: np.asarray(v) for k, v in obs.items()}
-    folds = [float(f.p) for f in br.folds() if f.located]
+    folds, covered = [], []
+    for f in br.folds():
+        if not f.located:
+            continue
+        m = covered_circle_multiplicity(f.u, f.p, problem.args)
+        if m:
+            covered.append((float(f.p), m))
+        else:
+            folds.append(float(f.p))
     return RingBranch(
         family=bp.family, n=bp.n, bifurcation=bp.beta_n, beta_n=np.asarray(br.p), u=np.asarray(br.u),
         I_r=obs["I_r"], I_c=obs["I_c"], energy=obs["energy"], beta_min=obs["beta_min"], mu=obs["mu"],
         s=obs["s"][0], beta=obs["beta"], folds=folds,
         end_reason=end_reason(br, float(obs["mu"][-1])),
-        newton_steps=np.asarray(br.newton_steps),
+        newton_steps=np.asarray(br.newton_steps), covered_circles=covered,
     )
 
 

@@ -56,6 +56,29 @@ def default_num_segments(Kr_bar: float) -> int:
     return int(max(16, 2 ** int(np.ceil(np.log2(need)))))
 
 
+#: the most shooting unknowns for which the dense Newton Jacobian is formed (float64:
+#: 20000^2 x 8 bytes = 3.2 GB, and its LU ~3e12 flops)
+MAX_DENSE_UNKNOWNS = 20_000
+
+
+def check_dense_size(shooting: "Shooting") -> None:
+    """Refuse, before any compilation, a discretisation whose dense Jacobian would not fit.
+
+    **Raises:** `ValueError` naming the segment count, the unknowns, the memory, and the
+    routes that need no BVP.
+    """
+    n = shooting.num_unknowns
+    if n > MAX_DENSE_UNKNOWNS:
+        raise ValueError(
+            f"{shooting.num_segments} shooting segments give {n} unknowns: the dense Newton "
+            f"Jacobian would take {n * n * 8 / 1e9:.1f} GB (limit: {MAX_DENSE_UNKNOWNS} unknowns, "
+            f"about {(MAX_DENSE_UNKNOWNS - 9) // 17 + 1} segments). Stiff ridges need segments of "
+            "at most ~2.5/sqrt(Kr_bar) (default_num_segments), so the BVP is out of reach above "
+            "Kr_bar ~ 1e5; the thresholds at any Kr_bar come from analysis.ridge_threshold / "
+            "centerline_threshold and stability.numeric_thresholds, which need no BVP."
+        )
+
+
 class Shooting(eqx.Module):
     """Multiple-shooting discretisation: the accuracy knobs (all static: changing them
     recompiles, changing parameter values does not).

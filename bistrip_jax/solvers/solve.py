@@ -31,6 +31,7 @@ from .shooting import (
     nodes_from_unknowns,
     FAMILIES,
     family_code,
+    check_dense_size,
     shooting_residual,
     state_scale,
     unknowns_from_nodes,
@@ -50,6 +51,8 @@ class NewtonOptions(eqx.Module):
     **Arguments:** `rtol`, `atol`: optimistix Newton's Cauchy termination (on the step);
     `residual_tol`: the largest accepted max-norm of the scaled residual once Newton stops,
     checked independently (optimistix does not look at the residual itself);
+    `mu_tol`: the largest accepted `|mu|` (the unfolding unknown, 0 on true solutions of
+    `eq:auto-BVP`: a converged point with a larger one solves the relaxed problem only);
     `max_steps`: Newton iteration limit; `method`: `"newton"` (default) or
     `"levenberg-marquardt"` (damped, for poor guesses).
     """
@@ -57,11 +60,12 @@ class NewtonOptions(eqx.Module):
     rtol: float = eqx.field(static=True, default=1e-10)
     atol: float = eqx.field(static=True, default=1e-10)
     residual_tol: float = eqx.field(static=True, default=1e-8)
+    mu_tol: float = eqx.field(static=True, default=1e-4)
     max_steps: int = eqx.field(static=True, default=40)
     method: str = eqx.field(static=True, default="newton")
 
     def __check_init__(self):
-        for name in ("rtol", "atol", "residual_tol"):
+        for name in ("rtol", "atol", "residual_tol", "mu_tol"):
             v = getattr(self, name)
             if not (np.isfinite(v) and v > 0):
                 raise ValueError(f"{name} must be a finite number > 0, got {v!r}.")
@@ -156,9 +160,10 @@ def mode_guess(params: RingParameters, shooting: Shooting, family: Family, n: in
     return nodes
 
 
-def _outcome(opt_result, finite, beta_min, res_norm, residual_tol):
+def _outcome(opt_result, finite, beta_min, res_norm, mu, newton):
     """Map the optimistix result and our own checks to one :class:`RESULTS` value."""
-    r = RESULTS.where(res_norm > residual_tol, RESULTS.not_converged, RESULTS.successful)
+    r = RESULTS.where(jnp.abs(mu) > newton.mu_tol, RESULTS.unfolding_nonzero, RESULTS.successful)
+    r = RESULTS.where(res_norm > newton.residual_tol, RESULTS.not_converged, r)
     r = RESULTS.where(opt_result == optx.RESULTS.singular, RESULTS.singular_jacobian, r)
     r = RESULTS.where(opt_result == optx.RESULTS.nonlinear_max_steps_reached, RESULTS.max_steps_reached, r)
     r = RESULTS.where(beta_min < BETA_EDGE, RESULTS.beta_reached_zero, r)
@@ -179,7 +184,7 @@ def _solve(params, z0, shooting, family, newton, points_per_segment):
     beta_min = jnp.min(X[:, st.BETA])
     beta_min = jnp.where(jnp.isfinite(beta_min), beta_min, jnp.nanmin(z[jnp.array([3])]))
     I_r, I_c = postprocess.indicators(X)
-    result = _outcome(sol.result, finite, beta_min, res_norm, newton.residual_tol)
+    result = _outcome(sol.result, finite, beta_min, res_norm, mu, newton)
     return RingSolution(
         params=params, z=z, nodes=nodes, mu=mu, s=s, X=X, I_r=I_r, I_c=I_c,
         energy=postprocess.total_energy(X, params), residual_norm=res_norm,
@@ -256,6 +261,7 @@ def solve_ring(
     if shooting is None:
         shooting = guess.shooting if isinstance(guess, RingSolution) else Shooting(
             num_segments=default_num_segments(float(params.Kr_bar)))
+    check_dense_size(shooting)
     if not isinstance(points_per_segment, int) or points_per_segment < 1:
         raise ValueError(f"points_per_segment must be an integer >= 1, got {points_per_segment!r}.")
     nodes0 = _initial_nodes(params, guess, seed, int(n), amplitude, family, shooting)

@@ -98,14 +98,29 @@ def mode_family(Kr_bar, beta0, n, beta_n) -> str:
     return "ridge" if abs(v[st.BETA]) > abs(v[st.OMEGA_III]) else "centerline"
 
 
+def _scan_grid(beta0, bounds, num):
+    """The natural angles scanned for sign changes: `num` uniform points in `bounds` plus
+    `num` points whose distance to `beta0` grows geometrically from 1e-12.  Both
+    thresholds of a wavenumber close in on `beta0` like `tan(beta0) / Kr_bar` (stiff ridges,
+    `Kr_bar = 1e6`) or like `tan(beta0)` (`beta0 -> 0`); a uniform grid alone then puts
+    both roots in one cell and sees no sign change (measured: `Kr_bar = 155`, `beta0 = 1e-4`,
+    2001 points over the diagram's `(-0.2, 1.5)` found neither root, -2.6e-6 and 1.0e-4).  Points outside `bounds` are clipped onto them, so
+    the grid length never changes and the jitted determinants compile once."""
+    lo, hi = bounds
+    off = np.geomspace(1e-12, hi - lo, num // 2)
+    grid = np.concatenate([np.linspace(lo, hi, num), beta0 - off, beta0 + off])
+    return np.sort(np.clip(grid, lo, hi))
+
+
 def numeric_thresholds(Kr_bar, beta0, n, beta_n_bounds=(-math.pi / 2, math.pi / 2), num=2001, xtol=1e-13):
     """Thresholds of wavenumber `n` found from the exact Jacobian: sign changes of
-    :func:`mode_test_function` on a grid of `num` natural angles in `beta_n_bounds`,
+    :func:`mode_test_function` on a grid of natural angles in `beta_n_bounds`
+    (:func:`_scan_grid`: `num` uniform points and `num` clustered around `beta0`),
     refined by Brent's method, classified by :func:`mode_family`.
 
     **Returns:** list of `(beta_n, family)` sorted by `beta_n`.
     """
-    grid = np.linspace(*map(float, beta_n_bounds), num)
+    grid = _scan_grid(float(beta0), tuple(map(float, beta_n_bounds)), num)
     raw = _raw_dets(Kr_bar, beta0, n, grid)
     phase = _phase_of(raw)
     f = np.real(raw / phase)
