@@ -275,7 +275,7 @@ def end_reason(branch: Branch, mu_last: float) -> str:
         return branch.message
     if abs(mu_last) > MU_STOP:
         return (f"|mu| = {abs(mu_last):.1e} > {MU_STOP:g}: the discretisation no longer resolves "
-                "the solution (more segments needed)")
+                "the solution (more steps per segment or more segments needed)")
     return "beta reached 0 (edge of the model's domain, sec. 4.2)"
 
 
