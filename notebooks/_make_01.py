@@ -3,18 +3,10 @@
 Usage: ``python notebooks/_make_01.py [--no-execute]``.
 """
 
-import sys
-from pathlib import Path
+from _builder import Notebook
 
-import nbformat
-from nbformat.v4 import new_code_cell, new_markdown_cell, new_notebook
-
-HERE = Path(__file__).resolve().parent
-TARGET = HERE / "01_model_and_thresholds.ipynb"
-
-cells = []
-md = lambda s: cells.append(new_markdown_cell(s.strip()))  # noqa: E731
-code = lambda s: cells.append(new_code_cell(s.strip()))  # noqa: E731
+NB = Notebook("01_model_and_thresholds.ipynb")
+md, code = NB.md, NB.code
 
 md(r"""
 # 01 — The bistrip model and its closed-form thresholds
@@ -226,22 +218,5 @@ for ax in axes:
     ax.axvline(0, color="0.7", lw=0.6)
 """)
 
-nb = new_notebook(cells=cells, metadata={
-    "kernelspec": {"name": "python3", "display_name": "Python 3", "language": "python"},
-    "language_info": {"name": "python"},
-})
-
-
-def main(argv):
-    if "--no-execute" not in argv:
-        from nbclient import NotebookClient
-
-        NotebookClient(nb, timeout=300, kernel_name="python3",
-                       resources={"metadata": {"path": str(HERE)}}).execute()
-    nbformat.validate(nb)
-    nbformat.write(nb, TARGET)
-    print(f"wrote {TARGET}")
-
-
 if __name__ == "__main__":
-    main(sys.argv[1:])
+    NB.build(timeout=300)

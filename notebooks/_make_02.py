@@ -3,18 +3,10 @@
 Usage: ``python notebooks/_make_02.py [--no-execute]``.
 """
 
-import sys
-from pathlib import Path
+from _builder import Notebook
 
-import nbformat
-from nbformat.v4 import new_code_cell, new_markdown_cell, new_notebook
-
-HERE = Path(__file__).resolve().parent
-TARGET = HERE / "02_solve_and_branches.ipynb"
-
-cells = []
-md = lambda s: cells.append(new_markdown_cell(s.strip()))  # noqa: E731
-code = lambda s: cells.append(new_code_cell(s.strip()))  # noqa: E731
+NB = Notebook("02_solve_and_branches.ipynb")
+md, code = NB.md, NB.code
 
 md(r"""
 # 02 — Solving the ring and following its branches
@@ -141,13 +133,5 @@ bad = solve_ring(params, seed="ridge", amplitude=0.6, shooting=shooting, throw=F
 print("converged:", bad.converged, "| reason:", bad.reason)
 """)
 
-nb = new_notebook(cells=cells, metadata={"kernelspec": {"name": "python3", "display_name": "Python 3", "language": "python"}})
-
 if __name__ == "__main__":
-    if "--no-execute" not in sys.argv:
-        from nbclient import NotebookClient
-
-        NotebookClient(nb, timeout=600, kernel_name="python3",
-                       resources={"metadata": {"path": str(HERE)}}).execute()
-    nbformat.write(nb, TARGET)
-    print(f"wrote {TARGET}")
+    NB.build(timeout=600)
