@@ -10,14 +10,28 @@ figure comes from :mod:`bistrip_jax.plotting.threshold_map`.  Writes, in ``--out
   ``centerline_admissible[K,B,N]`` (admissible: $|\beta_n| \le \pi/2$, sec. 7);
 * ``threshold_map.json`` -- grid, versions, file names.
 
-Room is left for ``--numeric`` (solver thresholds on a coarse sub-grid) and ``--window``
-(zoom on a sub-range) flags: :func:`compute_map` and :func:`write_map` take the grid as
-arrays, not as arguments.
+``--numeric`` adds the same thresholds found without the closed forms, from the exact
+Jacobian of the full ODE (:func:`bistrip_jax.maps.numeric_threshold_map`: vmapped over
+its own, coarser grid ``--numeric-num-Kr x --numeric-num-beta0`` on the same ranges),
+with a status per point, family and ``n``: ``numeric_map.{png,npz,json}``.
+
+``--window`` adds the ridge branch's bistability window (threshold ``n = 2`` to the
+branch's first fold, :func:`bistrip_jax.maps.window_map`) on ``--window-num`` points
+over ``--window-Kr`` x ``--window-beta0``: ``window_map.{png,npz,json}``.
+
+Both run tile by tile over every JAX device; each finished tile is written at once by
+:class:`TileStore` (``<out>/tiles/<settings hash>/tile_00000.npz``), and a rerun with
+the same settings loads the finished tiles and computes only the rest.  Failed points
+are ``NaN`` with a status code (``bistrip_jax.maps.status``), drawn grey and hatched.
 """
 
+import json
 import math
+import os
 import sys
 import time
+import zipfile
+from pathlib import Path
 
 import jax
 import jax.numpy as jnp
@@ -50,6 +64,33 @@ def add_parser(subparsers):
     p.add_argument("--out", default="out/map", help="output folder (default out/map)")
     p.add_argument("--dpi", type=_common.number, default=150, help="PNG resolution (default 150)")
     p.add_argument("--json", action="store_true", help="print a JSON summary object")
+    g = p.add_argument_group("numeric thresholds (--numeric)")
+    g.add_argument("--numeric", action="store_true",
+                   help="also find the thresholds from the exact Jacobian (no closed form)")
+    g.add_argument("--numeric-num-Kr", type=_common.number, default=16,
+                   help="Kr_bar points of the numeric map, same range (default 16)")
+    g.add_argument("--numeric-num-beta0", type=_common.number, default=16,
+                   help="beta0 points of the numeric map, same range (default 16)")
+    g = p.add_argument_group("ridge bistability window (--window)")
+    g.add_argument("--window", action="store_true",
+                   help="also map the ridge window n = 2: threshold to fold (continuation)")
+    g.add_argument("--window-Kr", type=float, nargs=2, default=(50.0, 500.0),
+                   metavar=("MIN", "MAX"), help="Kr_bar range, log-spaced (default 50 500)")
+    g.add_argument("--window-beta0", type=float, nargs=2, default=(0.3, 0.9),
+                   metavar=("MIN", "MAX"), help="beta0 range (default 0.3 0.9)")
+    g.add_argument("--window-num", type=_common.number, nargs=2, default=(4, 4),
+                   metavar=("K", "B"), help="grid points in Kr_bar and beta0 (default 4 4)")
+    g.add_argument("--segments", type=_common.number, default=32,
+                   help="shooting segments of the window map (default 32)")
+    g.add_argument("--steps", type=_common.number, default=8,
+                   help="Tsit5 steps per segment (default 8)")
+    g.add_argument("--window-points", type=_common.number, default=16,
+                   help="continuation rows per point, the step budget (default 16)")
+    g = p.add_argument_group("tiles")
+    g.add_argument("--tile-size", type=_common.number, default=None,
+                   help="grid points per tile (default 256 numeric, 4 window)")
+    g.add_argument("--no-resume", action="store_true",
+                   help="recompute every tile (finished tiles are still written)")
     return p
 
 
@@ -135,6 +176,184 @@ def write_map(out_dir, data: dict, meta: dict, dpi=150) -> dict:
     return meta
 
 
+class TileStore:
+    """The tile store of :func:`bistrip_jax.maps.run_tiles`: one NPZ per finished tile,
+    ``<root>/<key[:16]>/tile_<index>.npz`` (written to a temporary name, then renamed:
+    an interrupted write never leaves a half tile), holding the full key; a tile is
+    returned only for the same key, so changed settings never reuse old tiles.
+    ``resume=False`` ignores finished tiles (they are overwritten)."""
+
+    def __init__(self, root, resume=True):
+        self.root = Path(root)
+        self.resume = resume
+        self.saved = []
+
+    def path(self, key, index) -> Path:
+        return self.root / key[:16] / f"tile_{int(index):05d}.npz"
+
+    def load(self, key, index):
+        path = self.path(key, index)
+        if not self.resume or not path.exists():
+            return None
+        try:
+            with np.load(path) as z:
+                if str(z["__key__"]) != key:
+                    return None
+                return {k: z[k] for k in z.files if not k.startswith("__")}
+        except (OSError, ValueError, KeyError, zipfile.BadZipFile):
+            return None  # unreadable: computed again
+
+    def save(self, key, index, arrays, meta):
+        path = self.path(key, index)
+        path.parent.mkdir(parents=True, exist_ok=True)
+        tmp = path.with_name(path.stem + ".tmp.npz")
+        np.savez(tmp, __key__=np.asarray(key), __meta__=np.asarray(json.dumps(meta)), **arrays)
+        os.replace(tmp, path)
+        self.saved.append(path)
+
+
+def _grid_meta(Kr, b0, n=None):
+    g = {"Kr_bar": {"min": float(Kr[0]), "max": float(Kr[-1]), "num": int(Kr.size),
+                    "spacing": "log"},
+         "beta0": {"min": float(b0[0]), "max": float(b0[-1]), "num": int(b0.size),
+                   "spacing": "linear"}}
+    if n is not None:
+        g["n"] = [int(v) for v in n]
+    return g
+
+
+def _write_arrays(out_dir, stem, data, meta, plot, dpi):
+    from ..plotting import close_figure
+
+    files = {"png": out_dir / f"{stem}.png", "npz": out_dir / f"{stem}.npz",
+             "json": out_dir / f"{stem}.json"}
+    np.savez_compressed(files["npz"], **data)
+    fig = plot(data)
+    try:
+        fig.savefig(files["png"], dpi=dpi)
+    finally:
+        close_figure(fig)
+    meta = {**meta, "files": {k: str(v) for k, v in files.items()}}
+    _common.write_json(files["json"], meta)
+    return meta
+
+
+def _tile_progress(desc):
+    bar = {}
+
+    def on_tile(i, total, loaded):
+        if "bar" not in bar:
+            bar["bar"] = _common.progress(total=total, desc=desc)
+        bar["bar"].update(1)
+        if i + 1 == total:
+            bar["bar"].close()
+
+    return on_tile
+
+
+def _status_meta():
+    from ..maps import status
+
+    return {str(code): {"name": name, "message": msg} for code, (name, msg) in enumerate(status.STATUS)}
+
+
+def run_numeric(args, out_dir, Kr_range, b0_range, n, dpi, store):
+    from ..maps import numeric_threshold_map, status
+    from ..plotting.threshold_map import plot_numeric_map
+
+    Kr, b0, _ = make_grid(*Kr_range, args.numeric_num_Kr, *b0_range, args.numeric_num_beta0,
+                          int(n[-1]))
+    tile = 256 if args.tile_size is None else _count("--tile-size", args.tile_size, 1)
+    t0 = time.perf_counter()
+    res = numeric_threshold_map(Kr, b0, n, tile_size=tile, store=store,
+                                on_tile=_tile_progress("numeric map tiles"))
+    seconds = time.perf_counter() - t0
+    info = res.pop("info")
+    closed = compute_map(Kr, b0, n)
+    data = {**res, "closed_ridge": closed["ridge"], "closed_centerline": closed["centerline"],
+            "status_names": np.asarray(status.NAMES)}
+    diff = {}
+    for fam in ("ridge", "centerline"):
+        ok = res[f"{fam}_status"] == status.SOLVED
+        d = np.abs(res[fam] - closed[fam])[ok]
+        diff[fam] = float(d.max()) if d.size else None
+    meta = {
+        "command": "bistrip map --numeric", "argv": sys.argv[1:],
+        "method": "exact co-rotating Jacobian of the full ODE, det(A - i n I) scanned, "
+                  "bracketed and bisected (optimistix), family from the null vector; "
+                  "bistrip_jax.maps.numeric",
+        "grid": _grid_meta(Kr, b0, n),
+        "counts": {fam: status.count_statuses(res[f"{fam}_status"]) for fam in ("ridge", "centerline")},
+        "max_abs_diff_closed_form": diff,
+        "statuses": _status_meta(),
+        "tiles": {k: info[k] for k in ("num_tiles", "computed", "loaded", "tile_size",
+                                       "num_devices", "devices")},
+        "tile_dir": str(store.path(info["store_key"], 0).parent),
+        "settings": info["settings"], "compute_seconds": seconds,
+        "versions": _common.versions(),
+    }
+    return _write_arrays(out_dir, "numeric_map", data, meta, plot_numeric_map, dpi)
+
+
+def run_window(args, out_dir, dpi, store):
+    from ..maps import WindowSettings, status, window_map
+    from ..plotting.threshold_map import plot_window_map
+    from ..solvers import Shooting
+
+    nK = _count("--window-num K", args.window_num[0], 1)
+    nB = _count("--window-num B", args.window_num[1], 1)
+    (k0, k1), (b_lo, b_hi) = args.window_Kr, args.window_beta0
+    for name, v in (("--window-Kr", k0), ("--window-Kr", k1)):
+        if not (math.isfinite(v) and v > 0):
+            raise ValueError(f"{name} values must be finite and > 0 (Kr_bar > 0), got {v!r}.")
+    for v in (b_lo, b_hi):
+        if not (math.isfinite(v) and 0 < v < math.pi / 2):
+            raise ValueError(f"--window-beta0 values must lie in (0, pi/2), got {v!r}.")
+    if (nK > 1 and not k1 > k0) or (nB > 1 and not b_hi > b_lo):
+        raise ValueError("--window-Kr and --window-beta0 need MAX > MIN for more than one point.")
+    Kr = np.geomspace(k0, k1, nK) if nK > 1 else np.array([k0])
+    b0 = np.linspace(b_lo, b_hi, nB) if nB > 1 else np.array([b_lo])
+    sh = Shooting(num_segments=_count("--segments", args.segments, 2),
+                  steps_per_segment=_count("--steps", args.steps, 1))
+    win = WindowSettings(shooting=sh, num_points=_count("--window-points", args.window_points, 2))
+    tile = 4 if args.tile_size is None else _count("--tile-size", args.tile_size, 1)
+    t0 = time.perf_counter()
+    res = window_map(Kr, b0, win, tile_size=tile, store=store,
+                     on_tile=_tile_progress("window map tiles"))
+    seconds = time.perf_counter() - t0
+    info = res.pop("info")
+    data = {**res, "status_names": np.asarray(status.NAMES)}
+    solved = res["status"] == status.SOLVED
+    meta = {
+        "command": "bistrip map --window", "argv": sys.argv[1:],
+        "method": "ridge threshold n = 2 (exact Jacobian), branch switch along the null "
+                  "vector, fixed-shape pseudo-arclength continuation under vmap, fold as the "
+                  "zero of dp/ds by bordered solves (bisection); bistrip_jax.maps.window",
+        "grid": _grid_meta(Kr, b0),
+        "counts": status.count_statuses(res["status"]),
+        "threshold_counts": status.count_statuses(res["threshold_status"]),
+        "range": {"fold": [float(np.nanmin(res["fold"])), float(np.nanmax(res["fold"]))]
+                  if solved.any() else None,
+                  "width": [float(np.nanmin(res["width"])), float(np.nanmax(res["width"]))]
+                  if solved.any() else None},
+        "statuses": _status_meta(),
+        "tiles": {k: info[k] for k in ("num_tiles", "computed", "loaded", "tile_size",
+                                       "num_devices", "devices")},
+        "tile_dir": str(store.path(info["store_key"], 0).parent),
+        "settings": info["settings"], "compute_seconds": seconds,
+        "seconds_per_point": seconds / (Kr.size * b0.size),
+        "versions": _common.versions(),
+    }
+    return _write_arrays(out_dir, "window_map", data, meta, plot_window_map, dpi)
+
+
+def _summary(meta):
+    keys = ("grid", "counts", "files", "tiles", "compute_seconds")
+    return {k: meta[k] for k in keys if k in meta} | {
+        k: meta[k] for k in ("max_abs_diff_closed_form", "threshold_counts", "range",
+                             "tile_dir") if k in meta}
+
+
 def run(args) -> int:
     dpi = _count("--dpi", args.dpi, 1)
     Kr, b0, n = make_grid(args.Kr_min, args.Kr_max, args.num_Kr, args.beta0_min,
@@ -166,10 +385,29 @@ def run(args) -> int:
         "versions": _common.versions(),
         "dtype": str(ridge.dtype),
     }
+    if args.window:  # validate the window options before anything is written
+        for name, v in (("--segments", args.segments), ("--steps", args.steps),
+                        ("--window-points", args.window_points)):
+            _count(name, v, 2 if name != "--steps" else 1)
+    if args.tile_size is not None:
+        _count("--tile-size", args.tile_size, 1)
+    if args.numeric:
+        make_grid(args.Kr_min, args.Kr_max, args.numeric_num_Kr, args.beta0_min,
+                  args.beta0_max, args.numeric_num_beta0, args.n_max)
     meta = write_map(args.out, data, meta, dpi=dpi)
+    out_dir = _common.ensure_out_dir(args.out)
+    store = TileStore(out_dir / "tiles", resume=not args.no_resume)
+    extra = {}
+    if args.numeric:
+        extra["numeric"] = run_numeric(args, out_dir, (args.Kr_min, args.Kr_max),
+                                       (args.beta0_min, args.beta0_max), n, dpi, store)
+    if args.window:
+        extra["window"] = run_window(args, out_dir, dpi, store)
     if args.json:
-        _common.print_json({k: meta[k] for k in ("grid", "files", "admissible_fraction",
-                                                 "range", "compute_seconds", "dtype")})
+        summary = {k: meta[k] for k in ("grid", "files", "admissible_fraction",
+                                        "range", "compute_seconds", "dtype")}
+        summary.update({k: _summary(v) for k, v in extra.items()})
+        _common.print_json(summary)
     else:
         g = meta["grid"]
         print(f"threshold map: {g['Kr_bar']['num']} Kr_bar in [{g['Kr_bar']['min']:g}, "
@@ -179,4 +417,11 @@ def run(args) -> int:
         print(f"admissible (|beta_n| <= pi/2) at n = 2: ridge {fr:.2%}, centerline {fc:.2%}")
         for kind, path in meta["files"].items():
             print(f"wrote {kind:4s} {path}")
+        for name, m in extra.items():
+            t = m["tiles"]
+            print(f"{name} map: {m['grid']['Kr_bar']['num']} x {m['grid']['beta0']['num']} points, "
+                  f"{t['num_tiles']} tiles ({len(t['loaded'])} loaded, {len(t['computed'])} "
+                  f"computed) on {t['num_devices']} device(s), counts {m['counts']}")
+            for kind, path in m["files"].items():
+                print(f"wrote {kind:4s} {path}")
     return 0

@@ -6,6 +6,11 @@ centerline threshold at ``n = 2``, the over/undercurved transition, the gaps bet
 window ``centerline - ridge`` in which the circular ring is stable.  Where
 $|\beta_n| > \pi/2$ the flaps interpenetrate (sec. 7): such points are masked (grey) and
 hatched.
+
+:func:`plot_numeric_map` and :func:`plot_window_map` draw the maps of
+:mod:`bistrip_jax.maps`: a point whose solve failed is drawn grey and cross-hatched and
+named by its status in the legend (its value is ``NaN``: never interpolated, no contour
+crosses it).
 """
 
 import math
@@ -139,4 +144,131 @@ def plot_threshold_map(data, *, scene=DEFAULT_SCENE, figsize=None):
     fig.suptitle(r"Closed-form thresholds (sec. 5); hatched: $|\beta_n| > \pi/2$, "
                  r"flaps interpenetrate; $\star$: $\overline{K}_r = 155$, $\beta_0 = 0.535$",
                  fontsize=11)
+    return fig
+
+
+def _cell_edges(x, log):
+    """Cell edges around the grid points (geometric midpoints on a log axis)."""
+    x = np.asarray(x, dtype=float)
+    v = np.log(x) if log else x
+    if v.size == 1:
+        e = np.array([v[0] - 0.1, v[0] + 0.1])
+    else:
+        mid = 0.5 * (v[1:] + v[:-1])
+        e = np.concatenate([[2 * v[0] - mid[0]], mid, [2 * v[-1] - mid[-1]]])
+    return np.exp(e) if log else e
+
+
+def _failed_panel(ax, ek, eb, status, names):
+    """Grey + cross-hatched cells where `status` ([K, B]) is not 0 (solved), one legend
+    entry per status present."""
+    from matplotlib.patches import Patch, Rectangle
+
+    failed = status != 0
+    handles = []
+    if failed.any():
+        grey = np.ma.masked_where(~failed, np.ones_like(status, dtype=float))
+        ax.pcolormesh(ek, eb, grey.T, cmap="Greys", vmin=0, vmax=2.5, shading="flat")
+        for i, j in zip(*np.nonzero(failed)):
+            ax.add_patch(Rectangle((ek[i], eb[j]), ek[i + 1] - ek[i], eb[j + 1] - eb[j],
+                                   fill=False, hatch="xx", edgecolor="0.3", linewidth=0))
+        for code in np.unique(status[failed]):
+            handles.append(Patch(facecolor="0.6", hatch="xx", edgecolor="0.3",
+                                 label=f"{names[int(code)]} ({int(np.sum(status == code))})"))
+    return handles
+
+
+def _value_panel(fig, ax, Kr, b0, z, status, names, title, label, cmap="viridis", norm=None):
+    import matplotlib
+
+    z = np.where(status == 0, z, np.nan)
+    cm = matplotlib.colormaps[cmap].with_extremes(bad="none")
+    ek, eb = _cell_edges(Kr, True), _cell_edges(b0, False)
+    mesh = ax.pcolormesh(ek, eb, np.ma.masked_invalid(z).T, cmap=cm, norm=norm, shading="flat")
+    handles = _failed_panel(ax, ek, eb, status, names)
+    if handles:
+        ax.legend(handles=handles, fontsize=7, loc="lower left", title="failed", title_fontsize=7)
+    fig.colorbar(mesh, ax=ax, label=label)
+    ax.set_title(title, fontsize=10)
+    ax.set_xscale("log")
+    ax.set_xlabel(r"$\overline{K}_r$")
+    ax.set_ylabel(r"$\beta_0$ (rad)")
+
+
+def _names(data):
+    if "status_names" in data:
+        return [str(v) for v in np.asarray(data["status_names"])]
+    from ..maps.status import NAMES  # noqa: PLC0415 - names only
+
+    return list(NAMES)
+
+
+def plot_numeric_map(data, *, figsize=None):
+    r"""The numeric threshold map (``bistrip map --numeric``): ridge and centerline
+    thresholds at ``n = 2`` from the exact Jacobian, and their difference from the
+    closed forms (when ``closed_ridge``/``closed_centerline`` are in `data`).  Failed
+    points: grey, cross-hatched, status in the legend.
+
+    **Arguments:** `data`: what :func:`bistrip_jax.maps.numeric_threshold_map` returns
+    (``Kr_bar``, ``beta0``, ``n``, ``ridge``, ``centerline``, ``*_status``).
+
+    **Returns:** the figure.
+    """
+    ensure_backend()
+    import matplotlib.pyplot as plt
+    from matplotlib import colors
+
+    Kr, b0, n = (np.asarray(data[k]) for k in ("Kr_bar", "beta0", "n"))
+    i2 = int(np.nonzero(n == 2)[0][0]) if np.any(n == 2) else 0
+    names = _names(data)
+    has_closed = "closed_ridge" in data
+    fig, axes = plt.subplots(2, 2 if has_closed else 1, figsize=figsize or ((11, 8) if has_closed else (6, 8)),
+                             squeeze=False)
+    fig.subplots_adjust(left=0.08, right=0.96, bottom=0.07, top=0.9, wspace=0.3, hspace=0.3)
+    for row, fam in enumerate(("ridge", "centerline")):
+        st_ = np.asarray(data[f"{fam}_status"])[:, :, i2]
+        z = np.asarray(data[fam])[:, :, i2]
+        _value_panel(fig, axes[row, 0], Kr, b0, z, st_, names,
+                     f"{fam} threshold, $n = {int(n[i2])}$ (exact Jacobian)", r"$\beta_n$ (rad)",
+                     norm=colors.Normalize(-BETA_N_MAX, BETA_N_MAX))
+        if has_closed:
+            err = np.abs(z - np.asarray(data[f"closed_{fam}"])[:, :, i2])
+            err = np.where(err > 0, err, 1e-17)
+            _value_panel(fig, axes[row, 1], Kr, b0, err, st_, names,
+                         f"|numeric - closed form|, {fam}", "rad", cmap="magma",
+                         norm=colors.LogNorm(1e-16, 1e-8))
+    fig.suptitle("Thresholds from the exact co-rotating Jacobian (no closed form); "
+                 "grey, hatched: failed (status)", fontsize=11)
+    return fig
+
+
+def plot_window_map(data, *, scene=DEFAULT_SCENE, figsize=None):
+    r"""The ridge bistability window (``bistrip map --window``): the threshold ``n = 2``,
+    the fold of the ridge branch, and the window width ``fold - threshold``.  Failed
+    points: grey, cross-hatched, status in the legend.
+
+    **Arguments:** `data`: what :func:`bistrip_jax.maps.window_map` returns.
+
+    **Returns:** the figure.
+    """
+    ensure_backend()
+    import matplotlib.pyplot as plt
+
+    Kr, b0 = np.asarray(data["Kr_bar"]), np.asarray(data["beta0"])
+    status = np.asarray(data["status"])
+    names = _names(data)
+    fig, axes = plt.subplots(1, 3, figsize=figsize or (16, 4.8))
+    fig.subplots_adjust(left=0.05, right=0.97, bottom=0.13, top=0.85, wspace=0.35)
+    thr_status = np.asarray(data.get("threshold_status", np.where(np.isfinite(data["threshold"]), 0, 1)))
+    _value_panel(fig, axes[0], Kr, b0, np.asarray(data["threshold"]), thr_status, names,
+                 r"ridge threshold $n=2$", r"$\beta_n$ (rad)")
+    _value_panel(fig, axes[1], Kr, b0, np.asarray(data["fold"]), status, names,
+                 "fold of the ridge branch", r"$\beta_n$ (rad)")
+    _value_panel(fig, axes[2], Kr, b0, np.asarray(data["width"]), status, names,
+                 "bistability window: fold - threshold", r"$\Delta\beta_n$ (rad)", cmap="magma")
+    for ax in axes:
+        if scene is not None and Kr.min() <= scene[0] <= Kr.max() and b0.min() <= scene[1] <= b0.max():
+            ax.plot(*scene, marker="*", color="r", markersize=9, linestyle="none")
+    fig.suptitle("Ridge branch n = 2: circle and buckled ring coexist between threshold and "
+                 "fold; grey, hatched: failed (status)", fontsize=11)
     return fig

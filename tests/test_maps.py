@@ -1,0 +1,251 @@
+"""Batched maps over (Kr_bar, beta0) (bistrip_jax/maps): numeric thresholds from the exact
+Jacobian vs the closed forms, vmap vs a Python loop, failures flagged (NaN + status), the
+2-device sharded run vs the 1-device run, tile resume, and the ridge bistability window
+at the default scene vs the single-branch route."""
+
+import json
+import math
+import os
+import subprocess
+import sys
+import textwrap
+from pathlib import Path
+
+import jax
+import numpy as np
+import pytest
+
+from bistrip_jax.analysis import centerline_threshold, ridge_threshold, threshold_map
+from bistrip_jax.cli.main import main
+from bistrip_jax.cli.map import TileStore
+from bistrip_jax.maps import (
+    NumericThresholds,
+    numeric_threshold_map,
+    point_thresholds_loop,
+    status,
+)
+
+from .helpers import DEFAULT_SCENE
+
+# a 3 x 3 grid with points whose thresholds leave (-pi/2, pi/2): Kr_bar = 10, beta0 = 1.2
+# has centerline 2.10 (no root in the bounds); tiles of 4 points -> 3 tiles, the last padded
+KR = np.array([10.0, 155.0, 1e4])
+B0 = np.array([0.2, 0.535, 1.2])
+N = np.array([2, 3])
+TILE = 4
+#: bisection stops at |interval| < 1e-12 and |f / slope| < 1e-12 (f divided by its secant
+#: slope, so both are radians of beta_n); round-off in the 17 x 17 determinant moves the
+#: root by ~1e-13 (measured max 4e-13 on this grid): 1e-10 is a safe bound, and far below
+#: any discretisation effect (there is none: the Jacobian is exact)
+TOL = 1e-10
+
+
+@pytest.fixture(scope="module")
+def numeric():
+    return numeric_threshold_map(KR, B0, N, tile_size=TILE)
+
+
+def test_numeric_thresholds_equal_closed_form(numeric):
+    """Where the closed form (eq:RidgeModeCriterion, eq:centerlineModeCriterion) lies in
+    the searched bounds, the root of the exact-Jacobian test function is solved and equal
+    to it; where it lies outside, the point says `no_bracket` and holds NaN."""
+    r, c, _ = threshold_map(KR[:, None, None], B0[None, :, None], N[None, None, :])
+    for fam, closed in (("ridge", np.asarray(r)), ("centerline", np.asarray(c))):
+        got, code = numeric[fam], numeric[f"{fam}_status"]
+        inside = np.abs(closed) < math.pi / 2 - 1e-6
+        assert np.all(code[inside] == status.SOLVED), code
+        np.testing.assert_allclose(got[inside], closed[inside], rtol=0, atol=TOL)
+        assert np.all(code[~inside] == status.NO_BRACKET) and np.all(np.isnan(got[~inside]))
+    assert (np.abs(np.asarray(c)) > math.pi / 2).any()  # the grid exercises no_bracket
+    assert numeric["info"]["num_tiles"] == 3 and numeric["info"]["computed"] == [0, 1, 2]
+
+
+def test_vmap_equals_python_loop(numeric):
+    """The vmapped map and a Python loop of the same single-point solver agree (same
+    algorithm, batched or not: round-off only)."""
+    loop = point_thresholds_loop(KR[:2], B0[1:], N)
+    for k in ("ridge", "centerline"):
+        np.testing.assert_allclose(loop[k], numeric[k][:2, 1:], rtol=0, atol=1e-14)
+        np.testing.assert_array_equal(loop[f"{k}_status"], numeric[f"{k}_status"][:2, 1:])
+        np.testing.assert_array_equal(loop[f"{k}_steps"], numeric[f"{k}_steps"][:2, 1:])
+
+
+FAIL_ALG = NumericThresholds(beta_n_bounds=(-1.0, 0.3), max_steps=3)
+
+
+def test_forced_failures_are_flagged_not_filled():
+    """Bounds that exclude the centerline threshold (0.548 > 0.3 at the default scene)
+    and a 3-step bisection budget: the centerline says no_bracket, the ridge (bracketed:
+    0.1775 lies in the bounds) says not_converged; both hold NaN, never a number."""
+    m = numeric_threshold_map(KR, B0, N, FAIL_ALG, tile_size=TILE)
+    i, j = 1, 1  # Kr_bar = 155, beta0 = 0.535
+    assert m["ridge_status"][i, j, 0] == status.NOT_CONVERGED
+    assert m["centerline_status"][i, j, 0] == status.NO_BRACKET
+    for fam in ("ridge", "centerline"):
+        code = m[f"{fam}_status"]
+        assert not np.any(code == status.SOLVED)  # 3 halvings of a scan cell cannot reach 1e-12
+        assert np.all(np.isnan(m[fam]))
+    assert status.status_name(status.NOT_CONVERGED) == "not_converged"
+    assert "did not converge" in status.MESSAGES["not_converged"]
+
+
+def test_bad_input_raises():
+    with pytest.raises(ValueError, match="Kr_bar"):
+        numeric_threshold_map([-1.0], [0.5], [2])
+    with pytest.raises(ValueError, match="beta0"):
+        numeric_threshold_map([1.0], [2.0], [2])
+    with pytest.raises(ValueError, match="n"):
+        numeric_threshold_map([1.0], [0.5], [1])
+    with pytest.raises(ValueError, match="beta_n_bounds"):
+        NumericThresholds(beta_n_bounds=(1.0, 0.0))
+    with pytest.raises(ValueError, match="tile_size"):
+        numeric_threshold_map([1.0], [0.5], [2], tile_size=0)
+
+
+_TWO_DEVICES = textwrap.dedent("""
+    import os, sys
+    os.environ["XLA_FLAGS"] = "--xla_force_host_platform_device_count=2"
+    import jax, numpy as np
+    import bistrip_jax
+    from bistrip_jax.maps import numeric_threshold_map
+    assert len(jax.devices()) == 2, jax.devices()
+    m = numeric_threshold_map(np.array({kr}), np.array({b0}), np.array({n}), tile_size={tile})
+    info = m.pop("info")
+    np.savez(sys.argv[1], num_devices=info["num_devices"], **m)
+""")
+
+
+def test_two_device_sharded_run_equals_one_device(numeric, tmp_path):
+    """With 2 (host) devices the map is sharded over both (the output's sharding spans 2
+    devices) and equals the 1-device map of this process exactly (same per-point
+    program)."""
+    assert len(jax.devices()) == 1 and numeric["info"]["num_devices"] == 1
+    script = _TWO_DEVICES.format(kr=KR.tolist(), b0=B0.tolist(), n=N.tolist(), tile=TILE)
+    out = tmp_path / "two.npz"
+    env = {k: v for k, v in os.environ.items() if k != "XLA_FLAGS"}
+    p = subprocess.run([sys.executable, "-c", script, str(out)], capture_output=True, text=True,
+                       env=env, timeout=300, check=False)
+    assert p.returncode == 0, p.stderr[-3000:]
+    with np.load(out) as z:
+        two = {k: z[k] for k in z.files}
+    assert int(two["num_devices"]) == 2
+    for k in ("ridge", "centerline", "ridge_status", "centerline_status", "ridge_steps"):
+        np.testing.assert_array_equal(two[k], numeric[k])
+
+
+class _Interrupt(Exception):
+    pass
+
+
+def test_tiles_resume_and_changed_settings_recompute(numeric, tmp_path):
+    """An interrupted scan keeps its finished tiles; the rerun loads them and computes
+    only the rest, and gives the same arrays as an uninterrupted run; a deleted tile is
+    recomputed alone; changed settings reuse nothing."""
+    store = TileStore(tmp_path / "tiles")
+
+    def stop_after_first(i, total, loaded):
+        if i == 0:
+            raise _Interrupt
+
+    with pytest.raises(_Interrupt):
+        numeric_threshold_map(KR, B0, N, tile_size=TILE, store=store, on_tile=stop_after_first)
+    assert len(store.saved) == 1
+    again = numeric_threshold_map(KR, B0, N, tile_size=TILE, store=store)
+    assert again["info"]["loaded"] == [0] and again["info"]["computed"] == [1, 2]
+    for k in ("ridge", "centerline", "ridge_status", "centerline_status"):
+        np.testing.assert_array_equal(again[k], numeric[k])
+    key = again["info"]["store_key"]
+    store.path(key, 2).unlink()
+    third = numeric_threshold_map(KR, B0, N, tile_size=TILE, store=store)
+    assert third["info"]["loaded"] == [0, 1] and third["info"]["computed"] == [2]
+    np.testing.assert_array_equal(third["ridge"], numeric["ridge"])
+    # other settings (bounds, step budget): a new key, nothing loaded, other results
+    other = numeric_threshold_map(KR, B0, N, FAIL_ALG, tile_size=TILE, store=store)
+    assert other["info"]["loaded"] == [] and other["info"]["store_key"] != key
+    assert np.all(np.isnan(other["ridge"]))
+    # a tile file saved under another key is refused even at the same path
+    assert store.load("0" * 64, 0) is None
+
+
+def test_cli_numeric_map(capsys, tmp_path, monkeypatch):
+    """``bistrip map --numeric --json``: files, counts of every status, NaN exactly where
+    not solved, agreement with the closed form; a rerun loads every tile."""
+    monkeypatch.setenv("BISTRIP_JAX_CACHE", "off")
+    argv = ["map", "--num-Kr", "3", "--num-beta0", "3", "--n-max", "3", "--numeric",
+            "--numeric-num-Kr", "3", "--numeric-num-beta0", "3", "--tile-size", str(TILE),
+            "--out", str(tmp_path / "m"), "--json"]
+    assert main(argv) == 0
+    summary = json.loads(capsys.readouterr().out)
+    num = summary["numeric"]
+    assert set(num["files"]) == {"png", "npz", "json"}
+    assert set(summary["files"]) == {"png", "npz", "json"}  # the closed-form map, unchanged
+    for fam in ("ridge", "centerline"):
+        assert sum(num["counts"][fam].values()) == 3 * 3 * 2
+        assert num["max_abs_diff_closed_form"][fam] < TOL
+    with np.load(num["files"]["npz"]) as z:
+        d = {k: z[k] for k in z.files}
+    for fam in ("ridge", "centerline"):
+        solved = d[f"{fam}_status"] == status.SOLVED
+        assert np.all(np.isfinite(d[fam][solved])) and np.all(np.isnan(d[fam][~solved]))
+    assert Path(num["files"]["png"]).read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    assert num["tiles"]["computed"] == [0, 1, 2]
+    assert main(argv) == 0
+    assert json.loads(capsys.readouterr().out)["numeric"]["tiles"]["loaded"] == [0, 1, 2]
+
+
+# ------------------------------------------------------------------ the window map (slow)
+
+
+@pytest.mark.slow
+def test_window_map_default_scene_matches_single_branch(capsys):
+    """The ridge window at the default scene (32 segments x 8 Tsit5 steps): the
+    threshold equals the closed form (1e-10, as above); the fold equals the one located
+    on the host-side branch of scenes.ring.follow_branch with the same discretisation
+    (both are zeros of dp/ds along the branch from bordered solves; they differ only by
+    the location tolerances, 1e-7 in arclength here, so ~1e-13 in beta_n: 1e-7 allows
+    for the Newton tolerance 1e-8 of the correctors), and the paper's 0.196 to its three
+    digits.  A second point (beta0 = 0.1, threshold searched in (0, 1.5) only: its ridge
+    threshold is -0.0009) is flagged threshold_failed with NaN."""
+    from bistrip_jax.base_state import RingParameters
+    from bistrip_jax.maps import WindowSettings, window_map
+    from bistrip_jax.scenes import ring
+    from bistrip_jax.solvers import Shooting
+
+    sh = Shooting(num_segments=32, steps_per_segment=8)
+    win = WindowSettings(shooting=sh, num_points=16)
+    m = window_map([DEFAULT_SCENE["Kr_bar"]], [0.1, DEFAULT_SCENE["beta0"]], win,
+                   NumericThresholds(beta_n_bounds=(0.0, 1.5)), tile_size=2)
+    assert m["status"].tolist() == [[status.THRESHOLD_FAILED, status.SOLVED]], m["status"]
+    assert np.isnan(m["fold"][0, 0]) and np.isnan(m["threshold"][0, 0])
+    thr, fold = float(m["threshold"][0, 1]), float(m["fold"][0, 1])
+    assert abs(thr - float(ridge_threshold(155.0, 0.535, 2))) < TOL
+    p = RingParameters(beta_n=0.535, **DEFAULT_SCENE)
+    bp = next(b for b in ring.circle_bifurcations(p, sh, (0.0, 0.4), ns=(2,)) if b.family == "ridge")
+    br = ring.follow_branch(bp, p, sh, ring.default_algorithm(sh, detect_branch_points=False,
+                                                              max_points=12))
+    with capsys.disabled():
+        print(f"\nwindow map: threshold {thr:.10f}, fold {fold:.8f}; follow_branch fold "
+              f"{br.folds[0]:.8f}; mu at fold {float(m['fold_mu'][0, 1]):.1e}")
+    assert abs(fold - br.folds[0]) < 1e-7
+    assert abs(fold - 0.196) < 5e-4
+    assert abs(float(m["fold_mu"][0, 1])) < 1e-5  # mu ~ 0: a true solution
+    assert abs(float(m["width"][0, 1]) - (fold - thr)) < 1e-15
+
+
+@pytest.mark.slow
+def test_window_map_step_budget_too_small_is_flagged():
+    """Three continuation rows cannot reach the fold (it needs ~6 at these steps): the
+    point says no_fold and holds NaN, with its threshold still reported."""
+    from bistrip_jax.maps import WindowSettings, window_map
+    from bistrip_jax.solvers import Shooting
+
+    win = WindowSettings(shooting=Shooting(num_segments=32, steps_per_segment=8), num_points=3)
+    m = window_map([155.0], [0.535], win, tile_size=1)
+    assert int(m["status"][0, 0]) == status.NO_FOLD
+    assert np.isnan(m["fold"][0, 0]) and np.isnan(m["width"][0, 0])
+    assert abs(float(m["threshold"][0, 0]) - float(ridge_threshold(155.0, 0.535, 2))) < TOL
+
+
+def test_centerline_import_used():
+    # the closed forms used above are the library's (sanity of the grid's regimes)
+    assert float(centerline_threshold(10.0, 1.2, 2)) > math.pi / 2
