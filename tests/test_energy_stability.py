@@ -67,6 +67,31 @@ def test_circle_stability_changes_at_the_closed_form_thresholds_with_rate_h2(cap
     assert np.all(np.abs(ratio - 4.0) < 0.4), ratio
 
 
+def test_triply_covered_circle_changes_stability_at_its_closed_form_threshold():
+    """The triply covered circle (beta = arccos(kappa_g / 3), Omega_II = 3) is an
+    equilibrium for every beta_n.  It is the circle of sec. 5 with radius 1/3: Kr_bar / 9,
+    beta0' = arccos(kappa_g / 3), and wavenumbers m / 3 (m waves over the three turns).
+    Its discrete stability threshold below beta0' must converge to
+    eq:centerlineModeCriterion at n = 2/3 (1.2691803336: where the centerline branch
+    n = 2 of the default scene reaches its largest beta_n, docs/stability.md) like h^2:
+    errors below 2e-3 at N = 32 (measured 1.40e-3, 3.47e-4 at N = 64, 8.66e-5 at 128),
+    ratio 4 within 10%; 2 unstable directions just below it, 0 just above."""
+    from scipy.optimize import brentq
+
+    b3 = float(np.arccos(np.cos(B0) / 3.0))
+    _, c23, _ = jax.jit(analysis.threshold_map)(K / 9.0, b3, 2.0 / 3.0)  # n = 2/3: traced, not checked
+    errs = []
+    for N in (32, 64):
+        g = en.EnergyGrid(N)
+        low = lambda b: eq.circle_spectrum(RingParameters(K, B0, b), g, 1, covering=3)[1][0]
+        root = brentq(low, 1.25, 1.3, xtol=1e-12)
+        errs.append(abs(root - float(c23)))
+        assert eq.circle_spectrum(RingParameters(K, B0, root - 1e-3), g, 1, covering=3)[0] == 2
+        assert eq.circle_spectrum(RingParameters(K, B0, root + 1e-3), g, 1, covering=3)[0] == 0
+    assert errs[0] < 2e-3
+    assert abs(errs[0] / errs[1] - 4.0) < 0.4, errs
+
+
 def test_discrete_ridge_branch_index_changes_at_its_branch_point_and_its_fold():
     """The ridge branch n = 2 of the discrete problem alone (beta_n free, amplitude
     fixed), N = 64.  (1) Branch point: extrapolated to zero amplitude (quadratic fit of
@@ -134,3 +159,47 @@ def test_plot_diagram_draws_unstable_parts_dashed():
     close_figure(fig)
     with pytest.raises(ValueError, match="stability"):
         plot_diagram({"ridge_n2": b}, [], (0.1, 0.6), stability={"ridge_n2": stable[:2]})
+
+
+@pytest.mark.slow
+def test_ridge_branch_of_the_shooting_solver_changes_stability_at_its_fold(capsys):
+    """Ridge branch n = 2 of the default scene from the shooting solver (32 x 8, as the
+    diagram job), each point sampled on the energy grid (N = 256) and polished.
+
+    * Consistency of the two discretisations: the KKT residual of the sampled shooting
+      states falls like h^2 (N = 128 -> 256: ratio 4 within 25% on the points near the
+      circle, where the shooting error is negligible).
+    * Index: 1 unstable direction on the points before the fold (the subcritical part,
+      from the bifurcation), 0 after it.  Points polished at their own beta_n count as
+      measured.  A point so close to the fold that the grid's fold (shifted by O(h^2):
+      measured 1.5e-4 at N = 256) lies on the other side of it is polished at fixed
+      amplitude instead; there the index must agree with the side of the discrete fold it
+      lies on (1 iff dbeta_n/da > 0), and its distance to the shooting fold must be within
+      twice the grid's own shift of beta_n.
+    """
+    from bistrip_jax.scenes import ring
+    from bistrip_jax.solvers import Shooting
+
+    sh = Shooting(num_segments=32, steps_per_segment=8)
+    p = RingParameters(K, B0, B0)
+    bp = next(b for b in ring.circle_bifurcations(p, sh, (0.0, 0.4), ns=(2,)) if b.family == "ridge")
+    br = ring.follow_branch(bp, p, sh, ring.default_algorithm(sh, detect_branch_points=False, max_points=12))
+    assert br.folds, br.end_reason
+    fold = br.folds[0]
+    i_fold = int(np.argmax(br.beta_n))  # last point before the turn
+    bs = eq.branch_stability(br.u, br.beta_n, p, sh, en.EnergyGrid(256), k=3)
+    coarse = eq.branch_stability(br.u[:3], br.beta_n[:3], p, sh, en.EnergyGrid(128), k=1)
+    with capsys.disabled():
+        print(f"\nfold {fold}; beta_n {bs.beta_n}\nunstable {bs.num_unstable}\nlowest {bs.eigenvalues[:, 0]}"
+              f"\nkkt sampled {bs.kkt_sampled}\nfixed amplitude {bs.fixed_amplitude} shift {bs.beta_n_shift}")
+    assert np.all(bs.polished)
+    ratio = coarse.kkt_sampled / bs.kkt_sampled[:3]
+    assert np.all(np.abs(ratio - 4.0) < 1.0), ratio
+    idx = np.arange(len(bs.beta_n))
+    plain = ~bs.fixed_amplitude
+    assert np.all(bs.num_unstable[plain & (idx <= i_fold)] == 1)
+    assert np.all(bs.num_unstable[plain & (idx > i_fold)] == 0)
+    amp = bs.fixed_amplitude
+    assert np.all((bs.num_unstable[amp] == 1) == (bs.dbeta_n_da[amp] > 0))
+    assert np.all(np.abs(bs.beta_n[amp] - fold) <= 2.0 * np.abs(bs.beta_n_shift[amp]))
+    assert np.sum(plain & (idx <= i_fold)) >= 3 and np.sum(plain & (idx > i_fold)) >= 1

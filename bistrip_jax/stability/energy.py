@@ -248,10 +248,19 @@ def second_variation(x, params: RingParameters, grid: EnergyGrid, lam=None) -> S
     return SecondVariation(ev, num_unstable, threshold, removed, rayleigh, lam)
 
 
-def circle_unknowns(params: RingParameters, grid: EnergyGrid):
+def circle_unknowns(params: RingParameters, grid: EnergyGrid, covering: int = 1):
     """The circular state (`base_state.circular_state`: $\\beta = \\beta_0$,
     $\\Omega_{III} = 0$) sampled on the grid, `(2N,)`: an exact discrete equilibrium (by
-    the grid's symmetry) that closes exactly ($Nh\\Omega_{II} = 2\\pi$)."""
+    the grid's symmetry) that closes exactly ($Nh\\Omega_{II} = 2\\pi$).
+
+    `covering = k > 1` (may be traced): the `k`-times covered circle of radius `1/k` instead,
+    $\\Omega_{II} = k$, $\\beta = \\arccos(\\kappa_g/k)$ (`eq:kappaG-OmegaII`), also an
+    equilibrium for every `beta_n` (the frame turns by $2\\pi k$).
+    """
+    if isinstance(covering, (int, float)) and not (int(covering) == covering and covering >= 1):
+        raise ValueError(f"covering must be an integer >= 1, got {covering!r}.")
     Xn = circular_state(jnp.asarray(grid.nodes), params.Kr_bar, params.beta0, params.beta_n)
     Xm = circular_state(jnp.asarray(grid.midpoints), params.Kr_bar, params.beta0, params.beta_n)
-    return join(Xn[:, st.BETA], Xm[:, st.OMEGA_III])
+    k = jnp.asarray(covering, dtype=float)
+    beta_k = jnp.where(k == 1.0, Xn[:, st.BETA], jnp.arccos(params.kappa_g / k))
+    return join(beta_k, Xm[:, st.OMEGA_III])

@@ -264,36 +264,44 @@ def branch_stability(u, beta_n, params: RingParameters, shooting: Shooting,
 
 
 @eqx.filter_jit
-def _circle_spectrum(params, grid, k):
-    x = en.circle_unknowns(params, grid)
+def _circle_spectrum(params, grid, k, covering):
+    x = en.circle_unknowns(params, grid, covering)
     sv = en.second_variation(x, params, grid)
     return sv.num_unstable, sv.eigenvalues[:k]
 
 
-def circle_spectrum(params: RingParameters, grid: en.EnergyGrid, k: int = 6):
+def circle_spectrum(params: RingParameters, grid: en.EnergyGrid, k: int = 6, covering: int = 1):
     """`(num_unstable, lowest k eigenvalues)` of the circular state
-    (`base_state.circular_state`, an exact discrete equilibrium: no polish)."""
-    n, ev = _circle_spectrum(params, grid, k)
+    (`base_state.circular_state`, an exact discrete equilibrium: no polish), or of the
+    `covering`-times covered circle (`energy.circle_unknowns`)."""
+    n, ev = _circle_spectrum(params, grid, k, jnp.asarray(float(covering)))
     return int(n), np.asarray(ev)
 
 
-def circle_stable_interval(Kr_bar, beta0, grid: en.EnergyGrid, step=0.05, xtol=1e-12):
-    r"""The interval of $\beta_n$ around $\beta_0$ where the discrete circle is stable:
-    from $\beta_0$ the lowest eigenvalue is followed outwards in steps of `step` until it
-    changes sign, and each end is refined by Brent's method.  No closed form is used.
+def circle_stable_interval(Kr_bar, beta0, grid: en.EnergyGrid, step=0.05, xtol=1e-12, covering: int = 1,
+                           start=None):
+    r"""The interval of $\beta_n$ around `start` (default $\beta_0$) where the discrete
+    circle (or the `covering`-times covered circle) is stable: from `start` the lowest
+    eigenvalue is followed outwards in steps of `step` until it changes sign, and each end
+    is refined by Brent's method.  No closed form is used.  An end beyond
+    $|\beta_n| = \pi/2$ is `nan`.
 
     **Returns:** `(lower, upper)`; compare with `analysis.ridge_threshold` (lower) and
     `analysis.centerline_threshold` (upper) for `n = 2`.
+
+    **Raises:** `ValueError` for bad parameters or when the circle is not stable at `start`.
     """
     check_Kr_bar(Kr_bar)
     check_beta0(beta0)
-    base = RingParameters(Kr_bar, beta0, beta0)
-    lowest = lambda b: float(_circle_spectrum(base.replace(beta_n=b), grid, 1)[1][0])
-    if lowest(float(beta0)) <= 0:
-        raise ValueError(f"the circle is not stable at beta_n = beta0 = {beta0} on this grid.")
+    start = float(beta0) if start is None else float(start)
+    base = RingParameters(Kr_bar, beta0, start)
+    cov = jnp.asarray(float(covering))
+    lowest = lambda b: float(_circle_spectrum(base.replace(beta_n=b), grid, 1, cov)[1][0])
+    if lowest(start) <= 0:
+        raise ValueError(f"the circle (covering {covering}) is not stable at beta_n = start = {start} on this grid.")
     ends = []
     for sign in (-1.0, 1.0):
-        a = float(beta0)
+        a = start
         while True:
             b = a + sign * step
             if abs(b) > math.pi / 2 + step:
