@@ -1,6 +1,7 @@
 """Stability of equilibria from the second variation of the discrete energy
 (`stability.energy`, `stability.equilibrium`; docs/stability.md)."""
 
+import equinox as eqx
 import jax
 import jax.numpy as jnp
 import numpy as np
@@ -29,7 +30,7 @@ def test_discrete_circle_is_a_closed_equilibrium_and_energy_matches_postprocess(
     g = en.EnergyGrid(32)
     x = en.circle_unknowns(p, g)
     assert float(jnp.max(jnp.abs(en.closure(x, p, g)))) < 1e-13
-    stat, clo = en.kkt_residual(x, p, g)
+    stat, clo = eqx.filter_jit(en.kkt_residual)(x, p, g)
     assert float(stat) < 1e-10 and float(clo) < 1e-13
     X = circular_state(jnp.asarray(g.nodes), K, B0, 0.3)
     e_ref = float(postprocess.total_energy(X, p))
