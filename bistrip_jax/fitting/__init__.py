@@ -2,8 +2,22 @@
 
 - :mod:`bistrip_jax.fitting.pinch_fit`: the ridge stiffness `Kr_hat` from pinch-test
   angles with unknown loads.
+- :mod:`bistrip_jax.fitting.ring_fit`: `Kr_bar` from observed ridge buckling onsets of the
+  ring (thresholds from the exact Jacobian of the full ODE).
 """
 
 from .pinch_fit import PinchFit, fit_pinch, kr_bar_from_kr_hat, pinch_fit_objective
+from .ring_fit import (
+    OnsetFit,
+    fit_onset,
+    onset_fit_objective,
+    onset_test_function,
+    onset_threshold,
+    ridge_onset,
+)
 
-__all__ = ["PinchFit", "fit_pinch", "kr_bar_from_kr_hat", "pinch_fit_objective"]
+__all__ = [
+    "PinchFit", "fit_pinch", "kr_bar_from_kr_hat", "pinch_fit_objective",
+    "OnsetFit", "fit_onset", "onset_fit_objective", "onset_test_function", "onset_threshold",
+    "ridge_onset",
+]

@@ -36,6 +36,7 @@ from .._config import check_x64
 from .._validation import check_finite, check_positive
 from ..model.ridge import LinearRidge
 from ..scenes.pinch import PinchShooting, _outputs, _solve
+from ._least_squares import jacobian_covariance
 
 __all__ = ["PinchFit", "fit_pinch", "pinch_fit_objective", "kr_bar_from_kr_hat"]
 
@@ -186,14 +187,7 @@ def _fit_jit(z0, theta0, phi, beta_n_fixed, fit_beta_n, solver, rtol, atol, max_
     J = jax.jacfwd(fn)(z, args)
     m2, p = J.shape
     rss = jnp.sum(r**2)
-    sigma2 = rss / (m2 - p)
-    # (J^T J)^-1 from the SVD of J: cov = sigma^2 V diag(1/s^2) V^T.
-    _, s, vt = jnp.linalg.svd(J, full_matrices=False)
-    cond = s[0] / s[-1]
-    singular = ~(cond < 1e12)  # beyond this, 1/s^2 is dominated by rounding (float64)
-    cov = sigma2 * (vt.T / s[None, :] ** 2) @ vt
-    cov = jnp.where(singular, jnp.inf, cov)
-    se = jnp.sqrt(jnp.diag(cov))
+    cov, se, sigma2, cond = jacobian_covariance(J, r)
     log_Kr, beta_n, forces = _unpack(z, beta_n_fixed, fit_beta_n)
     if fit_beta_n:
         beta_n_se, forces_se = se[1], se[2:]

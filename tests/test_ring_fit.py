@@ -1,0 +1,255 @@
+"""Fits of the ridge stiffness on the ring: buckling onsets (sec. 5) and the ridge branch
+(sec. 7), through the exact Jacobian of the full ODE and the shooting solver.
+
+Independent routes used below: the closed form `eq:RidgeModeCriterion`
+(`analysis.ridge_threshold`) shares no formula with the numeric threshold (root of the
+determinant test of the co-rotating Jacobian of the full ODE); implicit derivatives vs
+central differences vs `jax.grad` of the closed form; synthetic data from known parameters.
+"""
+
+import math
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+import bistrip_jax  # noqa: F401  (float64)
+from bistrip_jax.analysis import centerline_threshold, ridge_threshold
+from bistrip_jax.base_state import gamma_from_beta0
+from bistrip_jax.fitting import (
+    fit_onset,
+    onset_fit_objective,
+    onset_test_function,
+    onset_threshold,
+    ridge_onset,
+)
+
+from .helpers import DEFAULT_SCENE
+
+#: onset data: m rings with circular angles spread over (0, pi/2); one shape for all
+#: onset fits, so the fit compiles once
+ONSET_BETA0 = np.linspace(0.3, 1.1, 8)
+ONSET_SIGMA = 1e-4  # noise on beta_n, radians
+
+
+def onset_data(Kr_bar, seed, sigma=ONSET_SIGMA, n=2):
+    """Natural angles at the ridge onset (closed form) plus Gaussian noise."""
+    rng = np.random.default_rng(seed)
+    exact = np.asarray(ridge_threshold(Kr_bar, ONSET_BETA0, n))
+    return exact + sigma * rng.standard_normal(ONSET_BETA0.size), exact
+
+
+# --------------------------------------------------------- the numeric threshold
+# All non-slow checks call the threshold on arrays shaped like ONSET_BETA0, so that they
+# share one compiled evaluation with the fit (tens of seconds on 2 CPU cores).
+
+
+@pytest.mark.parametrize("Kr_bar, n", [(155.0, 2), (20.0, 2), (1000.0, 3), (1e4, 2), (3.0, 4)])
+def test_numeric_onset_matches_closed_form(Kr_bar, n):
+    # Root of T (full ODE, exact Jacobian) vs eq:RidgeModeCriterion (nearly circular law):
+    # the two share no formula.  Newton runs to 1e-12 and converges quadratically, so
+    # 1e-9 (the tolerance of tests/test_stability.py) leaves room for round-off in the
+    # 17 x 17 determinant.  Newton is also started 0.02 rad away from the closed form:
+    # the root, not the guess, decides.
+    closed = np.asarray(ridge_threshold(Kr_bar, ONSET_BETA0, n))
+    for offset in (0.0, 0.02, -0.02):
+        b, ok = ridge_onset(Kr_bar, ONSET_BETA0, n, guess_offset=offset)
+        assert bool(np.all(ok))
+        np.testing.assert_allclose(np.asarray(b), closed, rtol=0, atol=1e-9)
+    # the test function really vanishes there and changes sign across it
+    b0, c = float(ONSET_BETA0[3]), float(closed[3])
+    f = [float(onset_test_function(c + d, Kr_bar, b0, float(n))) for d in (-1e-3, 0.0, 1e-3)]
+    assert f[0] * f[2] < 0
+    assert abs(f[1]) < 1e-6 * max(abs(f[0]), abs(f[2]))
+
+
+def test_numeric_onset_flags_a_centerline_root():
+    # Started at the centerline threshold of the same n, Newton stays on that root of T:
+    # the null vector is a centerline mode and the solve must come back flagged.
+    K = DEFAULT_SCENE["Kr_bar"]
+    offset = np.asarray(centerline_threshold(K, ONSET_BETA0, 2) - ridge_threshold(K, ONSET_BETA0, 2))
+    b, ok = ridge_onset(K, ONSET_BETA0, 2, guess_offset=offset)
+    np.testing.assert_allclose(np.asarray(b), np.asarray(centerline_threshold(K, ONSET_BETA0, 2)),
+                               atol=1e-9)
+    assert not bool(np.any(ok))
+
+
+@pytest.mark.parametrize("Kr_bar", [20.0, 155.0, 1000.0])
+def test_onset_derivatives_match_closed_form_and_differences(Kr_bar):
+    # d beta_n^* / d Kr_bar and d / d beta0 by the implicit function theorem (jax.jacfwd
+    # through optimistix.root_find) vs jax.grad of the closed form (an independent formula:
+    # 1e-9 relative, the two thresholds agreeing to ~1e-15) and vs central differences of
+    # the numeric threshold (relative steps 1e-5: truncation ~1e-10, rounding ~1e-16 / 1e-5
+    # over derivatives of order 1e-6..1: 1e-6 relative, 1e-13 absolute).
+    b, ok, dK, db0 = ridge_onset(Kr_bar, ONSET_BETA0, 2, derivatives=True)
+    assert bool(np.all(ok))
+    cK = jax.vmap(jax.grad(lambda k, b: ridge_threshold(k, b, 2), argnums=0),
+                  in_axes=(None, 0))(Kr_bar, jnp.asarray(ONSET_BETA0))
+    cb = jax.vmap(jax.grad(lambda k, b: ridge_threshold(k, b, 2), argnums=1),
+                  in_axes=(None, 0))(Kr_bar, jnp.asarray(ONSET_BETA0))
+    np.testing.assert_allclose(np.asarray(dK), np.asarray(cK), rtol=1e-9)
+    np.testing.assert_allclose(np.asarray(db0), np.asarray(cb), rtol=1e-9)
+    hK, hb = 1e-5 * Kr_bar, 1e-5
+    fdK = (np.asarray(ridge_onset(Kr_bar + hK, ONSET_BETA0)[0])
+           - np.asarray(ridge_onset(Kr_bar - hK, ONSET_BETA0)[0])) / (2 * hK)
+    fdb = (np.asarray(ridge_onset(Kr_bar, ONSET_BETA0 + hb)[0])
+           - np.asarray(ridge_onset(Kr_bar, ONSET_BETA0 - hb)[0])) / (2 * hb)
+    np.testing.assert_allclose(fdK, np.asarray(dK), rtol=1e-6, atol=1e-13)
+    np.testing.assert_allclose(fdb, np.asarray(db0), rtol=1e-6, atol=1e-13)
+
+
+@pytest.mark.slow
+def test_traceable_onset_reverse_and_forward_mode():
+    # jax.grad (reverse mode through the implicit adjoint) and jax.jacfwd of the traceable
+    # threshold equal jax.grad of the closed form (1e-10 relative); both compile their own
+    # program (about a minute on 2 busy CPU cores), hence slow.
+    for K, b0 in [(20.0, 0.3), (155.0, 0.535), (1000.0, 1.0)]:
+        num = lambda k, b: onset_threshold(k, b, 2)[0]  # noqa: E731
+        g = jax.grad(num, argnums=(0, 1))(K, b0)
+        gf = jax.jacfwd(num, argnums=(0, 1))(K, b0)
+        gc = jax.grad(lambda k, b: ridge_threshold(k, b, 2), argnums=(0, 1))(K, b0)
+        for k in range(2):
+            assert float(g[k]) == pytest.approx(float(gc[k]), rel=1e-10)
+            assert float(gf[k]) == pytest.approx(float(gc[k]), rel=1e-10)
+
+
+@pytest.mark.slow
+def test_shooting_jacobian_is_singular_at_the_numeric_onset():
+    # The BVP machinery agrees: the plain multiple-shooting Jacobian (family "none", no
+    # phase condition) of the circle has two vanishing singular values (the O(2)-double
+    # point, tests/test_solvers.py) at the numeric onset, and is regular 0.01 away.
+    from bistrip_jax.base_state import RingParameters
+    from bistrip_jax.solvers import Shooting, circle_guess, shooting_jacobian
+    from bistrip_jax.solvers.shooting import family_code, state_scale, unknowns_from_nodes
+
+    K, b0 = DEFAULT_SCENE["Kr_bar"], DEFAULT_SCENE["beta0"]
+    b, ok = ridge_onset(K, b0, 2)
+    assert bool(ok)
+    sh = Shooting(num_segments=32)
+
+    def sv(beta_n):
+        p = RingParameters(K, b0, beta_n)
+        z = unknowns_from_nodes(circle_guess(p, sh), state_scale(p), 0.0)
+        J = np.asarray(shooting_jacobian(z, p, sh, family_code("none")))
+        return np.linalg.svd(J, compute_uv=False)
+
+    at, off = sv(float(b)), sv(float(b) + 0.01)
+    assert at[-2] < 1e-6 * at[-3], at[-4:]
+    assert off[-1] > 1e-3 * off[-3], off[-4:]
+
+
+# --------------------------------------------------------------------- the onset fit
+
+
+@pytest.mark.parametrize("Kr_true", [20.0, 155.0, 1000.0])
+def test_onset_fit_recovers_Kr_bar_within_three_standard_errors(Kr_true):
+    # Synthetic onsets from known Kr_bar with noise; with correct standard errors a 3-sigma
+    # miss has probability 0.3 % per fit (fixed seeds: deterministic).
+    zs = []
+    for seed in range(4):
+        beta_n, _ = onset_data(Kr_true, seed)
+        fit = fit_onset(beta_n, beta0=ONSET_BETA0)
+        assert bool(fit.converged), fit.reason
+        assert fit.reason == "converged"
+        z = (float(fit.log_Kr_bar) - math.log(Kr_true)) / float(fit.log_Kr_bar_se)
+        zs.append(z)
+        assert abs(z) < 3.0, (Kr_true, seed, float(fit.Kr_bar), float(fit.Kr_bar_se))
+        assert float(fit.Kr_bar_se) == pytest.approx(
+            float(fit.Kr_bar) * float(fit.log_Kr_bar_se), rel=1e-12)  # delta method
+        # noise level recovered: dof = 7, the chi^2 spread of sigma_hat is ~27 %
+        assert 0.4 * ONSET_SIGMA < float(fit.sigma) < 1.6 * ONSET_SIGMA
+        # the residuals are what they say: model minus data
+        np.testing.assert_allclose(np.asarray(fit.residuals),
+                                   np.asarray(fit.beta_n_model) - beta_n, atol=1e-15)
+    # the standard error is not inflated either: over the seeds, not all |z| below 0.05
+    assert max(abs(z) for z in zs) > 0.05
+
+
+def test_onset_fit_noise_free_and_gamma_input():
+    # Noise-free onsets: the fitted Kr_bar equals the truth to the agreement of the numeric
+    # and closed-form thresholds (~1e-15 in beta_n, amplified by 1 / (d beta_n^*/d log Kr)
+    # ~ 1e3 at Kr_bar = 1000): 1e-8 relative.  The same data given as gamma
+    # (eq:planar-beta0) gives the same fit.
+    for Kr_true in (20.0, 1000.0):
+        _, exact = onset_data(Kr_true, 0)
+        fit = fit_onset(exact, beta0=ONSET_BETA0)
+        assert bool(fit.converged), fit.reason
+        assert float(fit.Kr_bar) == pytest.approx(Kr_true, rel=1e-8)
+        fit_g = fit_onset(exact, gamma=np.asarray(gamma_from_beta0(ONSET_BETA0)))
+        assert float(fit_g.Kr_bar) == pytest.approx(Kr_true, rel=1e-8)
+    # n = 3 onsets (another compiled shape is not needed: same m)
+    exact3 = np.asarray(ridge_threshold(155.0, ONSET_BETA0, 3))
+    fit3 = fit_onset(exact3, beta0=ONSET_BETA0, n=3)
+    assert bool(fit3.converged) and float(fit3.Kr_bar) == pytest.approx(155.0, rel=1e-8)
+
+
+def test_onset_fit_jacobian_matches_central_differences():
+    # The residual Jacobian at the optimum (d r_i / d log Kr_bar, implicit function
+    # theorem), which gives the standard error, vs central differences of the numeric
+    # thresholds (relative step 1e-5 in Kr_bar: 1e-6 relative, 1e-13 absolute).
+    beta_n, _ = onset_data(155.0, 1)
+    fit = fit_onset(beta_n, beta0=ONSET_BETA0)
+    K, h = float(fit.Kr_bar), 1e-5
+    fd = (np.asarray(ridge_onset(K * math.exp(h), ONSET_BETA0)[0])
+          - np.asarray(ridge_onset(K * math.exp(-h), ONSET_BETA0)[0])) / (2 * h)
+    np.testing.assert_allclose(np.asarray(fit.jacobian)[:, 0], fd, rtol=1e-6, atol=1e-13)
+    # and the standard error is sigma / |J| (one unknown): sqrt(rss / dof) / norm(J)
+    se = math.sqrt(float(fit.rss) / fit.dof) / float(np.linalg.norm(fd))
+    assert float(fit.log_Kr_bar_se) == pytest.approx(se, rel=1e-5)
+
+
+@pytest.mark.slow
+def test_onset_objective_gradient_matches_central_differences():
+    # d/d log Kr of the traceable objective 0.5 sum r^2: jax.grad and jax.jacfwd (implicit
+    # function theorem) vs central differences, step 1e-5: 1e-6 relative.
+    beta_n, _ = onset_data(155.0, 1, sigma=1e-3)
+    obj = lambda u: onset_fit_objective(u, beta_n, ONSET_BETA0)  # noqa: E731
+    u = math.log(120.0)
+    g = float(jax.grad(obj)(u))
+    gf = float(jax.jacfwd(obj)(u))
+    fd = (float(obj(u + 1e-5)) - float(obj(u - 1e-5))) / 2e-5
+    assert g == pytest.approx(fd, rel=1e-6)
+    assert gf == pytest.approx(g, rel=1e-12)
+    assert abs(g) > 1e-8  # away from the optimum: a genuine slope
+
+
+def test_onset_fit_that_runs_out_of_steps_is_flagged():
+    beta_n, _ = onset_data(155.0, 0)
+    fit = fit_onset(beta_n, beta0=ONSET_BETA0, Kr_bar_init=1.0, max_steps=1)
+    assert not bool(fit.converged)
+    assert "maximum number of steps" in fit.reason
+
+
+def test_onset_fit_bad_input():
+    beta_n, _ = onset_data(155.0, 0)
+    with pytest.raises(ValueError, match="beta_n is empty"):
+        fit_onset([], beta0=[])
+    with pytest.raises(ValueError, match="need at least 2 points"):
+        fit_onset(beta_n[:1], beta0=ONSET_BETA0[:1])
+    bad = beta_n.copy()
+    bad[2] = np.nan
+    with pytest.raises(ValueError, match=r"beta_n has non-finite values .* rows \[2\]"):
+        fit_onset(bad, beta0=ONSET_BETA0)
+    with pytest.raises(ValueError, match="same length"):
+        fit_onset(beta_n, beta0=ONSET_BETA0[:3])
+    with pytest.raises(ValueError, match="beta0 must lie in"):
+        fit_onset(beta_n, beta0=ONSET_BETA0 + 1.0)
+    with pytest.raises(ValueError, match="gamma must lie in"):
+        fit_onset(beta_n, gamma=np.full(ONSET_BETA0.shape, 7.0))
+    with pytest.raises(ValueError, match="exactly one of beta0"):
+        fit_onset(beta_n)
+    with pytest.raises(ValueError, match="exactly one of beta0"):
+        fit_onset(beta_n, beta0=ONSET_BETA0, gamma=ONSET_BETA0)
+    with pytest.raises(ValueError, match="not at a ridge onset"):
+        fit_onset(ONSET_BETA0 + 0.01, beta0=ONSET_BETA0)
+    with pytest.raises(ValueError, match="n must be an integer >= 2"):
+        fit_onset(beta_n, beta0=ONSET_BETA0, n=1)
+    with pytest.raises(ValueError, match="Kr_bar_init must be > 0"):
+        fit_onset(beta_n, beta0=ONSET_BETA0, Kr_bar_init=-3.0)
+    with pytest.raises(ValueError, match="Kr_bar must be finite and > 0"):
+        ridge_onset(0.0, ONSET_BETA0)
+    with pytest.raises(ValueError, match="beta0 must lie in"):
+        ridge_onset(155.0, ONSET_BETA0 + 1.0)
+    with pytest.raises(ValueError, match="guess_offset must be a scalar or shaped like"):
+        ridge_onset(155.0, ONSET_BETA0, guess_offset=np.zeros(3))
