@@ -10,8 +10,8 @@ import time
 import numpy as np
 import pytest
 
-ARGS = ["diagram", "--segments", "32", "--max-points", "4", "--families", "ridge,centerline",
-        "--no-plots", "--json"]
+ARGS = ["diagram", "--segments", "32", "--steps-per-segment", "8", "--max-points", "4",
+        "--families", "ridge,centerline", "--stability-grid", "32", "--no-plots", "--json"]
 
 
 def _run(out, cache, wait_for=None):
@@ -62,6 +62,15 @@ def test_interrupted_run_resumes_to_the_same_result(tmp_path):
     assert np.all(r["I_c"] < 1e-10) and np.all(r["I_r"] > 1e-3)
     assert np.all(c["I_c"] > 1e-3)
     assert (out / "branches" / "ridge_n2.csv").read_text().startswith("beta_n,I_r,I_c")
+    # stability of every point (discrete energy, 32 cells): the ridge branch is entered on
+    # its unstable, subcritical side (1 direction, docs/stability.md), the centerline
+    # branch is stable; the circle's stable interval matches the closed forms to the
+    # 32-cell grid's error (2.4e-4 and 1.5e-4 measured, docs/stability.md)
+    stab = {b["family"]: b["stability"] for b in got["branches"]}
+    assert stab["ridge"]["num_unstable"] == [1, 1, 1, 1]
+    assert stab["centerline"]["num_unstable"] == [0, 0, 0, 0]
+    lo, hi = got["circle_stable_interval"]
+    assert abs(lo - 0.1775094294) < 3e-4 and abs(hi - 0.5483824938) < 3e-4
 
 
 def test_bad_input_exit_2(capsys):

@@ -11,7 +11,14 @@ r"""``bistrip diagram``: the main job, the bifurcation diagram of the closed rin
    ``solution_*.png`` (3-D pictures), ``diagram.json`` (parameters, tolerances, versions,
    special points).
 
-``--json`` prints a summary with, per branch, ``family, n, bifurcation, folds, end_reason``.
+4. Stability of every point (``--stability-grid``, default 128 cells; 0 skips it): the
+   second variation of the discrete energy (``stability.branch_stability``,
+   ``docs/stability.md``), saved as ``branches/<name>_stability.npz`` (resumable too); the
+   diagram draws stable parts solid and unstable parts dashed.
+
+``--json`` prints a summary with, per branch, ``family, n, bifurcation, folds,
+covered_circles, end_reason, stability`` (unstable directions per point and where they
+change), and the circle's stable interval.
 """
 
 import csv
@@ -45,6 +52,9 @@ def add_parser(subparsers):
     p.add_argument("--beta-n-max", type=float, default=math.pi / 2,
                    help="upper bound of beta_n (default pi/2: the flaps interpenetrate beyond)")
     p.add_argument("--amplitude", type=float, default=0.05, help="branch-switching distance (default 0.05)")
+    p.add_argument("--stability-grid", type=int, default=128,
+                   help="cells of the discrete energy for the stability of every point (default 128, "
+                        "~2.6 s a point on 2 cores; 0: skip)")
     p.add_argument("--json", action="store_true", help="print one JSON summary on stdout")
     p.add_argument("--no-plots", action="store_true", help="skip the pictures")
     return p
@@ -55,6 +65,50 @@ def _settings(args, params, shooting):
                 steps_per_segment=shooting.steps_per_segment, solver=type(shooting.solver).__name__,
                 max_points=args.max_points, beta_n_bounds=[args.beta_n_min, args.beta_n_max],
                 amplitude=args.amplitude)
+
+
+#: per-point stability fields saved in ``branches/<name>_stability.npz``
+STABILITY_FIELDS = ("num_unstable", "stable", "polished", "eigenvalues", "kkt_sampled", "kkt",
+                    "shift_rayleigh", "beta_n_shift")
+
+
+def _stability_of(name, b, params, shooting, grid, folder, settings):
+    """Stability of every point of branch `b` (`stability.branch_stability`), one point at a
+    time for the progress bar; saved as ``<name>_stability.npz`` + ``.json`` (written last)
+    and reloaded on a rerun with the same settings."""
+    import json
+
+    from ..stability import branch_stability
+
+    meta_path, npz_path = folder / f"{name}_stability.json", folder / f"{name}_stability.npz"
+    if meta_path.exists() and npz_path.exists() and json.loads(meta_path.read_text()).get("settings") == \
+            _common.to_jsonable(settings):
+        _common.info(f"{name}: stability loaded from {folder} (finished earlier)")
+        with np.load(npz_path) as z:
+            return dict(z)
+    bar = _common.progress(total=len(b["beta_n"]), desc=f"{name} stability")
+    rows = []
+    for k in range(len(b["beta_n"])):
+        r = branch_stability(b["u"][k:k + 1], b["beta_n"][k:k + 1], params, shooting, grid, k=4)
+        rows.append({f: np.asarray(getattr(r, f)) for f in STABILITY_FIELDS})
+        bar.update(1)
+    bar.close()
+    data = {f: np.concatenate([r[f] for r in rows]) for f in STABILITY_FIELDS} if rows else \
+        {f: np.zeros((0,)) for f in STABILITY_FIELDS}
+    np.savez(npz_path, **data)
+    _common.write_json(meta_path, dict(num_points=len(b["beta_n"]), settings=settings))
+    return data
+
+
+def _stability_summary(b, stab):
+    """Where the number of unstable directions changes along a branch (between which
+    points), and the points whose polish failed (their verdict is unknown)."""
+    num, bn = np.asarray(stab["num_unstable"]), np.asarray(b["beta_n"])
+    changes = [dict(between=[float(bn[i]), float(bn[i + 1])], unstable_before=int(num[i]),
+                    unstable_after=int(num[i + 1]))
+               for i in range(len(num) - 1) if num[i] != num[i + 1]]
+    return dict(num_unstable=[int(x) for x in num], changes=changes,
+                unpolished_points=[float(x) for x in bn[~np.asarray(stab["polished"], dtype=bool)]])
 
 
 def _save_branch(folder: Path, name: str, b, settings):
@@ -114,6 +168,8 @@ def run(args) -> int:
         check_n(n)
     if not args.beta_n_min < args.beta_n_max:
         raise ValueError(f"--beta-n-min must be below --beta-n-max, got {args.beta_n_min} and {args.beta_n_max}.")
+    if args.stability_grid != 0 and args.stability_grid < 8:
+        raise ValueError(f"--stability-grid must be 0 (off) or an integer >= 8, got {args.stability_grid}.")
     params = RingParameters(args.Kr_bar, args.beta0, args.beta0)
     shooting = Shooting(num_segments=args.segments, steps_per_segment=args.steps_per_segment)
     out = _common.ensure_out_dir(args.out)
@@ -152,9 +208,22 @@ def run(args) -> int:
                      f"covered circles {b.covered_circles}, end: {b.end_reason}")
         branches[name] = _as_dict(b)
 
+    stability, circle_interval = {}, None
+    if args.stability_grid:
+        from ..stability import circle_stable_interval
+        from ..stability.energy import EnergyGrid
+
+        grid = EnergyGrid(num_cells=args.stability_grid)
+        stab_settings = dict(settings, stability_grid=args.stability_grid)
+        for name, b in branches.items():
+            stability[name] = _stability_of(name, b, params, shooting, grid, folder, stab_settings)
+        try:
+            circle_interval = list(circle_stable_interval(params.Kr_bar, params.beta0, grid))
+        except ValueError as e:  # the circle is unstable at beta0 on this grid: no interval
+            _common.info(f"circle: no stable interval around beta0 ({e})")
     files = {"branches": str(folder)}
     if not args.no_plots:
-        files.update(_plots(out, branches, bps, params, shooting, bounds))
+        files.update(_plots(out, branches, bps, params, shooting, bounds, stability, circle_interval))
     summary = dict(
         Kr_bar=float(params.Kr_bar), beta0=float(params.beta0),
         transition=float(transition_beta_n(params.Kr_bar, params.beta0)),
@@ -163,8 +232,10 @@ def run(args) -> int:
                        covered_circles=b["covered_circles"],
                        end_reason=b["end_reason"], num_points=len(b["beta_n"]),
                        beta_n_range=[float(np.min(b["beta_n"])), float(np.max(b["beta_n"]))] if len(b["beta_n"]) else None,
-                       max_abs_mu=float(np.max(np.abs(b["mu"]))) if len(b["mu"]) else None)
-                  for b in branches.values()],
+                       max_abs_mu=float(np.max(np.abs(b["mu"]))) if len(b["mu"]) else None,
+                       stability=_stability_summary(b, stability[name]) if name in stability else None)
+                  for name, b in branches.items()],
+        circle_stable_interval=circle_interval, stability_grid=args.stability_grid or None,
         settings=settings, newton=dict(rtol=algorithm.newton_rtol, atol=algorithm.newton_atol,
                                        residual_tol=algorithm.residual_tol),
         versions=_common.versions(), files=files, wall_time_s=time.time() - t0,
@@ -182,7 +253,7 @@ def run(args) -> int:
     return 0
 
 
-def _plots(out, branches, bps, params, shooting, bounds):
+def _plots(out, branches, bps, params, shooting, bounds, stability, circle_interval):
     from ..plotting import close_figure
     from ..plotting.diagram import plot_beta_profiles, plot_diagram
     from ..plotting.surfaces import plot_solution_3d
@@ -192,9 +263,13 @@ def _plots(out, branches, bps, params, shooting, bounds):
     lo = min([bounds[0]] + [float(np.min(b["beta_n"])) for b in branches.values() if len(b["beta_n"])])
     hi_data = [float(np.max(b["beta_n"])) for b in branches.values() if len(b["beta_n"])]
     hi = min(bounds[1], max(hi_data + [bp.beta_n for bp in bps] + [float(params.beta0)]) + 0.05)
+    stable = {name: np.asarray(st["stable"], dtype=bool) for name, st in stability.items()}
+    if circle_interval is not None:
+        stable["circle"] = tuple(circle_interval)
     fig = plot_diagram(branches, [(b.beta_n, b.family, b.n) for b in bps], (max(lo, bounds[0]), hi),
                        transition=float(transition_beta_n(params.Kr_bar, params.beta0)),
-                       title=rf"$\bar K_r = {float(params.Kr_bar):g}$, $\beta_0 = {float(params.beta0):g}$")
+                       title=rf"$\bar K_r = {float(params.Kr_bar):g}$, $\beta_0 = {float(params.beta0):g}$",
+                       stability=stable or None)
     fig.savefig(out / "diagram.png", dpi=130)
     close_figure(fig)
     files["diagram"] = str(out / "diagram.png")
