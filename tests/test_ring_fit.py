@@ -18,10 +18,12 @@ import bistrip_jax  # noqa: F401  (float64)
 from bistrip_jax.analysis import centerline_threshold, ridge_threshold
 from bistrip_jax.base_state import gamma_from_beta0
 from bistrip_jax.fitting import (
+    fit_branch,
     fit_onset,
     onset_fit_objective,
     onset_test_function,
     onset_threshold,
+    ridge_branch_points,
     ridge_onset,
 )
 
@@ -253,3 +255,122 @@ def test_onset_fit_bad_input():
         ridge_onset(155.0, ONSET_BETA0 + 1.0)
     with pytest.raises(ValueError, match="guess_offset must be a scalar or shaped like"):
         ridge_onset(155.0, ONSET_BETA0, guess_offset=np.zeros(3))
+
+
+# ------------------------------------------------------------------- the branch fit
+# Ridge branch of the ring Kr_bar = 20, beta0 = 0.535, n = 2: it leaves the circle at
+# beta_n = 0.1142 towards smaller beta_n (I_r = 0.045 at 0.001 below, measured), and 16
+# shooting segments x 8 steps resolve it (default_num_segments(20) = 16).  Each fit
+# compiles one batched solve + Jacobian (~30-60 s on 2 busy cores) and takes ~10 evaluations
+# of 4 solves: these checks are slow.
+
+BRANCH_KR, BRANCH_BETA0 = 20.0, 0.535
+BRANCH_SIGMA = 1e-3  # noise on I_r
+
+
+def branch_data(seed, Kr_bar=BRANCH_KR, beta0=BRANCH_BETA0, sigma=BRANCH_SIGMA):
+    """I_r from the solver at 4 natural angles 0.002..0.008 below the threshold, + noise."""
+    thr = float(ridge_threshold(Kr_bar, beta0, 2))
+    beta_n = thr - np.array([0.002, 0.004, 0.006, 0.008])
+    # seed amplitude from the pitchfork law I_r ~ 1.42 sqrt(thr - beta_n), a = sqrt(2) I_r / n
+    amplitude = math.sqrt(2) / 2 * 1.42 * np.sqrt(thr - beta_n)
+    I, _, ok, _ = ridge_branch_points(Kr_bar, beta0, beta_n, amplitude=amplitude)
+    assert bool(np.all(ok))
+    rng = np.random.default_rng(seed)
+    return beta_n, I + sigma * rng.standard_normal(I.size), I, amplitude
+
+
+@pytest.mark.slow
+def test_branch_fit_recovers_Kr_bar_within_three_standard_errors():
+    # Synthetic I_r from the solver at the known Kr_bar (same discretisation), with noise:
+    # 3-sigma criterion over several seeds, as for the onset fit.
+    for seed in range(3):
+        beta_n, data, _, _ = branch_data(seed)
+        fit = fit_branch(beta_n, data, beta0=BRANCH_BETA0)
+        assert bool(fit.converged), fit.reason
+        z = (float(fit.log_Kr_bar) - math.log(BRANCH_KR)) / float(fit.log_Kr_bar_se)
+        assert abs(z) < 3.0, (seed, float(fit.Kr_bar), float(fit.Kr_bar_se))
+        assert float(fit.Kr_bar_se) == pytest.approx(
+            float(fit.Kr_bar) * float(fit.log_Kr_bar_se), rel=1e-12)
+        assert bool(np.all(fit.solves_ok)) and fit.num_evaluations >= 2
+        np.testing.assert_allclose(np.asarray(fit.residuals),
+                                   np.asarray(fit.I_r_model) - data, atol=1e-15)
+
+
+@pytest.mark.slow
+def test_branch_fit_noise_free_and_jacobian_vs_differences():
+    # Noise-free data: Kr_bar recovered to the Newton (1e-10) and LM (1e-8) tolerances:
+    # 1e-6 relative.  The residual Jacobian at the optimum (implicit derivatives through
+    # the shooting solves, forward mode) equals central differences of re-solved I_r.
+    # Step 1e-5 (in log Kr_bar and in beta0): near the threshold I_r ~ sqrt(delta), delta =
+    # thr - beta_n >= 0.002, and the central-difference error is (h d delta)^2 / (8 delta^2)
+    # <= 2e-6 relative (measured 2e-4 with h = 1e-4, as this predicts); solver noise
+    # ~1e-12 / h: 1e-5 relative.
+    beta_n, _, exact, amplitude = branch_data(0, sigma=0.0)
+    fit = fit_branch(beta_n, exact, beta0=BRANCH_BETA0)
+    assert bool(fit.converged), fit.reason
+    assert float(fit.Kr_bar) == pytest.approx(BRANCH_KR, rel=1e-6)
+    _, J, ok, _ = ridge_branch_points(BRANCH_KR, BRANCH_BETA0, beta_n, amplitude=amplitude)
+    h = 1e-5
+    cols = []
+    for dK, db in ((h, 0.0), (0.0, h)):
+        up = ridge_branch_points(BRANCH_KR * math.exp(dK), BRANCH_BETA0 + db, beta_n,
+                                 amplitude=amplitude)
+        dn = ridge_branch_points(BRANCH_KR * math.exp(-dK), BRANCH_BETA0 - db, beta_n,
+                                 amplitude=amplitude)
+        assert bool(np.all(up[2])) and bool(np.all(dn[2]))
+        cols.append((up[0] - dn[0]) / (2 * h))
+    fd = np.stack(cols, axis=1)
+    np.testing.assert_allclose(J, fd, rtol=1e-5)
+    np.testing.assert_allclose(np.asarray(fit.jacobian)[:, 0], J[:, 0], rtol=1e-5)
+
+
+@pytest.mark.slow
+def test_branch_fit_with_beta0():
+    # Kr_bar and beta0 together (p = 2, dof = 2): both within 3 standard errors.
+    for seed in (0, 1):
+        beta_n, data, _, _ = branch_data(seed)
+        fit = fit_branch(beta_n, data, beta0=0.53, fit_beta0=True)
+        assert bool(fit.converged), fit.reason
+        assert abs(float(fit.log_Kr_bar) - math.log(BRANCH_KR)) < 3 * float(fit.log_Kr_bar_se)
+        assert abs(float(fit.beta0) - BRANCH_BETA0) < 3 * float(fit.beta0_se)
+
+
+@pytest.mark.slow
+def test_branch_fit_failures_are_flagged():
+    beta_n, data, _, _ = branch_data(0)
+    fit = fit_branch(beta_n, data, beta0=BRANCH_BETA0, max_steps=1)
+    assert not bool(fit.converged)
+    assert "maximum number of steps" in fit.reason
+    # above the threshold only the circle exists: the initial solves fall onto it
+    with pytest.raises(ValueError, match="initial solves failed"):
+        fit_branch(beta_n + 0.02, data, beta0=BRANCH_BETA0, Kr_bar_init=BRANCH_KR)
+
+
+def test_branch_fit_bad_input():
+    beta_n = np.array([0.112, 0.110, 0.108, 0.106])
+    I_r = np.array([0.06, 0.09, 0.11, 0.13])
+    with pytest.raises(ValueError, match="beta_n is empty"):
+        fit_branch([], [], beta0=BRANCH_BETA0)
+    with pytest.raises(ValueError, match="need at least 2 points"):
+        fit_branch(beta_n[:1], I_r[:1], beta0=BRANCH_BETA0)
+    with pytest.raises(ValueError, match="need at least 3 points to fit Kr_bar and beta0"):
+        fit_branch(beta_n[:2], I_r[:2], beta0=BRANCH_BETA0, fit_beta0=True)
+    bad = I_r.copy()
+    bad[1] = np.nan
+    with pytest.raises(ValueError, match=r"I_r has non-finite values .* rows \[1\]"):
+        fit_branch(beta_n, bad, beta0=BRANCH_BETA0)
+    with pytest.raises(ValueError, match="same length"):
+        fit_branch(beta_n, I_r[:3], beta0=BRANCH_BETA0)
+    with pytest.raises(ValueError, match="I_r must be > 0"):
+        fit_branch(beta_n, -I_r, beta0=BRANCH_BETA0)
+    with pytest.raises(ValueError, match="beta0 must lie in"):
+        fit_branch(beta_n, I_r, beta0=1.7)
+    with pytest.raises(ValueError, match="n must be an integer >= 2"):
+        fit_branch(beta_n, I_r, beta0=BRANCH_BETA0, n=1)
+    # I_r**2 extrapolates to 0 at beta_n = 0.6 > beta0: no ridge threshold there
+    far = np.array([0.45, 0.47, 0.49, 0.51])
+    with pytest.raises(ValueError, match="could not guess Kr_bar"):
+        fit_branch(far, np.sqrt(2 * (0.6 - far)), beta0=BRANCH_BETA0)
+    with pytest.raises(ValueError, match="Kr_bar_init must be > 0"):
+        fit_branch(beta_n, I_r, beta0=BRANCH_BETA0, Kr_bar_init=0.0)

@@ -4,9 +4,12 @@
   angles with unknown loads.
 - :mod:`bistrip_jax.fitting.ring_fit`: `Kr_bar` from observed ridge buckling onsets of the
   ring (thresholds from the exact Jacobian of the full ODE).
+- :mod:`bistrip_jax.fitting.ring_branch_fit`: `Kr_bar` (and `beta0`) from `I_r` on the
+  ridge branch, through the shooting solver.
 """
 
 from .pinch_fit import PinchFit, fit_pinch, kr_bar_from_kr_hat, pinch_fit_objective
+from .ring_branch_fit import BranchFit, fit_branch, ridge_branch_points
 from .ring_fit import (
     OnsetFit,
     fit_onset,
@@ -19,5 +22,5 @@ from .ring_fit import (
 __all__ = [
     "PinchFit", "fit_pinch", "kr_bar_from_kr_hat", "pinch_fit_objective",
     "OnsetFit", "fit_onset", "onset_fit_objective", "onset_test_function", "onset_threshold",
-    "ridge_onset",
+    "ridge_onset", "BranchFit", "fit_branch", "ridge_branch_points",
 ]
