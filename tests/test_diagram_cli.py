@@ -82,3 +82,19 @@ def test_bad_input_exit_2(capsys):
     assert "n must be an integer >= 2" in capsys.readouterr().err
     assert main(["diagram", "--beta0", "2"]) == 2
     assert "beta0 must lie in" in capsys.readouterr().err
+
+
+def test_plot_marks_a_covered_circle_crossing_apart_from_folds():
+    """A branch that passes through the m-covered circle is marked there (a diamond at
+    I = 0, on both panels), not with the fold's cross."""
+    from bistrip_jax.plotting.diagram import plot_diagram
+
+    bn = np.linspace(0.55, 1.26, 8)
+    b = dict(beta_n=bn, I_r=0.01 * np.ones(8), I_c=np.linspace(0.0, 1.0, 8), family="centerline", n=2,
+             folds=[], bifurcation=0.5484, covered_circles=[dict(beta_n=1.2692, m=3)])
+    fig = plot_diagram({"centerline_n2": b}, [(0.5484, "centerline", 2)], (0.5, 1.3))
+    for ax in fig.axes:
+        marks = [ln for ln in ax.lines if ln.get_marker() == "D"]
+        assert len(marks) == 1 and marks[0].get_xdata()[0] == 1.2692
+        assert not [ln for ln in ax.lines if ln.get_marker() == "x"]
+        assert any("3-covered circle" in t.get_text() for t in ax.texts)

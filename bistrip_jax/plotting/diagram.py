@@ -46,7 +46,9 @@ def plot_diagram(branches, thresholds, beta_n_range, transition=None, title=None
     (grey, both zero), buckled branches, bifurcation points (circles) and folds (crosses).
 
     **Arguments:** `branches`: mapping name -> dict with `beta_n`, `I_r`, `I_c`, `family`,
-    `n`, `folds`, `bifurcation`; `thresholds`: list of `(beta_n, family, n)` on the circle;
+    `n`, `folds`, `bifurcation` and optionally `covered_circles` (list of `{"beta_n", "m"}`:
+    where the branch passes through the `m`-times covered circle, drawn as a diamond at
+    `I = 0`); `thresholds`: list of `(beta_n, family, n)` on the circle;
     `beta_n_range`: x-limits; `transition`: over/undercurved transition, dotted;
     `stability` (optional): mapping branch name -> boolean array `stable`, one per point
     of that branch (e.g. `stability.branch_stability(...).stable`), and optionally
@@ -85,6 +87,10 @@ def plot_diagram(branches, thresholds, beta_n_range, transition=None, title=None
             for f in b["folds"]:
                 i = int(np.argmin(np.abs(np.asarray(b["beta_n"]) - f)))
                 ax.plot([f], [b[key][i]], "kx", ms=8)
+            for c in b.get("covered_circles", []):  # the branch meets an m-covered circle (I = 0)
+                ax.plot([c["beta_n"]], [0.0], "D", mfc="white", mec="k", ms=6)
+                ax.annotate(f"{c['m']}-covered circle", (c["beta_n"], 0.0), fontsize=7,
+                            xytext=(-4, 8), textcoords="offset points", ha="right")
         for bn, fam, n in thresholds:
             ax.plot([bn], [0.0], "o", mfc="white", mec=COLORS.get(fam, "k"), ms=6)
         if transition is not None:
@@ -96,7 +102,8 @@ def plot_diagram(branches, thresholds, beta_n_range, transition=None, title=None
         axes[0].plot([], [], "k-", lw=1, label="stable")
         axes[0].plot([], [], "k--", lw=1, label="unstable")
     axes[0].legend(fontsize=8, loc="upper right")
-    fig.suptitle(title or "bifurcation diagram (o: bifurcation from the circle, x: fold)")
+    fig.suptitle(title or "bifurcation diagram (o: bifurcation from the circle, x: fold, "
+                 "diamond: crossing of a covered circle)")
     fig.tight_layout()
     return fig
 
