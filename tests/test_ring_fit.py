@@ -374,3 +374,65 @@ def test_branch_fit_bad_input():
         fit_branch(far, np.sqrt(2 * (0.6 - far)), beta0=BRANCH_BETA0)
     with pytest.raises(ValueError, match="Kr_bar_init must be > 0"):
         fit_branch(beta_n, I_r, beta0=BRANCH_BETA0, Kr_bar_init=0.0)
+
+
+# ---------------------------------------------------------------------------- the CLI
+
+
+def _cli(argv):
+    import argparse
+
+    from bistrip_jax.cli import fit as cli_fit
+
+    parser = argparse.ArgumentParser(prog="bistrip")
+    sub = parser.add_subparsers(dest="command", required=True)
+    cli_fit.add_parser(sub)
+    return cli_fit.run(parser.parse_args(argv))
+
+
+def test_cli_fit_onset(tmp_path, capsys):
+    # Same data and code as the library fit (same 8-ring shape: no new compilation), hence
+    # the same numbers; gamma input gives the same fit (eq:planar-beta0).
+    import json
+
+    beta_n, _ = onset_data(155.0, 0)
+    lib = fit_onset(beta_n, beta0=ONSET_BETA0)
+    data = tmp_path / "onset.csv"
+    data.write_text("beta_n,beta0,comment\n" + "".join(
+        f"{b!r},{a!r},x\n" for a, b in zip(ONSET_BETA0.tolist(), beta_n.tolist())))
+    out = tmp_path / "out"
+    assert _cli(["fit", "onset", str(data), "--out", str(out), "--json"]) == 0
+    printed = json.loads(capsys.readouterr().out)
+    saved = json.loads((out / "onset_fit.json").read_text())
+    assert printed == saved and saved["converged"] is True
+    assert saved["Kr_bar"] == pytest.approx(float(lib.Kr_bar), rel=1e-12)
+    assert saved["Kr_bar_se"] == pytest.approx(float(lib.Kr_bar_se), rel=1e-9)
+    gam = tmp_path / "gamma.csv"
+    gam.write_text("gamma,beta_n\n" + "".join(
+        f"{float(g)!r},{b!r}\n" for g, b in zip(np.asarray(gamma_from_beta0(ONSET_BETA0)),
+                                               beta_n.tolist())))
+    assert _cli(["fit", "onset", str(gam), "--out", str(out)]) == 0
+    assert "Kr_bar = " in capsys.readouterr().out
+    assert json.loads((out / "onset_fit.json").read_text())["Kr_bar"] == pytest.approx(
+        float(lib.Kr_bar), rel=1e-8)
+
+
+def test_cli_fit_onset_errors(tmp_path):
+    opts = ["--out", str(tmp_path / "o")]
+    with pytest.raises(ValueError, match="data file not found"):
+        _cli(["fit", "onset", str(tmp_path / "nope.csv")] + opts)
+    (tmp_path / "empty.csv").write_text("")
+    with pytest.raises(ValueError, match="is empty"):
+        _cli(["fit", "onset", str(tmp_path / "empty.csv")] + opts)
+    (tmp_path / "cols.csv").write_text("beta,beta0\n0.1,0.5\n")
+    with pytest.raises(ValueError, match="lacks column"):
+        _cli(["fit", "onset", str(tmp_path / "cols.csv")] + opts)
+    (tmp_path / "both.csv").write_text("beta_n,beta0,gamma\n0.1,0.5,0.7\n0.2,0.6,0.9\n")
+    with pytest.raises(ValueError, match="exactly one of the columns beta0 and gamma"):
+        _cli(["fit", "onset", str(tmp_path / "both.csv")] + opts)
+    (tmp_path / "nan.csv").write_text("beta_n,beta0\n0.1,0.5\nnan,0.6\n")
+    with pytest.raises(ValueError, match="line 3: column 'beta_n' is nan"):
+        _cli(["fit", "onset", str(tmp_path / "nan.csv")] + opts)
+    (tmp_path / "one.csv").write_text("beta_n,beta0\n0.1,0.5\n")
+    with pytest.raises(ValueError, match="need at least 2 points"):
+        _cli(["fit", "onset", str(tmp_path / "one.csv")] + opts)

@@ -1,4 +1,6 @@
-"""``bistrip fit pinch DATA.csv``: the ridge stiffness from pinch-test angles (sec. 6.2).
+"""``bistrip fit pinch DATA.csv``: the ridge stiffness from pinch-test angles (sec. 6.2);
+``bistrip fit onset DATA.csv``: the ridge stiffness from observed ridge buckling onsets of
+rings (sec. 5; ``docs/fitting_ring.md``).
 
 CSV format: a header row, then one row per measurement, comma-separated, with columns
 
@@ -8,6 +10,12 @@ CSV format: a header row, then one row per measurement, comma-separated, with co
   guess of the fitted loads.
 
 Other columns are ignored.  Geometry and definitions: ``docs/pinch.md``.
+
+Onset CSV: a header row, then one row per ring at its ridge buckling onset, with columns
+
+- ``beta_n``: natural half ridge angle of the crease, radians;
+- ``beta0`` (circular ridge angle, radians) or ``gamma`` (removed sector, radians,
+  ``eq:planar-beta0``): exactly one of the two.
 """
 
 import argparse
@@ -24,6 +32,13 @@ CSV_HELP = (
     "flap angle to the symmetry plane at the ridge, phi the angle between the segments "
     "ridge->tip of the two flaps); an optional column 'force' (f w^2/B) is used as the "
     "initial guess of the unknown loads; other columns are ignored (docs/pinch.md)."
+)
+
+
+ONSET_CSV_HELP = (
+    "CSV with a header row and columns beta_n and either beta0 or gamma (radians): the "
+    "crease's natural half angle and the ring's circular ridge angle, or the removed sector "
+    "gamma (beta0 = arccos(1 - gamma/2pi)); other columns are ignored."
 )
 
 
@@ -65,11 +80,29 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
                        help="ring radius r0, to report Kr_bar = (r0/w)^2 Kr_hat (with --w)")
     pinch.add_argument("--w", type=float, default=None, metavar="W",
                        help="flap width w, same unit as --r0")
+    onset = sub.add_parser(
+        "onset",
+        help="ridge stiffness Kr_bar from rings observed at their ridge buckling onset",
+        description=(
+            "Fit Kr_bar to rings at their ridge buckling onset of wavenumber n: the natural "
+            "angle beta_n of each equals the ridge threshold at its beta0 (thresholds from "
+            "the exact Jacobian of the full ODE, docs/fitting_ring.md). Prints the estimate "
+            "with its standard error, writes onset_fit.json into --out."
+        ),
+        epilog=ONSET_CSV_HELP,
+    )
+    onset.add_argument("data", metavar="DATA.csv", help=ONSET_CSV_HELP)
+    onset.add_argument("--n", type=int, default=2, help="wavenumber of the onset (default 2)")
+    onset.add_argument("--out", default="out/fit", metavar="DIR",
+                       help="output folder for onset_fit.json (default: out/fit)")
+    onset.add_argument("--json", action="store_true",
+                       help="print the result as one JSON object on stdout")
     return parser
 
 
-def read_pinch_csv(path) -> dict:
-    """Read a pinch CSV: ``{"theta0", "phi", "force" (or None)}`` as float arrays.
+def read_csv_columns(path, required, optional=()) -> dict:
+    """Read the named float columns of a CSV with a header row (names case-insensitive):
+    ``{name: array}`` for the `required` and present `optional` columns.
 
     **Raises:** `ValueError` for a missing or empty file, missing columns, non-numeric
     or non-finite values.
@@ -81,18 +114,18 @@ def read_pinch_csv(path) -> dict:
         rows = [r for r in csv.reader(fh) if any(c.strip() for c in r)]
     if not rows:
         raise ValueError(f"data file {str(path)!r} is empty; expected a header row "
-                         "theta0,phi and one row per measurement.")
+                         f"{','.join(required)} and one row per measurement.")
     header = [h.strip().lower() for h in rows[0]]
-    missing = [c for c in ("theta0", "phi") if c not in header]
+    missing = [c for c in required if c not in header]
     if missing:
         raise ValueError(
             f"data file {str(path)!r} lacks column(s) {', '.join(missing)}; the header row "
-            f"must name theta0 and phi (radians), got {rows[0]!r}."
+            f"must name {' and '.join(required)}, got {rows[0]!r}."
         )
     body = rows[1:]
     if not body:
         raise ValueError(f"data file {str(path)!r} has a header but no data rows.")
-    cols = {name: header.index(name) for name in ("theta0", "phi", "force") if name in header}
+    cols = {name: header.index(name) for name in (*required, *optional) if name in header}
     out = {}
     for name, j in cols.items():
         values = []
@@ -111,6 +144,82 @@ def read_pinch_csv(path) -> dict:
                 )
             values.append(v)
         out[name] = np.asarray(values)
+    return out
+
+
+def read_onset_csv(path) -> dict:
+    """Read an onset CSV: ``{"beta_n", "beta0" or "gamma"}`` as float arrays.
+
+    **Raises:** `ValueError` for a bad file (:func:`read_csv_columns`) or unless exactly one
+    of the columns beta0 and gamma is present.
+    """
+    out = read_csv_columns(path, ("beta_n",), ("beta0", "gamma"))
+    if ("beta0" in out) == ("gamma" in out):
+        raise ValueError(f"data file {str(path)!r} must have exactly one of the columns "
+                         "beta0 and gamma (radians) besides beta_n.")
+    return out
+
+
+def _onset_summary(fit, args) -> dict:
+    return {
+        "Kr_bar": float(fit.Kr_bar),
+        "Kr_bar_se": float(fit.Kr_bar_se),
+        "log_Kr_bar": float(fit.log_Kr_bar),
+        "log_Kr_bar_se": float(fit.log_Kr_bar_se),
+        "n": int(args.n),
+        "beta0": np.asarray(fit.beta0).tolist(),
+        "beta_n_model": np.asarray(fit.beta_n_model).tolist(),
+        "residuals": np.asarray(fit.residuals).tolist(),
+        "residual_norm": float(fit.residual_norm),
+        "sigma": float(fit.sigma),
+        "dof": int(fit.dof),
+        "converged": bool(fit.converged),
+        "reason": fit.reason,
+        "num_steps": int(fit.num_steps),
+        "data": str(args.data),
+    }
+
+
+def run_onset(args) -> int:
+    """Run ``bistrip fit onset``; return 0 on success.
+
+    **Raises:** `ValueError` (the main CLI prints it and exits 2) for bad data or options, or
+    a fit that did not converge (the JSON is still written, flagged).
+    """
+    data = read_onset_csv(args.data)
+    from ..fitting.ring_fit import fit_onset
+
+    fit = fit_onset(data["beta_n"], beta0=data.get("beta0"), gamma=data.get("gamma"), n=args.n)
+    summary = _onset_summary(fit, args)
+    out = _common.ensure_out_dir(args.out)
+    _common.write_json(out / "onset_fit.json", summary)
+    if not summary["converged"]:
+        raise ValueError(
+            f"the onset fit did not converge ({summary['reason']}) after "
+            f"{summary['num_steps']} steps; nothing is reported as a result (flagged "
+            f"output in {str(out)!r})."
+        )
+    if args.json:
+        _common.print_json(summary)
+    else:
+        print("\n".join([
+            f"Kr_bar = {summary['Kr_bar']:.6g} +/- {summary['Kr_bar_se']:.3g}  "
+            f"(r0^2 Kr / B, 1 standard error; ridge onsets, n = {args.n})",
+            f"residual norm = {summary['residual_norm']:.3g} rad, sigma = "
+            f"{summary['sigma']:.3g} rad, {len(summary['beta0'])} rings, "
+            f"{summary['num_steps']} steps, converged",
+            f"wrote {out / 'onset_fit.json'}",
+        ]))
+    return 0
+
+
+def read_pinch_csv(path) -> dict:
+    """Read a pinch CSV: ``{"theta0", "phi", "force" (or None)}`` as float arrays.
+
+    **Raises:** `ValueError` for a missing or empty file, missing columns, non-numeric
+    or non-finite values.
+    """
+    out = read_csv_columns(path, ("theta0", "phi"), ("force",))
     out.setdefault("force", None)
     return out
 
@@ -150,9 +259,11 @@ def run(args) -> int:
     **Raises:** `ValueError` (the main CLI prints it and exits 2) for bad data, bad options
     or a fit that did not converge (the plot and JSON are still written, flagged).
     """
-    if getattr(args, "fit_target", None) != "pinch":
-        raise ValueError(f"unknown fit target {getattr(args, 'fit_target', None)!r}; "
-                         "expected 'pinch'.")
+    target = getattr(args, "fit_target", None)
+    if target == "onset":
+        return run_onset(args)
+    if target != "pinch":
+        raise ValueError(f"unknown fit target {target!r}; expected 'pinch' or 'onset'.")
     if (args.r0 is None) != (args.w is None):
         raise ValueError("--r0 and --w go together (Kr_bar = (r0/w)^2 Kr_hat); give both.")
     if not args.fit_beta_n and args.beta_n is None:
