@@ -53,7 +53,18 @@ def _sharded_call(kernel, mesh, inputs, extras):
     return jax.lax.with_sharding_constraint(out, sharding)
 
 
-def sharded_vmap(kernel, inputs, extras, mesh: Mesh | None = None):
+@eqx.filter_jit
+def _sharded_serial_call(kernel, mesh, inputs, extras):
+    # inputs (D, P/D, ...): vmap over the device axis (sharded), lax.map over each
+    # device's own points (a batch of one per device)
+    sharding = NamedSharding(mesh, PartitionSpec(AXIS))
+    inputs = jax.lax.with_sharding_constraint(inputs, sharding)
+    local = lambda xs: jax.lax.map(lambda a: kernel(*a, extras), xs)  # noqa: E731
+    out = jax.vmap(local)(inputs)
+    return jax.lax.with_sharding_constraint(out, sharding)
+
+
+def sharded_vmap(kernel, inputs, extras, mesh: Mesh | None = None, serial: bool = False):
     """`vmap(kernel)` over the leading axis of `inputs`, sharded over `mesh`.
 
     **Arguments:**
@@ -63,6 +74,9 @@ def sharded_vmap(kernel, inputs, extras, mesh: Mesh | None = None):
     - `extras`: PyTree shared by all points (arrays are replicated; other leaves are
       static and recompile when changed).
     - `mesh`: from :func:`make_mesh` (default: all devices).
+    - `serial`: vmap over the devices only and `lax.map` over each device's points
+      (one point at a time per device).  Used by the window map on CPU, where the
+      fully batched continuation kernel deadlocked XLA:CPU (``docs/maps.md``).
 
     **Returns:** `(outputs, num_devices)`: NumPy PyTree with leading size `P` (padding
     dropped) and the number of devices the call ran on (read off the output sharding).
@@ -72,6 +86,15 @@ def sharded_vmap(kernel, inputs, extras, mesh: Mesh | None = None):
     P = int(np.shape(inputs[0])[0])
     padded, mask = pad_points(inputs, padded_size(P, nd))
     sharding = NamedSharding(mesh, PartitionSpec(AXIS))
+    if serial:
+        shaped = tuple(np.reshape(a, (nd, -1) + np.shape(a)[1:]) for a in padded)
+        x = tuple(jax.device_put(jnp.asarray(a), sharding) for a in shaped)
+        out = _sharded_serial_call(kernel, mesh, x, extras)
+        leaves = jax.tree_util.tree_leaves(out)
+        used = len(leaves[0].sharding.device_set) if leaves else nd
+        out = jax.tree_util.tree_map(
+            lambda a: np.reshape(np.asarray(a), (-1,) + np.shape(a)[2:])[mask], out)
+        return out, used
     x = tuple(jax.device_put(jnp.asarray(a), sharding) for a in padded)
     out = _sharded_call(kernel, mesh, x, extras)
     leaves = jax.tree_util.tree_leaves(out)

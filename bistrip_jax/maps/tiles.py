@@ -46,7 +46,7 @@ def _valid_tile(arrays, n, keys):
 
 
 def run_tiles(kernel, inputs, extras, *, tile_size: int, devices=None, store=None,
-              key: str | None = None, on_tile=None):
+              key: str | None = None, on_tile=None, serial: bool = False):
     """Evaluate `kernel` on every point, tile by tile (each tile sharded over `devices`).
 
     **Arguments:**
@@ -59,6 +59,7 @@ def run_tiles(kernel, inputs, extras, *, tile_size: int, devices=None, store=Non
     - `store`, `key`: an optional tile store (module docstring) and the fingerprint the
       tiles are saved under (required with a store).
     - `on_tile(index, num_tiles, loaded: bool)`: called after each tile (progress bars).
+    - `serial`: see :func:`sharding.sharded_vmap`.
 
     **Returns:** `(outputs, info)`: dict of NumPy arrays `(P, ...)`, and
     `{"num_tiles", "computed", "loaded", "tile_size", "num_devices"}`.
@@ -89,7 +90,8 @@ def run_tiles(kernel, inputs, extras, *, tile_size: int, devices=None, store=Non
             tile = tuple(np.asarray(x)[a:b] for x in inputs)
             # pad every tile to the full size: one compilation serves all tiles
             idx = np.concatenate([np.arange(b - a), np.zeros(tile_size - (b - a), dtype=int)])
-            out, nd_used = sharded_vmap(kernel, tuple(x[idx] for x in tile), extras, mesh)
+            out, nd_used = sharded_vmap(kernel, tuple(x[idx] for x in tile), extras, mesh,
+                                        serial=serial)
             arrays = {k: np.asarray(v)[: b - a] for k, v in out.items()}
             used.add(nd_used)
             if store is not None:

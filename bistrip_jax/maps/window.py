@@ -232,7 +232,8 @@ def _kernel(Kr_bar, beta0, threshold, threshold_status, win):
 
 
 def window_map(Kr_bar, beta0, win: WindowSettings | None = None, thresholds=None, *,
-               tile_size: int = 2, devices=None, store=None, on_tile=None):
+               tile_size: int = 2, devices=None, store=None, on_tile=None,
+               batch: str | None = None):
     """The ridge bistability window `[threshold, fold]` (n = 2) on the grid
     `Kr_bar[K] x beta0[B]` (module docstring), vmapped, sharded over `devices`, tile by
     tile through `store` (as :func:`numeric.numeric_threshold_map`).
@@ -244,7 +245,17 @@ def window_map(Kr_bar, beta0, win: WindowSettings | None = None, thresholds=None
     **Returns:** dict of NumPy arrays: the grid, `threshold[K,B]`, `fold[K,B]`,
     `width[K,B]` (`NaN` where not solved), `status[K,B]`, `fold_mu`, `fold_index`,
     `num_valid`, `newton_steps`, `threshold_status[K,B]` (of step 1), and `"info"`.
+
+    `batch`: `"vmap"` (every point of a device in one batched program) or `"serial"`
+    (vmap over the devices, `lax.map` over each device's points); default `"serial"` on
+    the CPU backend, where the batched kernel (two or more points per device) was
+    measured to deadlock XLA:CPU (jax 0.10.2, idle process, ``docs/maps.md``), else
+    `"vmap"`.  Both give the same numbers (one per-point program).
     """
+    if batch is None:
+        batch = "serial" if jax.default_backend() == "cpu" else "vmap"
+    if batch not in ("vmap", "serial"):
+        raise ValueError(f"batch must be 'vmap' or 'serial', got {batch!r}.")
     win = WindowSettings() if win is None else win
     num = NumericThresholds() if thresholds is None else thresholds
     Kr, b0, _ = _checked(Kr_bar, beta0, [2])
@@ -256,9 +267,9 @@ def window_map(Kr_bar, beta0, win: WindowSettings | None = None, thresholds=None
     inputs = (KK.ravel(), BB.ravel(), thr["ridge"][:, :, 0].ravel(),
               thr["ridge_status"][:, :, 0].ravel())
     out, info = run_tiles(_kernel, inputs, win, tile_size=tile_size, devices=devices,
-                          store=store, key=key, on_tile=on_tile)
+                          store=store, key=key, on_tile=on_tile, serial=batch == "serial")
     shaped = {k: v.reshape(Kr.size, b0.size) for k, v in out.items()}
     return {"Kr_bar": Kr, "beta0": b0, **shaped,
             "threshold_status": thr["ridge_status"][:, :, 0],
-            "info": {**info, "key": key, "settings": settings,
+            "info": {**info, "key": key, "settings": settings, "batch": batch,
                      "thresholds_info": thr["info"]}}
