@@ -249,3 +249,20 @@ def test_window_map_step_budget_too_small_is_flagged():
 def test_centerline_import_used():
     # the closed forms used above are the library's (sanity of the grid's regimes)
     assert float(centerline_threshold(10.0, 1.2, 2)) > math.pi / 2
+
+
+@pytest.mark.slow
+def test_cli_window_map(capsys, tmp_path, monkeypatch):
+    """``bistrip map --window --json`` on one point (the default scene): files, counts,
+    the fold in the NPZ equals the paper's 0.196 to its digits; a rerun loads the tile."""
+    monkeypatch.setenv("BISTRIP_JAX_CACHE", "off")
+    argv = ["map", "--num-Kr", "3", "--num-beta0", "3", "--window", "--window-Kr", "155", "155",
+            "--window-beta0", "0.535", "0.535", "--window-num", "1", "1",
+            "--out", str(tmp_path / "m"), "--json"]
+    assert main(argv) == 0
+    w = json.loads(capsys.readouterr().out)["window"]
+    assert w["counts"] == {"solved": 1} and set(w["files"]) == {"png", "npz", "json"}
+    with np.load(w["files"]["npz"]) as z:
+        assert abs(float(z["fold"][0, 0]) - 0.196) < 5e-4
+    assert main(argv) == 0
+    assert json.loads(capsys.readouterr().out)["window"]["tiles"]["loaded"] == [0]
