@@ -8,7 +8,7 @@
     one jitted call per point, warm);
   - the scipy peer: `stability.numeric_thresholds`, `scipy.optimize.brentq` in a host
     loop on the same determinant test function (each evaluation one jitted JAX call,
-    a 2001-point vectorised scan first), per point and `n`, on the first `--scipy-points`
+    a 4001-point vectorised scan first: 2001 uniform, 2000 clustered at beta0), per point and `n`, on the first `--scipy-points`
     points only;
   and the max difference of each route from the closed form (all solved points).
 * **window map** (ridge threshold to fold, `n = 2`): cost per point, cold (compile
@@ -117,7 +117,7 @@ def main(argv=None):
             "scipy_brentq": {"points": len(pts), "run_s": t_scipy,
                              "points_per_s": len(pts) / t_scipy,
                              "max_abs_err_vs_closed_form": max(sp_err) if sp_err else None,
-                             "what": "stability.numeric_thresholds: 2001-point scan of the "
+                             "what": "stability.numeric_thresholds: 4001-point scan of the "
                                      "same det(A - i n I) (one vectorised JAX call), then "
                                      "scipy.optimize.brentq per sign change, each "
                                      "evaluation a jitted JAX call; family by SVD"},
