@@ -160,20 +160,9 @@ def compute_map(Kr_bar, beta0, n) -> dict:
 
 def write_map(out_dir, data: dict, meta: dict, dpi=150) -> dict:
     """Write PNG, NPZ and JSON metadata; return the file paths by kind."""
-    from ..plotting import close_figure, plot_threshold_map
+    from ..plotting import plot_threshold_map
 
-    out_dir = _common.ensure_out_dir(out_dir)
-    files = {"png": out_dir / f"{STEM}.png", "npz": out_dir / f"{STEM}.npz",
-             "json": out_dir / f"{STEM}.json"}
-    np.savez_compressed(files["npz"], **data)
-    fig = plot_threshold_map(data)
-    try:
-        fig.savefig(files["png"], dpi=dpi)
-    finally:
-        close_figure(fig)
-    meta = {**meta, "files": {k: str(v) for k, v in files.items()}}
-    _common.write_json(files["json"], meta)
-    return meta
+    return _write_arrays(_common.ensure_out_dir(out_dir), STEM, data, meta, plot_threshold_map, dpi)
 
 
 class TileStore:
