@@ -76,16 +76,13 @@ def _stability_of(name, b, params, shooting, grid, folder, settings):
     """Stability of every point of branch `b` (`stability.branch_stability`), one point at a
     time for the progress bar; saved as ``<name>_stability.npz`` + ``.json`` (written last)
     and reloaded on a rerun with the same settings."""
-    import json
-
     from ..stability import branch_stability
 
-    meta_path, npz_path = folder / f"{name}_stability.json", folder / f"{name}_stability.npz"
-    if meta_path.exists() and npz_path.exists() and json.loads(meta_path.read_text()).get("settings") == \
-            _common.to_jsonable(settings):
+    stem = f"{name}_stability"
+    found = _load_finished(folder, stem, settings)
+    if found is not None:
         _common.info(f"{name}: stability loaded from {folder} (finished earlier)")
-        with np.load(npz_path) as z:
-            return dict(z)
+        return found[0]
     bar = _common.progress(total=len(b["beta_n"]), desc=f"{name} stability")
     rows = []
     for k in range(len(b["beta_n"])):
@@ -95,8 +92,8 @@ def _stability_of(name, b, params, shooting, grid, folder, settings):
     bar.close()
     data = {f: np.concatenate([r[f] for r in rows]) for f in STABILITY_FIELDS} if rows else \
         {f: np.zeros((0,)) for f in STABILITY_FIELDS}
-    np.savez(npz_path, **data)
-    _common.write_json(meta_path, dict(num_points=len(b["beta_n"]), settings=settings))
+    np.savez(folder / f"{stem}.npz", **data)
+    _common.write_json(folder / f"{stem}.json", dict(num_points=len(b["beta_n"]), settings=settings))
     return data
 
 
@@ -126,17 +123,26 @@ def _save_branch(folder: Path, name: str, b, settings):
     _common.write_json(folder / f"{name}.json", meta)  # written last: marks the branch finished
 
 
-def _load_branch(folder: Path, name: str, settings):
-    meta_path = folder / f"{name}.json"
-    if not meta_path.exists() or not (folder / f"{name}.npz").exists():
-        return None
+def _load_finished(folder: Path, stem: str, settings):
+    """`(arrays, meta)` of a piece finished earlier with the same settings
+    (``<stem>.npz`` + ``<stem>.json``, the JSON written last), else `None`."""
     import json
 
+    meta_path, npz_path = folder / f"{stem}.json", folder / f"{stem}.npz"
+    if not meta_path.exists() or not npz_path.exists():
+        return None
     meta = json.loads(meta_path.read_text())
     if meta.get("settings") != _common.to_jsonable(settings):
         return None  # other settings: recompute
-    with np.load(folder / f"{name}.npz") as z:
-        data = dict(z)
+    with np.load(npz_path) as z:
+        return dict(z), meta
+
+
+def _load_branch(folder: Path, name: str, settings):
+    found = _load_finished(folder, name, settings)
+    if found is None:
+        return None
+    data, meta = found
     data.update(family=meta["family"], n=meta["n"], bifurcation=meta["bifurcation"],
                 folds=meta["folds"], covered_circles=meta.get("covered_circles", []),
                 end_reason=meta["end_reason"])

@@ -160,6 +160,19 @@ def read_onset_csv(path) -> dict:
     return out
 
 
+def _fit_status(fit, args) -> dict:
+    """The fields every fit summary shares: residual, noise estimate, outcome, data file."""
+    return {
+        "residual_norm": float(fit.residual_norm),
+        "sigma": float(fit.sigma),
+        "dof": int(fit.dof),
+        "converged": bool(fit.converged),
+        "reason": fit.reason,
+        "num_steps": int(fit.num_steps),
+        "data": str(args.data),
+    }
+
+
 def _onset_summary(fit, args) -> dict:
     return {
         "Kr_bar": float(fit.Kr_bar),
@@ -170,13 +183,7 @@ def _onset_summary(fit, args) -> dict:
         "beta0": np.asarray(fit.beta0).tolist(),
         "beta_n_model": np.asarray(fit.beta_n_model).tolist(),
         "residuals": np.asarray(fit.residuals).tolist(),
-        "residual_norm": float(fit.residual_norm),
-        "sigma": float(fit.sigma),
-        "dof": int(fit.dof),
-        "converged": bool(fit.converged),
-        "reason": fit.reason,
-        "num_steps": int(fit.num_steps),
-        "data": str(args.data),
+        **_fit_status(fit, args),
     }
 
 
@@ -235,13 +242,7 @@ def _summary(fit, args) -> dict:
         "fit_beta_n": bool(fit.fit_beta_n),
         "forces": np.asarray(fit.forces).tolist(),
         "forces_se": np.asarray(fit.forces_se).tolist(),
-        "residual_norm": float(fit.residual_norm),
-        "sigma": float(fit.sigma),
-        "dof": int(fit.dof),
-        "converged": bool(fit.converged),
-        "reason": fit.reason,
-        "num_steps": int(fit.num_steps),
-        "data": str(args.data),
+        **_fit_status(fit, args),
     }
     if args.r0 is not None and args.w is not None:
         from ..fitting.pinch_fit import kr_bar_from_kr_hat
