@@ -102,17 +102,27 @@ def test_bad_input_raises():
         numeric_threshold_map([1.0], [0.5], [2], tile_size=0)
 
 
+#: the prologue of every 2-device script: 2 forced host devices, set before JAX starts
 _TWO_DEVICES = textwrap.dedent("""
     import os, sys
     os.environ["XLA_FLAGS"] = "--xla_force_host_platform_device_count=2"
     import jax, numpy as np
     import bistrip_jax
-    from bistrip_jax.maps import numeric_threshold_map
     assert len(jax.devices()) == 2, jax.devices()
-    m = numeric_threshold_map(np.array({kr}), np.array({b0}), np.array({n}), tile_size={tile})
-    info = m.pop("info")
-    np.savez(sys.argv[1], num_devices=info["num_devices"], **m)
 """)
+
+
+def run_on_two_devices(body, tmp_path, timeout=300):
+    """Run `body` (Python source; it saves its arrays with ``np.savez(sys.argv[1], ...)``)
+    after :data:`_TWO_DEVICES` in a fresh interpreter (the device count is fixed when
+    JAX starts, so it cannot change in this process); returns the saved arrays."""
+    out = tmp_path / "two.npz"
+    env = {k: v for k, v in os.environ.items() if k != "XLA_FLAGS"}
+    p = subprocess.run([sys.executable, "-c", _TWO_DEVICES + textwrap.dedent(body), str(out)],
+                       capture_output=True, text=True, env=env, timeout=timeout, check=False)
+    assert p.returncode == 0, p.stderr[-3000:]
+    with np.load(out) as z:
+        return {k: z[k] for k in z.files}
 
 
 def test_two_device_sharded_run_equals_one_device(numeric, tmp_path):
@@ -120,14 +130,13 @@ def test_two_device_sharded_run_equals_one_device(numeric, tmp_path):
     devices) and equals the 1-device map of this process exactly (same per-point
     program)."""
     assert len(jax.devices()) == 1 and numeric["info"]["num_devices"] == 1
-    script = _TWO_DEVICES.format(kr=KR.tolist(), b0=B0.tolist(), n=N.tolist(), tile=TILE)
-    out = tmp_path / "two.npz"
-    env = {k: v for k, v in os.environ.items() if k != "XLA_FLAGS"}
-    p = subprocess.run([sys.executable, "-c", script, str(out)], capture_output=True, text=True,
-                       env=env, timeout=300, check=False)
-    assert p.returncode == 0, p.stderr[-3000:]
-    with np.load(out) as z:
-        two = {k: z[k] for k in z.files}
+    two = run_on_two_devices(f"""
+        from bistrip_jax.maps import numeric_threshold_map
+        m = numeric_threshold_map(np.array({KR.tolist()}), np.array({B0.tolist()}),
+                                  np.array({N.tolist()}), tile_size={TILE})
+        info = m.pop("info")
+        np.savez(sys.argv[1], num_devices=info["num_devices"], **m)
+    """, tmp_path)
     assert int(two["num_devices"]) == 2
     for k in ("ridge", "centerline", "ridge_status", "centerline_status", "ridge_steps"):
         np.testing.assert_array_equal(two[k], numeric[k])
@@ -266,3 +275,123 @@ def test_cli_window_map(capsys, tmp_path, monkeypatch):
         assert abs(float(z["fold"][0, 0]) - 0.196) < 5e-4
     assert main(argv) == 0
     assert json.loads(capsys.readouterr().out)["window"]["tiles"]["loaded"] == [0]
+
+
+# ------------------------------------------------- the window map on 2 devices (CPU route)
+
+#: a cheap stand-in for the window kernel with its control flow: a while loop (Newton for
+#: the cube root of `a`) around a LAPACK solve, one point per call
+_TOY_KERNEL = textwrap.dedent("""
+    import jax.numpy as jnp
+    from jax import lax
+
+    def toy_kernel(a, b, extras):
+        A = extras * jnp.eye(3) + b
+
+        def step(c):
+            x, k = c
+            return x - (x**3 - a) / (3 * x**2), k + 1
+
+        x, k = lax.while_loop(lambda c: (jnp.abs(c[0]**3 - a) > 1e-13 * a) & (c[1] < 100),
+                              step, (1.0 + a, 0))
+        return dict(root=x, steps=k, sol=jnp.linalg.solve(A, jnp.full(3, x)))
+""")
+
+
+def test_serial_sharding_two_devices_equals_one_device(tmp_path):
+    """The window map's CPU route (`sharded_vmap(serial=True)`: vmap over the devices,
+    `lax.map` over each device's points) on 2 devices: sharded over both, equal bitwise
+    to the 1-device run (same per-point program), roots equal to `a**(1/3)` (Newton
+    stops at a relative residual 1e-13, so the root is within ~4e-14 relative; 1e-12
+    allows for round-off) and 5 points (odd: padded to 6) all returned."""
+    from bistrip_jax.maps.sharding import sharded_vmap
+
+    scope = {}
+    exec(_TOY_KERNEL, scope)  # noqa: S102  (the same source runs in the subprocess)
+    a = np.array([0.5, 2.0, 8.0, 27.0, 1e3])
+    b = np.linspace(0.0, 0.4, a.size)
+    one, nd = sharded_vmap(scope["toy_kernel"], (a, b), 4.0, serial=True)
+    assert nd == 1
+    two = run_on_two_devices(_TOY_KERNEL + textwrap.dedent(f"""
+        from bistrip_jax.maps.sharding import sharded_vmap
+        out, nd = sharded_vmap(toy_kernel, (np.array({a.tolist()}), np.array({b.tolist()})),
+                               4.0, serial=True)
+        np.savez(sys.argv[1], num_devices=nd, **out)
+    """), tmp_path, timeout=120)
+    assert int(two["num_devices"]) == 2
+    for k in ("root", "steps", "sol"):
+        assert two[k].shape[0] == a.size
+        np.testing.assert_array_equal(two[k], one[k])
+    np.testing.assert_allclose(one["root"], np.cbrt(a), rtol=1e-12, atol=0)
+
+
+#: the smallest discretisation that resolves the window at these points: 16 x 8 (measured:
+#: 8 segments, or Kr_bar <= 20, stop on |mu| > 1e-4 before the fold; 16 x 8 stops so at
+#: Kr_bar = 155, see docs/maps.md)
+WINDOW_KR = np.array([80.0, 100.0])
+WINDOW_B0 = np.array([0.535])
+
+
+@pytest.mark.slow
+def test_window_map_two_devices_equals_one_device(tmp_path, capsys):
+    """The window map on a 2 x 1 grid, 16 x 8, sharded over 2 host devices (one point
+    each, the CPU route of `batch="serial"`), equals the 1-device map of this process:
+    statuses, fold rows, continuation and Newton step counts exactly; the values to
+    round-off (measured: thresholds differ by 3.9e-16, folds by 1.1e-16; presumably the
+    numeric map of step 1, batched 2 points on 1 device vs 1 per device on 2; 1e-12 is
+    that map's round-off bound (TOL above: ~1e-13), 1e-10 for the folds, which start
+    from those thresholds and are located to ~1e-13 in beta_n).  Its thresholds equal the
+    closed form eq:RidgeModeCriterion (1e-10, as above) and its folds the ones located
+    on the host-side branch of scenes.ring.follow_branch at the same discretisation
+    (1e-7, as in the default-scene test above)."""
+    import time
+
+    from bistrip_jax.base_state import RingParameters
+    from bistrip_jax.maps import WindowSettings, window_map
+    from bistrip_jax.scenes import ring
+    from bistrip_jax.solvers import Shooting
+
+    sh = Shooting(num_segments=16, steps_per_segment=8)
+    win = WindowSettings(shooting=sh, num_points=16)
+    t0 = time.perf_counter()
+    one = window_map(WINDOW_KR, WINDOW_B0, win, tile_size=2)
+    t_one = time.perf_counter() - t0
+    assert one["info"]["num_devices"] == 1 and one["info"]["batch"] == "serial"
+    two = run_on_two_devices(f"""
+        import time
+        from bistrip_jax.maps import WindowSettings, window_map
+        from bistrip_jax.solvers import Shooting
+        win = WindowSettings(shooting=Shooting(num_segments=16, steps_per_segment=8),
+                             num_points=16)
+        t0 = time.perf_counter()
+        m = window_map(np.array({WINDOW_KR.tolist()}), np.array({WINDOW_B0.tolist()}), win,
+                       tile_size=2)
+        seconds = time.perf_counter() - t0
+        info = m.pop("info")
+        np.savez(sys.argv[1], num_devices=info["num_devices"], seconds=seconds, **m)
+    """, tmp_path, timeout=1800)
+    closed = np.asarray(ridge_threshold(WINDOW_KR[:, None], WINDOW_B0[None, :], 2))
+    folds = []
+    for kr in WINDOW_KR:
+        p = RingParameters(Kr_bar=float(kr), beta0=float(WINDOW_B0[0]), beta_n=float(WINDOW_B0[0]))
+        bp = next(b for b in ring.circle_bifurcations(p, sh, (0.0, 0.4), ns=(2,))
+                  if b.family == "ridge")
+        br = ring.follow_branch(bp, p, sh, ring.default_algorithm(sh, detect_branch_points=False,
+                                                                  max_points=16))
+        folds.append(br.folds[0])
+    with capsys.disabled():
+        print(f"\nwindow map 2 x 1, 16 x 8: 1 device {t_one:.1f} s, 2 devices "
+              f"{float(two['seconds']):.1f} s (cold); folds {one['fold'][:, 0].tolist()}, "
+              f"2 - 1 device: threshold {np.max(np.abs(two['threshold'] - one['threshold'])):.1e}, "
+              f"fold {np.max(np.abs(two['fold'] - one['fold'])):.1e}; "
+              f"follow_branch {folds}; |threshold - closed form| "
+              f"{np.max(np.abs(one['threshold'] - closed)):.1e}")
+    assert int(two["num_devices"]) == 2
+    for k in ("status", "fold_index", "num_valid", "newton_steps", "threshold_status"):
+        np.testing.assert_array_equal(two[k], one[k])
+    np.testing.assert_allclose(two["threshold"], one["threshold"], rtol=0, atol=1e-12)
+    for k in ("fold", "width", "fold_mu"):
+        np.testing.assert_allclose(two[k], one[k], rtol=0, atol=1e-10)
+    assert np.all(one["status"] == status.SOLVED), one["status"]
+    np.testing.assert_allclose(one["threshold"], closed, rtol=0, atol=TOL)
+    np.testing.assert_allclose(one["fold"][:, 0], folds, rtol=0, atol=1e-7)

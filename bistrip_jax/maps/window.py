@@ -249,8 +249,11 @@ def window_map(Kr_bar, beta0, win: WindowSettings | None = None, thresholds=None
     `batch`: `"vmap"` (every point of a device in one batched program) or `"serial"`
     (vmap over the devices, `lax.map` over each device's points); default `"serial"` on
     the CPU backend, where the batched kernel (two or more points per device) was
-    measured to deadlock XLA:CPU (jax 0.10.2, idle process, ``docs/maps.md``), else
-    `"vmap"`.  Both give the same numbers (one per-point program).
+    measured to deadlock XLA:CPU (jax 0.10.2, idle process: jaxlib's batched LAPACK
+    kernels, the SVD of the switch and the LUs of the Newton solves, wait on tasks of
+    their own busy thread pool; `--xla_cpu_multi_thread_eigen=false` and synchronous
+    CPU dispatch do not help: ``docs/maps.md``, *CPU batching*), else `"vmap"`.  Both
+    give the same numbers (one per-point program).
     """
     if batch is None:
         batch = "serial" if jax.default_backend() == "cpu" else "vmap"
