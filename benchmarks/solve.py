@@ -8,7 +8,9 @@ bistrip_jax, for each shooting configuration (segments x fixed steps, Tsit5):
 
 * compile time: first call (the seeded solve at beta_n = 0.18) minus the same call again;
 * time per solve from a nearby guess: re-solves at beta_n = 0.181, 0.182, ... each from the
-  previous solution, best of ``--repeats`` per step, then the median over the steps;
+  previous solution, best of ``--repeats`` per step, then the median over the steps; with
+  Newton (a Jacobian per step) and with the chord method (``NewtonOptions(method="chord")``:
+  one Jacobian per solve); the seeded solve always uses Newton;
 * error against a tight reference (Dopri8, 64 segments x 16 steps, same run) in I_r and
   in max_s |beta(s) - beta_ref(s)| (the reference is Fourier-interpolated, spectrally
   accurate for the smooth periodic beta).
@@ -47,7 +49,7 @@ import bistrip_jax  # noqa: E402,F401  (float64 on)
 from bistrip_jax.base_state import RingParameters, circular_state  # noqa: E402
 from bistrip_jax.model import lambda_plus_nearly_circular, omega_II_from_beta  # noqa: E402
 from bistrip_jax.model import state as st  # noqa: E402
-from bistrip_jax.solvers import Shooting, phi_unchecked, solve_ring  # noqa: E402
+from bistrip_jax.solvers import NewtonOptions, Shooting, phi_unchecked, solve_ring  # noqa: E402
 
 HERE = Path(__file__).resolve().parent
 KR, BETA0, N_MODE, AMP = 155.0, 0.535, 2, 0.05
@@ -85,13 +87,13 @@ def errors(s, beta, I_r, ref):
 # ------------------------------------------------------------------- bistrip_jax
 
 
-def bench_shooting(shooting, beta_ns, repeats, ref=None):
+def bench_shooting(shooting, beta_ns, repeats, ref=None, method="newton"):
     p0 = RingParameters(KR, BETA0, beta_ns[0])
     seed = dict(seed="ridge", n=N_MODE, amplitude=AMP, shooting=shooting, throw=False)
     sol, t_first = timed(lambda: solve_ring(p0, **seed))
     _, t_second = timed(lambda: solve_ring(p0, **seed))
     rec = {"segments": shooting.num_segments, "steps_per_segment": shooting.steps_per_segment,
-           "solver": type(shooting.solver).__name__,
+           "solver": type(shooting.solver).__name__, "resolve_method": method,
            "compile_s": t_first - t_second, "first_call_s": t_first, "seed_solve_s": t_second,
            "converged": sol.converged, "iterations_seed": int(sol.iterations),
            "I_r": float(sol.I_r), "residual": float(sol.residual_norm)}
@@ -99,11 +101,14 @@ def bench_shooting(shooting, beta_ns, repeats, ref=None):
     if ref is not None:
         rec.update(errors(np.asarray(sol.s), np.asarray(sol.beta), float(sol.I_r), ref))
     prev, per_step, iters, ok = sol, [], [], sol.converged
+    newton = NewtonOptions(method=method)
+    if len(beta_ns) > 1:  # compile the re-solve's method outside the timing
+        solve_ring(RingParameters(KR, BETA0, beta_ns[1]), sol, newton=newton, throw=False)
     for bn in beta_ns[1:]:
         p = RingParameters(KR, BETA0, bn)
         best = math.inf
         for _ in range(repeats):
-            new, t = timed(lambda: solve_ring(p, prev, throw=False))
+            new, t = timed(lambda: solve_ring(p, prev, newton=newton, throw=False))
             best = min(best, t)
         per_step.append(best)
         iters.append(int(new.iterations))
@@ -271,8 +276,9 @@ def main(argv=None):
     configs = [(32, 8)] if args.quick else [(32, 4), (32, 8), (64, 8)]
     shooting_recs = []
     for M, S in configs:
-        out = bench_shooting(Shooting(num_segments=M, steps_per_segment=S), beta_ns, repeats, ref)
-        shooting_recs.append(out["rec"])
+        for method in ("newton", "chord"):
+            out = bench_shooting(Shooting(num_segments=M, steps_per_segment=S), beta_ns, repeats, ref, method)
+            shooting_recs.append(out["rec"])
 
     tols = [1e-4, 1e-6] if args.quick else [1e-3, 1e-4, 1e-5, 1e-6, 1e-7]
     scipy_jit_s = warm_buckets(RingParameters(KR, BETA0, BETA_N))
@@ -328,7 +334,7 @@ def format_table(rec):
         f"{'re-solve':>9s} {'iters':>6s} {'conv':>5s}",
     ]
     for r in rec["bistrip_jax"]:
-        name = f"bistrip_jax {r['segments']}x{r['steps_per_segment']} {r['solver']}"
+        name = f"bistrip_jax {r['segments']}x{r['steps_per_segment']} {r['resolve_method']}"
         lines.append(
             f"{name:<28s} {r['err_I_r']:9.1e} {r['err_beta_max']:9.1e} {r['compile_s']:7.1f}s "
             f"{r['seed_solve_s']:7.3f}s {r['resolve_s']:8.3f}s "
@@ -349,7 +355,7 @@ def format_table(rec):
               "<= the shooting one):"]
     for r in rec["bistrip_jax"]:
         m = r["scipy_match"]
-        name = f"  {r['segments']}x{r['steps_per_segment']}"
+        name = f"  {r['segments']}x{r['steps_per_segment']} {r['resolve_method']}"
         if m is None:
             lines.append(f"{name}: no solve_bvp run reached its accuracy")
         else:

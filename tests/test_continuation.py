@@ -182,6 +182,57 @@ def test_s_curve_folds_and_bound():
     assert count_sign_changes(branch.tangents[:, -1]) == 2
 
 
+def test_chord_corrector_follows_the_same_curve_with_one_jacobian_per_point():
+    # The chord corrector iterates with the Jacobian of the previous point: the points it
+    # accepts must solve the same equation to the same tolerance, and the folds it brackets
+    # must locate at the closed form exactly as Newton's do (the location reuses Newton).
+    problem = ContinuationProblem(s_curve, args=jnp.array(1.0))
+    newton = PseudoArclength(ds=0.1, ds_max=0.2, max_points=200, **TOL)
+    chord = PseudoArclength(ds=0.1, ds_max=0.2, max_points=200, corrector="chord", easy_newton_steps=8, **TOL)
+    runs = {}
+    for name, alg in (("newton", newton), ("chord", chord)):
+        b = continue_branch(problem, jnp.array([1.5]), -1.875, alg, p_bounds=(-2.0, 2.0))
+        assert b.result == STOP.p_bound and b.p[-1] == 2.0
+        # every accepted point is on the curve p = x - x^3 to Newton's tolerance (1e-12)
+        assert np.max(np.abs(b.p - b.u[:, 0] + b.u[:, 0] ** 3)) <= 1e-12
+        folds = b.folds()
+        assert len(folds) == 2
+        assert abs(folds[0].p - _fold_p(1.0)) < 1e-10 and abs(folds[1].p + _fold_p(1.0)) < 1e-10
+        runs[name] = b
+    # linear convergence: the chord takes more (cheap) corrector steps than Newton on
+    # average, which is the trade it makes for not forming a Jacobian per step
+    assert np.mean(runs["chord"].newton_steps[1:]) > np.mean(runs["newton"].newton_steps[1:])
+
+
+def test_chord_falls_back_to_newton_where_the_chord_diverges():
+    # x^2 + p^2 = 1 from near the fold with a step long enough that the chord matrix
+    # (the previous point's Jacobian) is a poor model: each step is then retried with
+    # Newton before it is halved, so the branch still goes round the fold to p = -1.
+    problem = ContinuationProblem(circle)
+    alg = PseudoArclength(ds=0.3, ds_max=0.5, max_points=30, corrector="chord", chord_max_steps=3, **TOL)
+    b = continue_branch(problem, jnp.ones(1), 0.0, alg)
+    assert np.max(np.abs(b.u[:, 0] ** 2 + b.p**2 - 1)) < 1e-12
+    assert {round(f.p) for f in b.folds()} == {-1, 1}
+
+
+def test_chord_corrector_under_vmap_equals_loop():
+    a = jnp.array([0.8, 1.25])
+    x0 = 1.5 / jnp.sqrt(a)
+    p0 = x0 - a * x0**3
+    alg = PseudoArclength(ds=0.1, ds_max=0.2, max_points=200, corrector="chord", **TOL)
+
+    def run(ai, xi, pi):
+        return continue_branch_fixed(ContinuationProblem(s_curve, args=ai), xi[None], pi, alg, 12,
+                                     p_bounds=(-3.0, 3.0))
+
+    batched = jax.vmap(run)(a, x0, p0)
+    for k in range(2):
+        single = continue_branch(ContinuationProblem(s_curve, args=a[k]), x0[k][None], p0[k], alg,
+                                 p_bounds=(-3.0, 3.0))
+        # same jitted step, same carried Jacobian: equal to rounding
+        np.testing.assert_allclose(np.asarray(batched.p[k]), single.p[:12], rtol=0, atol=1e-12)
+
+
 # --- scaled norm ---
 
 

@@ -154,6 +154,27 @@ def test_covered_circle_is_recognised_only_when_beta_is_uniform_at_beta_m():
     assert ring.covered_circle_multiplicity(unknowns_from_nodes(nodes, scale), 1.2, args) == 0
 
 
+def test_turning_point_stop_fires_next_to_a_covered_circle_only():
+    """The continuation's stop at a turning point (`near_covered_circle`) is looser than
+    the located check, since it sees a point up to one step from the turn: it accepts
+    beta spread < 5e-2 with kappa_g / cos(mean beta) within 0.1 of m >= 2, and refuses
+    the simple circle and the spread of the ridge fold (0.38 measured)."""
+    import math
+
+    p = RingParameters(beta_n=1.2, **DEFAULT_SCENE)
+    args = ring.ring_problem(p, SH, "centerline").args
+    scale = state_scale(p)
+    nodes = np.asarray(circle_nodes(p, SH)).copy()
+    ripple = np.cos(2 * np.arange(SH.num_segments) * SH.segment_length)
+    near = lambda nd: bool(ring.near_covered_circle(unknowns_from_nodes(nd, scale), 1.2, args))
+    nodes[:, st.BETA] = math.acos(math.cos(0.535) / 3) - 1e-3 + 5e-3 * ripple  # spread 1e-2
+    assert near(nodes)
+    nodes[:, st.BETA] = math.acos(math.cos(0.535) / 3) + 0.1 * ripple  # spread 0.2
+    assert not near(nodes)
+    nodes[:, st.BETA] = 0.535 + 5e-3 * ripple  # the simple circle, m = 1
+    assert not near(nodes)
+
+
 @pytest.mark.slow  # 32 x 64 steps, ~16 points: ~2 min on 2 cores
 def test_ridge_branch_goes_through_its_fold_to_beta_zero():
     """The default scene's ridge branch n = 2 from its threshold through its fold (paper:

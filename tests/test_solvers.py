@@ -177,6 +177,24 @@ def test_buckled_ridge_solution_and_implicit_derivatives():
         np.testing.assert_allclose(d["energy"][k], fd_e, rtol=1e-4, atol=1e-6)
 
 
+def test_chord_resolve_from_a_nearby_solution_matches_newton():
+    """`NewtonOptions(method="chord")` forms the Jacobian once, at the guess: from the
+    solution at a nearby beta_n it must reach the same solution as Newton (both stop on
+    steps below 1e-10 and residuals below 1e-8, so I_r agrees to ~1e-9), in more but
+    cheaper steps.  "Nearby" matters: 2.5e-3 above the ridge threshold the branch's
+    amplitude grows like sqrt(beta_n - beta_c), and from 0.180 to 0.181 the chord did not
+    converge in 40 steps (residual 8e-3) where Newton took 6; 2e-4 apart it converges."""
+    p = RingParameters(beta_n=0.18, **DEFAULT_SCENE)
+    sol = solve_ring(p, seed="ridge", n=2, amplitude=0.05, shooting=SH)
+    q = p.replace(beta_n=0.1802)
+    newton = solve_ring(q, sol)
+    chord = solve_ring(q, sol, newton=NewtonOptions(method="chord"))
+    assert newton.converged and chord.converged, chord.reason
+    assert abs(float(chord.I_r) - float(newton.I_r)) < 1e-9
+    assert float(np.max(np.abs(chord.X - newton.X))) < 1e-7
+    assert int(chord.iterations) > int(newton.iterations)
+
+
 def test_trace_count_does_not_grow_with_parameter_values():
     solve_ring(DEFAULT, shooting=SH)
     n0 = solve_module._TRACES["solve"]

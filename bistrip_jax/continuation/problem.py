@@ -27,11 +27,17 @@ class ContinuationProblem(eqx.Module):
     - `stop_condition`: optional `stop(u, p, args) -> bool` evaluated at each accepted
       point; the branch stops (reason `STOP.stop_condition`) at the first point where
       it is true, and keeps that point. Use it for the edge of a model's domain.
+    - `stop_at_turn`: optional `stop(u, p, args) -> bool` evaluated at each accepted point
+      where `dp/ds` changed sign since the previous point (a turning point was passed);
+      the branch stops there (reason `STOP.stop_condition`) when it is true, keeping the
+      point, so the turning point is still bracketed and located. Use it where a branch
+      retraces itself beyond a turning point.
     """
 
     residual: Callable
     args: PyTree = None
     stop_condition: Callable | None = None
+    stop_at_turn: Callable | None = None
 
     def F(self, x: Float[Array, " N1"]) -> Float[Array, " N"]:
         """`F` at `x = concatenate([u, [p]])`."""
@@ -51,6 +57,11 @@ class ContinuationProblem(eqx.Module):
             return jnp.array(False)
         return jnp.asarray(self.stop_condition(x[:-1], x[-1], self.args), dtype=bool)
 
+    def stop_turn(self, x) -> Any:
+        if self.stop_at_turn is None:
+            return jnp.array(False)
+        return jnp.asarray(self.stop_at_turn(x[:-1], x[-1], self.args), dtype=bool)
+
 
 def wdot(w, a, b):
     """Weighted inner product `a^T W b` with `W = diag(w)`."""
@@ -68,22 +79,24 @@ def all_finite(*xs):
     return out
 
 
-def newton_solve(fn, y0, alg, extra=None):
-    """`optimistix.Newton` root find of `fn(y) = 0` from `y0`, with our own final check.
+def newton_solve(fn, y0, alg, extra=None, chord: bool = False):
+    """`optimistix.Newton` (or, `chord=True`, `optimistix.Chord`: one Jacobian, at `y0`)
+    root find of `fn(y) = 0` from `y0`, with our own final check.
 
-    Optimistix Newton terminates on a small step and a small residual at the *previous*
+    Optimistix terminates on a small step and a small residual at the *previous*
     iterate; we re-evaluate `fn` at the returned value and accept only if its max-norm
     is below `alg.residual_tol` (default `alg.newton_atol`) and everything is finite.
 
     **Returns:** `(y, residual_max_norm, num_steps, ok)`.
     """
-    solver = optx.Newton(rtol=alg.newton_rtol, atol=alg.newton_atol, linear_solver=lx.LU())
+    method = optx.Chord if chord else optx.Newton
+    solver = method(rtol=alg.newton_rtol, atol=alg.newton_atol, linear_solver=lx.LU())
     sol = optx.root_find(
         lambda y, _: fn(y),
         solver,
         y0,
         None,
-        max_steps=alg.newton_max_steps,
+        max_steps=alg.chord_max_steps if chord else alg.newton_max_steps,
         throw=False,
     )
     y = sol.value
@@ -93,19 +106,42 @@ def newton_solve(fn, y0, alg, extra=None):
     return y, res, sol.stats["num_steps"], ok
 
 
-def correct(problem, alg, x0, normal, anchor):
-    """Newton on the bordered system `[F(x); normal . (x - anchor)] = 0` from `x0`.
+def with_fixed_jacobian(F, J):
+    """`F` whose derivative is replaced by the fixed matrix `J` (`F` itself is unchanged):
+    optimistix's Chord then iterates with `J` instead of forming a Jacobian of its own.
+
+    `F: R^{N+1} -> R^N`, `J` `(N, N + 1)`. Used by the chord corrector with `J` the
+    Jacobian at the last point of the branch, which the tangent already computed."""
+
+    @jax.custom_jvp
+    def G(x, J):
+        return F(x)
+
+    @G.defjvp
+    def _jvp(primals, tangents):
+        x, J = primals
+        dx, _ = tangents
+        return F(x), J @ dx
+
+    return lambda x: G(x, J)
+
+
+def correct(problem, alg, x0, normal, anchor, J=None):
+    """Newton on the bordered system `[F(x); normal . (x - anchor)] = 0` from `x0`; with
+    `J` (`(N, N + 1)`, a Jacobian `[F_u F_p]` near `x0`), the chord method with the fixed
+    bordered matrix `[J; normal]` instead (one LU, no new Jacobian).
 
     With `normal = W t` and `anchor = x_prev + ds t` this is the pseudo-arclength
     corrector; with `normal = e_p` it solves at fixed `p`.
 
     **Returns:** `(x, max|F(x)|, num_steps, ok)`; the residual reported is that of `F`.
     """
+    F = problem.F if J is None else with_fixed_jacobian(problem.F, J)
 
     def G(x):
-        return jnp.concatenate([problem.F(x), jnp.dot(normal, x - anchor)[None]])
+        return jnp.concatenate([F(x), jnp.dot(normal, x - anchor)[None]])
 
-    x, _, steps, ok = newton_solve(G, x0, alg)
+    x, _, steps, ok = newton_solve(G, x0, alg, chord=J is not None)
     res = jnp.max(jnp.abs(problem.F(x)))
     tol = alg.newton_atol if alg.residual_tol is None else alg.residual_tol
     ok = ok & jnp.isfinite(res) & (res <= tol)

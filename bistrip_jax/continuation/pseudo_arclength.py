@@ -4,7 +4,10 @@ With `x = (u, p)` in `R^{N+1}` and `W = diag(weights)`:
 
 - predictor: `x_pred = x_k + ds t_k`, `t_k` the unit (`t^T W t = 1`) null vector of
   `J = [F_u F_p]`, oriented so that `t_k^T W t_{k-1} > 0`;
-- corrector: `optimistix.Newton` on `[F(x); t_k^T W (x - x_pred)] = 0`;
+- corrector: `optimistix.Newton` on `[F(x); t_k^T W (x - x_pred)] = 0`, or
+  (`corrector="chord"`) `optimistix.Chord` with the fixed matrix `[J_k; t_k^T W]`, where
+  `J_k` is the Jacobian at `x_k` that the tangent already needed: each corrector step is
+  then one residual evaluation and one triangular solve instead of one Jacobian;
 - acceptance: Newton converged, `max|F| <= residual_tol` (checked by us), finite,
   `|x - x_pred|_W <= max_corrector_distance * ds`, and the new tangent turned by less
   than `arccos(min_tangent_cos)`; otherwise `ds` is halved and the step retried, and the
@@ -51,6 +54,9 @@ class PseudoArclength(eqx.Module):
     - `newton_rtol`, `newton_atol`: optimistix Newton tolerances (step `<= atol + rtol
       |x|` and max-norm of the previous residual `<= atol`).
     - `newton_max_steps`: Newton iterations per corrector.
+    - `corrector`: `"newton"` (default) or `"chord"` (module docstring): one Jacobian per
+      point instead of one per Newton step, at the price of linear convergence (more, but
+      cheap, steps; at most `chord_max_steps`).
     - `residual_tol`: a point is accepted only if `max|F| <=` this at the returned
       point (default: `newton_atol`).
     - `weights`: `W = diag(weights)`, shape `(N + 1,)` (last entry for `p`), positive;
@@ -81,6 +87,8 @@ class PseudoArclength(eqx.Module):
     newton_rtol: float = 1e-10
     newton_atol: float = 1e-10
     newton_max_steps: int = eqx.field(default=20, static=True)
+    corrector: str = eqx.field(default="newton", static=True)
+    chord_max_steps: int = eqx.field(default=40, static=True)
     residual_tol: float | None = None
     weights: Float[Array, " N1"] | None = None
     step_growth: float = 1.5
@@ -118,10 +126,12 @@ class PseudoArclength(eqx.Module):
             raise ValueError(f"PseudoArclength: residual_tol must be > 0, got {self.residual_tol!r}.")
         if self.step_growth < 1:
             raise ValueError(f"PseudoArclength: step_growth must be >= 1, got {self.step_growth!r}.")
-        if self.max_points < 1 or self.newton_max_steps < 1:
+        if self.corrector not in ("newton", "chord"):
+            raise ValueError(f"PseudoArclength: corrector must be 'newton' or 'chord', got {self.corrector!r}.")
+        if self.max_points < 1 or self.newton_max_steps < 1 or self.chord_max_steps < 1:
             raise ValueError(
-                "PseudoArclength: max_points and newton_max_steps must be >= 1, got "
-                f"{self.max_points!r} and {self.newton_max_steps!r}."
+                "PseudoArclength: max_points, newton_max_steps and chord_max_steps must be >= 1, "
+                f"got {self.max_points!r}, {self.newton_max_steps!r} and {self.chord_max_steps!r}."
             )
         if not (-1 <= self.min_tangent_cos < 1):
             raise ValueError(
@@ -141,6 +151,7 @@ class _Point(eqx.Module):
 
     x: Float[Array, " N1"]
     t: Float[Array, " N1"]
+    J: Float[Array, "N N1"]  # [F_u F_p] at x (the chord corrector's matrix for the next step)
     ds_next: Float[Array, ""]
     ds_used: Float[Array, ""]
     newton_steps: Int[Array, ""]
@@ -157,7 +168,7 @@ def _weights(alg, n1, dtype):
     return jnp.asarray(alg.weights, dtype=dtype)
 
 
-def _step(problem, alg, x, t, ds, bounds, start, normal0):
+def _step(problem, alg, x, t, ds, bounds, start, normal0, J, have_J):
     """One point of a branch: the single jitted function of a continuation.
 
     - `start = False`: one accepted pseudo-arclength step from `(x, t)` with step
@@ -170,6 +181,15 @@ def _step(problem, alg, x, t, ds, bounds, start, normal0):
     Both modes are one `while_loop` around one corrector, so a whole branch compiles a
     single Newton solve. `start` is traced: starting does not retrace.
 
+    Chord corrector (`alg.corrector == "chord"`): a pseudo-arclength step first tries
+    the chord method with `J`, the Jacobian at `x` (the previous step's tangent computed
+    it); if that fails, the same step with Newton; if that fails too, half the step
+    (chord first again).  A start solve uses the chord only when `have_J` (traced) says
+    that `J` was given (probes near a computed point, which pass that point's Jacobian);
+    otherwise Newton: a start guess can be far from the branch, where the chord method
+    diverges (measured on the ring's branch switch: NaN after 6 chord steps where Newton
+    converges in 5).
+
     **Returns:** a `_Point`; `record` says whether `x` is a new point of the branch.
     """
     n1 = x.shape[0]
@@ -180,37 +200,50 @@ def _step(problem, alg, x, t, ds, bounds, start, normal0):
     # modes: 0 pseudo-arclength, 1 landing on a bound, 2 hyperplane solve (start)
     mode0 = jnp.where(start, 2, 0)
 
-    def attempt(mode, ds, x_land):
+    chord = alg.corrector == "chord"
+    J_x = J
+
+    def attempt(mode, ds, x_land, use_chord):
         is_arc = mode == 0
         x_pred = jnp.where(is_arc, x + ds * t, jnp.where(mode == 1, x_land, x))
         normal = jnp.where(is_arc, w * t, jnp.where(mode == 1, e_p, normal0))
-        xn, res, steps, ok = correct(problem, alg, x_pred, normal, x_pred)
-        tn, J = tangent(problem, xn, t, w)
+        if chord:
+            def corrected(Jx):
+                xc, rc, sc, okc = correct(problem, alg, x_pred, normal, x_pred, Jx)
+                return xc, rc.astype(x.dtype), jnp.asarray(sc, dtype=jnp.asarray(0).dtype), okc
+
+            xn, res, steps, ok = jax.lax.cond(use_chord, corrected, lambda _: corrected(None), J)
+        else:
+            xn, res, steps, ok = correct(problem, alg, x_pred, normal, x_pred)
+        tn, Jn = tangent(problem, xn, t, w)
         ok = ok & all_finite(tn)
         arc_ok = (jnp.sum(w * tn * t) >= alg.min_tangent_cos) & (
             wnorm(w, xn - x_pred) <= alg.max_corrector_distance * ds
         )
         ok = ok & (arc_ok | ~is_arc)
-        return xn, tn, J, res, jnp.asarray(steps), ok
+        return xn, tn, Jn, res, jnp.asarray(steps), ok
 
     def cond(carry):
         return ~carry["done"]
 
     def body(c):
         mode, ds = c["mode"], c["ds"]
-        xn, tn, J, res, steps, ok = attempt(mode, ds, c["x_land"])
+        use_chord = c["use_chord"]
+        xn, tn, J, res, steps, ok = attempt(mode, ds, c["x_land"], use_chord)
         is_arc = mode == 0
+        fallback = ~ok & use_chord  # chord failed: the same solve with Newton
         past = is_arc & ok & ((xn[-1] > p_hi) | (xn[-1] < p_lo))
         pb = jnp.where(xn[-1] > p_hi, p_hi, p_lo)
         theta = (pb - x[-1]) / jnp.where(past, xn[-1] - x[-1], 1.0)
         x_land = (x + theta * (xn - x)).at[-1].set(pb)
-        retry = is_arc & ~ok & (0.5 * ds >= alg.ds_min)
+        retry = is_arc & ~ok & (0.5 * ds >= alg.ds_min) & ~fallback
         return dict(
             mode=jnp.where(past, 1, mode),
             ds=jnp.where(retry, 0.5 * ds, ds),
             x_land=jnp.where(past, x_land, c["x_land"]),
             past=c["past"] | past,
-            done=~(retry | past),
+            done=~(retry | past | fallback),
+            use_chord=jnp.asarray(chord) & ~fallback,
             xn=xn,
             tn=tn,
             J=J,
@@ -219,7 +252,7 @@ def _step(problem, alg, x, t, ds, bounds, start, normal0):
             ok=ok,
         )
 
-    shapes = jax.eval_shape(attempt, mode0, ds, x)
+    shapes = jax.eval_shape(attempt, mode0, ds, x, jnp.array(False))
     zeros = [jnp.zeros(s.shape, s.dtype) for s in shapes]
     init = dict(
         mode=mode0,
@@ -227,6 +260,7 @@ def _step(problem, alg, x, t, ds, bounds, start, normal0):
         x_land=x,
         past=jnp.array(False),
         done=jnp.array(False),
+        use_chord=jnp.asarray(chord) & (~start | jnp.asarray(have_J, dtype=bool)),
         xn=zeros[0],
         tn=zeros[1],
         J=zeros[2],
@@ -248,6 +282,9 @@ def _step(problem, alg, x, t, ds, bounds, start, normal0):
     stop = STOP.where(start, stop_start, stop_arc)
     record = ok & jnp.where(start, ~outside, True)
     stop = STOP.where(record & (stop == STOP.running) & problem.stop(xn), STOP.stop_condition, stop)
+    if problem.stop_at_turn is not None:
+        turned = record & ~start & (tn[-1] * t[-1] < 0)
+        stop = STOP.where(turned & (stop == STOP.running) & problem.stop_turn(xn), STOP.stop_condition, stop)
 
     ds_ok = c["ds"]
     easy = c["steps"] <= alg.easy_newton_steps
@@ -256,6 +293,7 @@ def _step(problem, alg, x, t, ds, bounds, start, normal0):
     return _Point(
         x=jnp.where(record, xn, x),
         t=jnp.where(record, tn, t),
+        J=jnp.where(record, J, J_x),
         ds_next=ds_next,
         ds_used=jnp.where(start, 0.0, ds_ok),
         newton_steps=c["steps"],
@@ -267,7 +305,20 @@ def _step(problem, alg, x, t, ds, bounds, start, normal0):
     )
 
 
-_step_jit = eqx.filter_jit(_step)
+_step_compiled = eqx.filter_jit(_step)
+
+
+def no_jacobian(x):
+    """The placeholder `J` of a step that has no Jacobian at `x` yet, `(N, N + 1)` zeros."""
+    return jnp.zeros((x.shape[0] - 1, x.shape[0]), dtype=x.dtype)
+
+
+def _step_jit(problem, alg, x, t, ds, bounds, start, normal0, J=None):
+    """The jitted :func:`_step`; `J`: a Jacobian at (or near) `x` for the chord corrector,
+    or `None` (a start solve then uses Newton; same compiled code either way)."""
+    have_J = J is not None
+    J = no_jacobian(x) if J is None else J
+    return _step_compiled(problem, alg, x, t, ds, bounds, start, normal0, J, jnp.asarray(have_J))
 
 
 def _prepare(problem, u0, p0, alg, direction, p_bounds, tangent0):
@@ -383,7 +434,7 @@ def continue_branch(
             stop = STOP.max_points
             break
         pt = _step_jit(
-            problem, algorithm, pt.x, pt.t, pt.ds_next, bounds, jnp.array(False), normal
+            problem, algorithm, pt.x, pt.t, pt.ds_next, bounds, jnp.array(False), normal, pt.J
         )
         if bool(pt.record):
             take(pt)
@@ -466,6 +517,7 @@ def continue_branch_fixed(
     pt0 = _Point(
         x=x0,
         t=t_ref,
+        J=no_jacobian(x0),
         ds_next=jnp.asarray(algorithm.ds, dtype=jnp.float64),
         ds_used=nan,
         newton_steps=jnp.zeros((), dtype=jnp.int64),
@@ -483,7 +535,7 @@ def continue_branch_fixed(
         active = first | (stop == STOP.running)
 
         def go(pt):
-            return _step(problem, algorithm, pt.x, pt.t, pt.ds_next, bounds, first, normal)
+            return _step(problem, algorithm, pt.x, pt.t, pt.ds_next, bounds, first, normal, pt.J, ~first)
 
         def frozen(pt):
             return eqx.tree_at(lambda q: (q.record, q.stop), pt, (jnp.array(False), stop))

@@ -198,10 +198,14 @@ def _locate_fold_along_branch(problem, alg, xa, ta, xb, w):
     ds0 = jnp.asarray(alg.ds, dtype=jnp.float64)
     free = jnp.asarray([-np.inf, np.inf])
     cache = {}
+    # the chord corrector's matrix for every probe: the Jacobian at xa (probes lie between
+    # xa and xb, one step apart)
+    J_a = _jacobian(problem, jnp.asarray(xa)) if alg.corrector == "chord" else None
 
     def probe(s):
         if s not in cache:
-            cache[s] = _step_jit(problem, alg, jnp.asarray(xa + s * ta), tj, ds0, free, jnp.array(True), wt)
+            cache[s] = _step_jit(problem, alg, jnp.asarray(xa + s * ta), tj, ds0, free, jnp.array(True),
+                                 wt, J_a)
         return cache[s]
 
     def tp(s):

@@ -86,6 +86,24 @@ def _edge_or_unresolved(u, p, args):
     return (jnp.min(nodes[:, st.BETA]) < BETA_STOP) | (jnp.abs(mu) > MU_STOP)
 
 
+#: a turning point in the continued parameter whose neighbouring point has beta this
+#: uniform and kappa_g / cos(mean beta) this close to an integer m >= 2 is taken for the
+#: m-covered circle (measured on the default scene's centerline branch n = 2: spread 2e-3
+#: and m = 2.99 six points before it, spread 0.38 and m = 0.99 at the ridge fold)
+TURN_SPREAD_TOL, TURN_COVERING_TOL = 5e-2, 0.1
+
+
+def near_covered_circle(u, p, args):
+    """The stop at a turning point: the branch came back from the `m`-covered circle
+    (:func:`covered_circle_multiplicity`), and beyond it retraces its own shifted copy."""
+    params = _with(args, p)
+    nodes, _ = nodes_from_unknowns(u, args.shooting.num_segments, state_scale(params))
+    beta = nodes[:, st.BETA]
+    m = params.kappa_g / jnp.cos(jnp.mean(beta))
+    return ((jnp.max(beta) - jnp.min(beta)) < TURN_SPREAD_TOL) & (jnp.round(m) >= 2) & (
+        jnp.abs(m - jnp.round(m)) < TURN_COVERING_TOL)
+
+
 def ring_problem(params: RingParameters, shooting: Shooting, family: str, parameter: str = "beta_n"):
     """The continuation problem of the ring for one formulation (module docstring).
 
@@ -96,7 +114,8 @@ def ring_problem(params: RingParameters, shooting: Shooting, family: str, parame
         raise ValueError(f"parameter must be one of {CONTINUATION_PARAMETERS}, got {parameter!r}.")
     check_dense_size(shooting)
     args = RingArgs(params=params, family=family_code(family), shooting=shooting, parameter=parameter)
-    return ContinuationProblem(ring_residual, args, stop_condition=_edge_or_unresolved)
+    return ContinuationProblem(ring_residual, args, stop_condition=_edge_or_unresolved,
+                               stop_at_turn=near_covered_circle)
 
 
 def default_algorithm(shooting: Shooting, **overrides) -> PseudoArclength:
@@ -202,10 +221,24 @@ def augmented_null_vector(bp: BranchPointInfo, params: RingParameters, shooting:
     return Vt[-1], S
 
 
-@eqx.filter_jit
+#: branch_observables pads the number of points to a multiple of this, so that branches
+#: of different lengths share one compilation
+OBSERVABLE_CHUNK = 16
+
+
 def branch_observables(u, p, args: RingArgs, points_per_segment: int = 8):
     """`I_r, I_c` (`eq:auto-buckling-indicators`), energy, `mu`, min beta and the
     `beta(s)` profile of each point of a branch, `u` `(P, N)`, `p` `(P,)`."""
+    P = u.shape[0]
+    pad = -P % OBSERVABLE_CHUNK
+    u = jnp.concatenate([u, jnp.repeat(u[-1:], pad, axis=0)])
+    p = jnp.concatenate([p, jnp.repeat(p[-1:], pad, axis=0)])
+    out = _branch_observables(u, p, args, points_per_segment)
+    return {k: v[:P] for k, v in out.items()}
+
+
+@eqx.filter_jit
+def _branch_observables(u, p, args: RingArgs, points_per_segment: int):
 
     def one(u, p):
         params = _with(args, p)
@@ -268,11 +301,20 @@ def covered_circle_multiplicity(u, p, args: RingArgs, tol: float = COVERED_CIRCL
     return 0
 
 
-def end_reason(branch: Branch, mu_last: float) -> str:
-    """A specific reason for the end of a buckled branch (which half of the stop
-    condition fired)."""
+def end_reason(branch: Branch, mu_last: float, covered=(), args: RingArgs | None = None) -> str:
+    """A specific reason for the end of a buckled branch (which stop condition fired)."""
     if branch.result != STOP.stop_condition:
         return branch.message
+    tp = np.asarray(branch.tangents)[:, -1]
+    turned = len(tp) >= 2 and tp[-1] * tp[-2] < 0
+    if turned and args is not None and bool(near_covered_circle(
+            jnp.asarray(branch.u[-1]), jnp.asarray(branch.p[-1]), args)):
+        if covered:
+            p, m = covered[-1]
+            return (f"passed through the {m}-covered circle at beta_n = {p:.6f}: beyond it the branch "
+                    "retraces its own shifted copy")
+        return ("stopped at a turning point next to a covered circle, but the located turning point "
+                "is not one (see folds)")
     if abs(mu_last) > MU_STOP:
         return (f"|mu| = {abs(mu_last):.1e} > {MU_STOP:g}: the discretisation no longer resolves "
                 "the solution (more steps per segment or more segments needed)")
@@ -328,7 +370,7 @@ def follow_branch(bp: BranchPointInfo, params: RingParameters, shooting: Shootin
         family=bp.family, n=bp.n, bifurcation=bp.beta_n, beta_n=np.asarray(br.p), u=np.asarray(br.u),
         I_r=obs["I_r"], I_c=obs["I_c"], energy=obs["energy"], beta_min=obs["beta_min"], mu=obs["mu"],
         s=obs["s"][0], beta=obs["beta"], folds=folds,
-        end_reason=end_reason(br, float(obs["mu"][-1])),
+        end_reason=end_reason(br, float(obs["mu"][-1]), covered, problem.args),
         newton_steps=np.asarray(br.newton_steps), covered_circles=covered,
     )
 

@@ -53,8 +53,11 @@ class NewtonOptions(eqx.Module):
     checked independently (optimistix does not look at the residual itself);
     `mu_tol`: the largest accepted `|mu|` (the unfolding unknown, 0 on true solutions of
     `eq:auto-BVP`: a converged point with a larger one solves the relaxed problem only);
-    `max_steps`: Newton iteration limit; `method`: `"newton"` (default) or
-    `"levenberg-marquardt"` (damped, for poor guesses).
+    `max_steps`: Newton iteration limit; `method`: `"newton"` (default),
+    `"chord"` (`optx.Chord`: the Jacobian once, at the guess, then one residual evaluation
+    and one triangular solve per step; for re-solves from a nearby solution, where a
+    Jacobian costs ~10-20 residuals: ``benchmarks/solve.py``) or `"levenberg-marquardt"`
+    (damped, for poor guesses).
     """
 
     rtol: float = eqx.field(static=True, default=1e-10)
@@ -71,12 +74,14 @@ class NewtonOptions(eqx.Module):
                 raise ValueError(f"{name} must be a finite number > 0, got {v!r}.")
         if not (isinstance(self.max_steps, int) and self.max_steps >= 1):
             raise ValueError(f"max_steps must be an integer >= 1, got {self.max_steps!r}.")
-        if self.method not in ("newton", "levenberg-marquardt"):
-            raise ValueError(f"method must be 'newton' or 'levenberg-marquardt', got {self.method!r}.")
+        if self.method not in ("newton", "chord", "levenberg-marquardt"):
+            raise ValueError(f"method must be 'newton', 'chord' or 'levenberg-marquardt', got {self.method!r}.")
 
     def solver(self):
         if self.method == "newton":
             return optx.Newton(rtol=self.rtol, atol=self.atol)
+        if self.method == "chord":
+            return optx.Chord(rtol=self.rtol, atol=self.atol)
         return optx.LevenbergMarquardt(rtol=self.rtol, atol=self.atol)
 
 
