@@ -97,6 +97,19 @@ def test_integration_around_the_circle_closes_and_converges():
     assert gaps[1] < 1e-6 and gaps[0] / gaps[1] > 30, gaps
 
 
+def test_kvaerno5_fixed_steps_match_dopri8_on_a_segment():
+    """The implicit solver on fixed steps (its stage equations at IMPLICIT_STAGE_TOL):
+    one segment off the circle, 64 Kvaerno5 steps against adaptive Dopri8 at rtol 1e-13.
+    Kvaerno5 is 5th order with h = 2 pi / 32 / 64 = 3e-3: its error is far below 1e-10
+    (measured 9e-14)."""
+    p = RingParameters(155.0, 0.535, 0.18)
+    X0 = circular_state(0.0, 155.0, 0.535, 0.18).at[st.BETA].add(0.02).at[st.BETA_P].add(0.01)
+    args = (p.kappa_g, p.ridge)
+    ref = Shooting(num_segments=32, solver=diffrax.Dopri8(), rtol=1e-13, atol=1e-13).integrate(X0, args)
+    X = Shooting(num_segments=32, steps_per_segment=64, solver=diffrax.Kvaerno5()).integrate(X0, args)
+    assert float(jnp.max(jnp.abs(X - ref))) < 1e-10
+
+
 def test_newton_returns_to_the_stable_circle():
     """beta_n = 0.4 lies between the ridge (0.1775) and centerline (0.548) thresholds:
     the circle is the only nearby solution, so a perturbed guess comes back to it."""

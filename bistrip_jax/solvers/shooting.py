@@ -44,8 +44,12 @@ FREE0 = np.array([9, 10, 11, 12, 13, 14, 15, 16])
 _FIXED0 = np.array([0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 1.0, 0.0])  # R, D_III, D_II at s=0
 
 
-#: tolerance of the stage equations of implicit solvers (e.g. Kvaerno5) on fixed steps
-IMPLICIT_STAGE_TOL = 1e-12
+#: tolerance of the stage equations of implicit solvers (e.g. Kvaerno5) on fixed steps.
+#: Measured on one segment (h = 2 pi / 32) of the default scene off the circle: with 64
+#: Kvaerno5 steps, 1e-12 makes diffrax's VeryChord report divergence (NaN), 1e-10 and 1e-8
+#: agree with Dopri8 (rtol 1e-13) to 9e-14; with 8 steps every tolerance tried diverges
+#: (tests/test_solvers.py).
+IMPLICIT_STAGE_TOL = 1e-8
 
 
 def default_num_segments(Kr_bar: float) -> int:
