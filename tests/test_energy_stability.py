@@ -204,3 +204,62 @@ def test_ridge_branch_of_the_shooting_solver_changes_stability_at_its_fold(capsy
     assert np.all((bs.num_unstable[amp] == 1) == (bs.dbeta_n_da[amp] > 0))
     assert np.all(np.abs(bs.beta_n[amp] - fold) <= 2.0 * np.abs(bs.beta_n_shift[amp]))
     assert np.sum(plain & (idx <= i_fold)) >= 3 and np.sum(plain & (idx > i_fold)) >= 1
+    # the batched path (chunks of 4 under vmap, auto fallback as a second batched pass)
+    # against point_stability one point at a time, on the points around the fold
+    near = [i for i in (i_fold - 1, i_fold, i_fold + 1) if 0 <= i < len(bs.beta_n)]
+    g = en.EnergyGrid(256)
+    x0s = np.stack([eq.sample_state(*eq.dense_state(br.u[i], br.beta_n[i], p, sh), g) for i in near])
+    batched = eq.branch_points_stability(x0s, p, br.beta_n[near], g, 3, chunk_size=4)
+    loop = _stack([eq.point_stability(x, p.replace(beta_n=float(br.beta_n[i])), g, 3) for x, i in zip(x0s, near)])
+    _assert_same_as_loop(batched, loop)
+    np.testing.assert_array_equal(batched.num_unstable, bs.num_unstable[near])
+
+
+def _stack(rows):
+    return eq.PointStability(*(np.stack(c) for c in zip(*rows)))
+
+
+def _assert_same_as_loop(batched, loop):
+    """Batched (vmap) and one-point results: the same floating-point program up to the
+    batching of its dots and solves, so round-off only.  Counts and flags identical; the
+    polished states to 1e-10 (measured ~1e-14); the eigenvalues to 1e-12 of the largest
+    |eigenvalue| `scale = |threshold| / UNSTABLE_RTOL` (Weyl: a change of the matrix by
+    round-off, ~1e-15 of its norm, moves each eigenvalue by at most as much; a relative
+    bound per eigenvalue would not hold for the small ones nor inside near-degenerate
+    pairs: measured 1e-10 relative on a pair split by 1e-6, 4e-15 of the scale)."""
+    for f in ("num_unstable", "polished", "fixed_amplitude", "shift_removed"):
+        np.testing.assert_array_equal(getattr(batched, f), getattr(loop, f), err_msg=f)
+    scale = np.abs(loop.threshold) / en.UNSTABLE_RTOL
+    # a failed polish (e.g. the exact circle at fixed amplitude: a = 0 is degenerate) gives
+    # NaN in both routes alike
+    np.testing.assert_array_equal(np.isnan(batched.eigenvalues), np.isnan(loop.eigenvalues))
+    ok = np.isfinite(loop.eigenvalues)
+    diff = np.abs(batched.eigenvalues - loop.eigenvalues)
+    assert np.all(diff[ok] <= 1e-12 * np.broadcast_to(scale[:, None], diff.shape)[ok]), diff
+    np.testing.assert_allclose(batched.threshold, loop.threshold, rtol=1e-10, atol=0)
+    np.testing.assert_allclose(batched.x, loop.x, rtol=0, atol=1e-10)
+
+
+@pytest.mark.slow  # four compilations: 45-100 s on the shared 2-core CPU
+def test_batched_points_equal_one_at_a_time_in_every_mode():
+    """`branch_points_stability` (chunks of 3 under vmap, the last chunk padded) gives
+    the results of `point_stability` point by point, in each mode.  States: the circle
+    plus a cos 2s perturbation (amplitudes 0, 1e-3, 3e-2, 0.1) at beta_n on both sides of
+    the discrete threshold, N = 16 (cheap to compile)."""
+    g = en.EnergyGrid(16)
+    lo, _ = eq.circle_stable_interval(K, B0, g)
+    bns = np.array([lo - 0.02, lo - 1e-3, lo + 1e-3, lo + 0.02])
+    circle = np.asarray(en.circle_unknowns(RingParameters(K, B0, lo), g))
+    x0s = np.stack([circle + np.concatenate([e * np.cos(2 * g.nodes), np.zeros(16)])
+                    for e in (0.0, 1e-3, 3e-2, 0.1)])
+    p = RingParameters(K, B0, B0)
+    for mode in ("beta_n", "amplitude"):
+        loop = _stack([eq.point_stability(x, p.replace(beta_n=float(b)), g, 3, mode) for x, b in zip(x0s, bns)])
+        batched = eq.branch_points_stability(x0s, p, bns, g, 3, mode, chunk_size=3)
+        assert batched.eigenvalues.shape == (4, 3)
+        _assert_same_as_loop(batched, loop)
+        assert np.any(loop.polished)
+    with pytest.raises(ValueError, match="chunk_size"):
+        eq.branch_points_stability(x0s, p, bns, g, 3, chunk_size=0)
+    with pytest.raises(ValueError, match="x0s"):
+        eq.branch_points_stability(x0s[:, :5], p, bns, g, 3)

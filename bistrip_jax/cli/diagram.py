@@ -73,9 +73,9 @@ STABILITY_FIELDS = ("num_unstable", "stable", "polished", "eigenvalues", "kkt_sa
 
 
 def _stability_of(name, b, params, shooting, grid, folder, settings):
-    """Stability of every point of branch `b` (`stability.branch_stability`), one point at a
-    time for the progress bar; saved as ``<name>_stability.npz`` + ``.json`` (written last)
-    and reloaded on a rerun with the same settings."""
+    """Stability of every point of branch `b` (`stability.branch_stability`, batched, the
+    progress bar updated per chunk); saved as ``<name>_stability.npz`` + ``.json`` (written
+    last) and reloaded on a rerun with the same settings."""
     from ..stability import branch_stability
 
     stem = f"{name}_stability"
@@ -84,14 +84,9 @@ def _stability_of(name, b, params, shooting, grid, folder, settings):
         _common.info(f"{name}: stability loaded from {folder} (finished earlier)")
         return found[0]
     bar = _common.progress(total=len(b["beta_n"]), desc=f"{name} stability")
-    rows = []
-    for k in range(len(b["beta_n"])):
-        r = branch_stability(b["u"][k:k + 1], b["beta_n"][k:k + 1], params, shooting, grid, k=4)
-        rows.append({f: np.asarray(getattr(r, f)) for f in STABILITY_FIELDS})
-        bar.update(1)
+    r = branch_stability(b["u"], b["beta_n"], params, shooting, grid, k=4, on_chunk=bar.update)
     bar.close()
-    data = {f: np.concatenate([r[f] for r in rows]) for f in STABILITY_FIELDS} if rows else \
-        {f: np.zeros((0,)) for f in STABILITY_FIELDS}
+    data = {f: np.asarray(getattr(r, f)) for f in STABILITY_FIELDS}
     np.savez(folder / f"{stem}.npz", **data)
     _common.write_json(folder / f"{stem}.json", dict(num_points=len(b["beta_n"]), settings=settings))
     return data

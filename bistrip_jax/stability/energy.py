@@ -218,16 +218,20 @@ class SecondVariation(NamedTuple):
     lam: jax.Array
 
 
-def second_variation(x, params: RingParameters, grid: EnergyGrid, lam=None) -> SecondVariation:
+def second_variation(x, params: RingParameters, grid: EnergyGrid, lam=None, hessian=None,
+                     jacobian=None) -> SecondVariation:
     """Eigenvalues of the second variation of the energy on the admissible perturbations
     at a KKT point `x` (module docstring); `lam`: the multipliers (default: least squares).
+    `hessian` (the Hessian of the Lagrangian divided by `h`, `(2N, 2N)`) and `jacobian`
+    (of the closure, `(6, 2N)`) may be given when already computed (the polish's KKT
+    Jacobian holds both: `stability.equilibrium`); by default they are computed here.
 
     Unstable directions: eigenvalues below `-UNSTABLE_RTOL * max|eigenvalue|`.
     """
     if lam is None:
         lam = multipliers(x, params, grid)
-    H = jax.hessian(lagrangian)(x, lam, params, grid) / grid.h
-    J = jax.jacfwd(closure)(x, params, grid)
+    H = jax.hessian(lagrangian)(x, lam, params, grid) / grid.h if hessian is None else hessian
+    J = jax.jacfwd(closure)(x, params, grid) if jacobian is None else jacobian
     _, _, Vt = jnp.linalg.svd(J, full_matrices=True)
     Z = Vt[J.shape[0]:].T  # (2N, 2N - 6), orthonormal basis of the null space of J
     HZ = Z.T @ H @ Z

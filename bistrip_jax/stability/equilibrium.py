@@ -138,8 +138,7 @@ class PointStability(NamedTuple):
     x: jax.Array
 
 
-@eqx.filter_jit
-def _polish_and_analyse(x0, params, grid, k, free_beta_n, a_target):
+def _polish_core(x0, params, grid, k, free_beta_n, a_target):
     n = 2 * grid.num_cells
     kkt0, clo0 = en.kkt_residual(x0, params, grid)
     t = en.shift_direction(x0, grid)
@@ -161,11 +160,25 @@ def _polish_and_analyse(x0, params, grid, k, free_beta_n, a_target):
     dy = jnp.linalg.solve(Fy, jnp.zeros_like(y).at[-1].set(1.0))
     dbn_da = jnp.where(free_beta_n, dy[-1], jnp.nan)
     p = RingParameters(params.Kr_bar, params.beta0, bn)
-    sv = en.second_variation(x, p, grid, lam)
+    # F_y holds the Hessian of the Lagrangian / h (its x-block: the phase term c t_hat is
+    # constant in x) and the closure Jacobian (the rows of g): no second Hessian is built
+    sv = en.second_variation(x, p, grid, lam, hessian=Fy[:n, :n], jacobian=Fy[n:n + 6, :n])
     return PointStability(sv.num_unstable, sv.eigenvalues[:k], kkt0, kkt, clo0, clo, c, ok,
                           sv.shift_removed, sv.shift_rayleigh, sv.threshold, bn - params.beta_n,
                           jnp.asarray(free_beta_n), dbn_da, _amplitude(x, grid),
                           sol.stats["num_steps"], x)
+
+
+_polish_and_analyse = eqx.filter_jit(_polish_core)
+
+
+@eqx.filter_jit
+def _polish_batch(x0s, params, beta_ns, a_targets, grid, k, free_beta_n):
+    """:func:`_polish_core` of `B` points at once (`jax.vmap`; `beta_ns`, `a_targets`
+    `(B,)`): one compilation per chunk size, grid, `k` and mode."""
+    one = lambda x0, bn, a: _polish_core(x0, RingParameters(params.Kr_bar, params.beta0, bn), grid, k,
+                                         free_beta_n, a)
+    return jax.vmap(one)(x0s, beta_ns, a_targets)
 
 
 def point_stability(x0, params: RingParameters, grid: en.EnergyGrid, k: int = 6,
@@ -234,30 +247,89 @@ class BranchStability(NamedTuple):
     stable: np.ndarray
 
 
+#: points per batched polish in :func:`branch_stability` (fixed: one compilation serves
+#: every branch; a last, shorter chunk is padded).  1 on CPU: measured (docs/stability.md),
+#: chunks of 4 or 8 under `vmap` cost more per point than one point at a time (the work is
+#: the dense KKT Jacobian, not dispatch, and a chunk runs Newton to its slowest point)
+CHUNK_SIZE = 1
+
+
+def _chunked(x0s, params, beta_ns, a_targets, grid, k, free_beta_n, chunk_size, on_chunk=None):
+    """:func:`_polish_batch` over `P` points in chunks of `chunk_size` (the last one padded
+    by repeating its last point), host arrays, each `(P, ...)`."""
+    P, out = len(beta_ns), []
+    for i in range(0, P, chunk_size):
+        idx = np.minimum(np.arange(i, i + chunk_size), P - 1)
+        r = _polish_batch(jnp.asarray(x0s[idx]), params, jnp.asarray(beta_ns[idx]), jnp.asarray(a_targets[idx]),
+                          grid, k, free_beta_n)
+        m = min(chunk_size, P - i)
+        out.append([np.asarray(v)[:m] for v in r])
+        if on_chunk is not None:
+            on_chunk(m)
+    return PointStability(*(np.concatenate(c) for c in zip(*out)))
+
+
+def branch_points_stability(x0s, params: RingParameters, beta_ns, grid: en.EnergyGrid, k: int = 6,
+                            mode: str = "auto", chunk_size: int = CHUNK_SIZE, on_chunk=None) -> PointStability:
+    r""":func:`point_stability` of `P` sampled states `x0s` `(P, 2N)` at `beta_ns` `(P,)`
+    (the other parameters from `params`), batched: chunks of `chunk_size` points under
+    `jax.vmap`.  In mode `"auto"` the points whose polish at their `beta_n` failed are
+    polished again at fixed amplitude, as a second batched pass over those points only.
+    The results are those of :func:`point_stability` point by point (`tests`).
+    `on_chunk(m)` is called after each chunk of the first pass with its number of points.
+
+    **Returns:** :class:`PointStability` with NumPy arrays of first axis `P`.
+    """
+    x0s = np.asarray(x0s, dtype=float)
+    beta_ns = np.asarray(beta_ns, dtype=float)
+    P = beta_ns.shape[0]
+    if x0s.shape != (P, 2 * grid.num_cells):
+        raise ValueError(f"x0s must have shape (P, 2 num_cells) = ({P}, {2 * grid.num_cells}), got {x0s.shape}.")
+    if not (isinstance(k, int) and 1 <= k <= 2 * grid.num_cells - 7):
+        raise ValueError(f"k must be an integer in [1, 2 num_cells - 7], got {k!r}.")
+    if mode not in ("auto", "beta_n", "amplitude"):
+        raise ValueError(f"mode must be 'auto', 'beta_n' or 'amplitude', got {mode!r}.")
+    if not (isinstance(chunk_size, int) and chunk_size >= 1):
+        raise ValueError(f"chunk_size must be an integer >= 1, got {chunk_size!r}.")
+    if P == 0:
+        raise ValueError("x0s holds no point.")
+    a = np.asarray(jax.vmap(lambda x: _amplitude(x, grid))(jnp.asarray(x0s)))
+    out = _chunked(x0s, params, beta_ns, a, grid, k, mode == "amplitude", chunk_size, on_chunk)
+    failed = np.flatnonzero(~out.polished) if mode == "auto" else np.zeros((0,), int)
+    if failed.size:
+        redo = _chunked(x0s[failed], params, beta_ns[failed], a[failed], grid, k, True, chunk_size)
+        out = PointStability(*(np.array(v) for v in out))  # writable copies
+        for v, w in zip(out, redo):
+            v[failed] = w
+    return out
+
+
 def branch_stability(u, beta_n, params: RingParameters, shooting: Shooting,
                      grid: en.EnergyGrid = en.EnergyGrid(128), k: int = 6,
-                     points_per_segment: int = 16, mode: str = "auto") -> BranchStability:
+                     points_per_segment: int = 16, mode: str = "auto", chunk_size: int = CHUNK_SIZE,
+                     on_chunk=None) -> BranchStability:
     """Stability of every point of a shooting branch: `u` `(P, num_unknowns)`,
-    `beta_n` `(P,)` (as in `scenes.ring.RingBranch`).  Compiles once (same shapes for all
-    points); cost per point measured in ``docs/stability.md``.
+    `beta_n` `(P,)` (as in `scenes.ring.RingBranch`), batched in chunks of `chunk_size`
+    points (:func:`branch_points_stability`; `on_chunk(m)` after each chunk, e.g. a progress
+    bar).  Compiles once per chunk size, grid, `k` and mode; cost per point measured in
+    ``docs/stability.md``.
     """
     u, beta_n = np.atleast_2d(np.asarray(u)), np.atleast_1d(np.asarray(beta_n, dtype=float))
     if u.shape[0] != beta_n.shape[0]:
         raise ValueError(f"u and beta_n must have the same number of points, got {u.shape[0]} and {beta_n.shape[0]}.")
-    rows = []
-    for ui, bi in zip(u, beta_n):
-        s, X = dense_state(ui, bi, params, shooting, points_per_segment)
-        rows.append(point_stability(sample_state(s, X, grid), params.replace(beta_n=float(bi)), grid, k, mode))
-    if not rows:
+    if beta_n.shape[0] == 0:
         z = np.zeros((0,))
         return BranchStability(beta_n, z.astype(int), np.zeros((0, k)), z, z, z, z.astype(bool), z, z,
                                z.astype(bool), z, z, z.astype(int), z.astype(bool))
-    col = lambda name: np.stack([getattr(r, name) for r in rows])
-    num, pol = col("num_unstable"), col("polished")
-    return BranchStability(beta_n, num, col("eigenvalues"), col("kkt_sampled"), col("kkt"),
-                           col("phase_force"), pol, col("shift_rayleigh"), col("beta_n_shift"),
-                           col("fixed_amplitude"), col("dbeta_n_da"), col("amplitude"),
-                           col("newton_steps"), (num == 0) & pol)
+    x0s = []
+    for ui, bi in zip(u, beta_n):
+        s, X = dense_state(ui, bi, params, shooting, points_per_segment)
+        x0s.append(np.asarray(sample_state(s, X, grid)))
+    r = branch_points_stability(np.stack(x0s), params, beta_n, grid, k, mode, chunk_size, on_chunk)
+    num, pol = r.num_unstable, r.polished
+    return BranchStability(beta_n, num, r.eigenvalues, r.kkt_sampled, r.kkt, r.phase_force, pol,
+                           r.shift_rayleigh, r.beta_n_shift, r.fixed_amplitude, r.dbeta_n_da, r.amplitude,
+                           r.newton_steps, (num == 0) & pol)
 
 
 # ---------------------------------------------------------------- the circle
