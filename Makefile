@@ -20,11 +20,12 @@ install: $(STAMP)
 run: $(STAMP)
 	$(BIN)/bistrip diagram --out out/default
 
+# one OpenBLAS thread: its threads only compete with XLA's on these matrix sizes (bistrip_jax/__init__.py)
 test: $(STAMP)
-	$(BIN)/python -m pytest -m "not slow" -q
+	OPENBLAS_NUM_THREADS=1 $(BIN)/python -m pytest -m "not slow" -q
 
 test-slow: $(STAMP)
-	$(BIN)/python -m pytest -m slow -q
+	OPENBLAS_NUM_THREADS=1 $(BIN)/python -m pytest -m slow -q
 
 bench: $(STAMP)
 	for f in benchmarks/*.py; do $(BIN)/python $$f || exit 1; done

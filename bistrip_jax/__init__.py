@@ -4,10 +4,25 @@ Built on the rod model of Dias & Audoly, "A non-linear rod model for folded elas
 strips" (equation names below are the paper's ``\\label``s).
 
 Importing the package turns on ``jax_enable_x64``: every solve runs in float64, and entry
-points check that it is still on.
+points check that it is still on.  It also sets ``OPENBLAS_NUM_THREADS=1`` unless already
+set, which takes effect when the package is imported before NumPy/SciPy (the CLI does):
+the dense solves and SVDs here are 500-1000 wide, where OpenBLAS threads only compete with
+XLA's (measured on 2 cores: SVD of 536 x 537 2.4-2.6x faster, `np.linalg.solve` 9x; a
+stability point 3x, ``docs/stability.md``).
 """
 
-from ._config import check_x64, enable_x64
+import os
+import sys
+
+_blas_threads = os.environ.get("OPENBLAS_NUM_THREADS")
+if _blas_threads is None:
+    os.environ["OPENBLAS_NUM_THREADS"] = "1"
+#: True when OpenBLAS runs one thread in this process: the variable was "1" already, or it
+#: was unset and is set here before NumPy's first import.  The window map batches its
+#: kernel on CPU only then (``maps/window.py``; ``docs/maps.md``, *CPU batching*).
+SINGLE_THREAD_BLAS = _blas_threads == "1" or (_blas_threads is None and "numpy" not in sys.modules)
+
+from ._config import check_x64, enable_x64  # noqa: E402
 
 enable_x64()
 

@@ -103,9 +103,10 @@ def test_appendix_B_symmetry_maps_a_solution_to_a_solution():
 def test_ridge_fold_converges_as_the_discretisation_tightens(capsys):
     """The ridge fold of the default scene (paper: 0.196), located by the bordered fold
     solve, for three discretisations: the change between successive refinements must
-    shrink, and the finest two agree to 1e-6."""
+    shrink, and the finest two agree to 1e-6.  (32 x 4 is too coarse: with the chord
+    corrector's steps its branch stopped on |mu| = 1.2e-4 before bracketing the fold.)"""
     folds = []
-    for segs, steps in [(32, 4), (32, 8), (64, 8)]:
+    for segs, steps in [(32, 8), (32, 16), (32, 32)]:
         sh = Shooting(num_segments=segs, steps_per_segment=steps)
         p = RingParameters(beta_n=0.535, **DEFAULT_SCENE)
         bp = next(b for b in ring.circle_bifurcations(p, sh, (0.0, 0.4), ns=(2,)) if b.family == "ridge")
@@ -197,7 +198,7 @@ def test_ridge_branch_goes_through_its_fold_to_beta_zero():
     assert beta[0] > 1.0
 
 
-@pytest.mark.slow  # 80 points of the centerline branch: ~3 min on 2 cores
+@pytest.mark.slow  # ~50 points of the centerline branch: ~1-2 min on 2 cores
 def test_centerline_branch_turns_at_the_triply_covered_circle_not_at_a_fold():
     """The centerline branch n = 2 of the default scene turns back in beta_n at 1.2692
     where it passes through the circle covered three times (uniform beta =
@@ -211,5 +212,11 @@ def test_centerline_branch_turns_at_the_triply_covered_circle_not_at_a_fold():
     assert len(br.covered_circles) == 1, br.covered_circles
     beta_n, m = br.covered_circles[0]
     assert m == 3 and abs(beta_n - 1.2692) < 1e-3
+    # the turning point is a maximum of beta_n along the branch: at or above every computed
+    # point, by at most the O(ds^2) a step can miss (a probe that slid onto the covered
+    # circle's own family once put it 2.5e-4 past the branch)
+    assert float(np.max(br.beta_n)) <= beta_n + 1e-9 and beta_n - float(np.max(br.beta_n)) < 1e-4
+    # the branch stops there: beyond, it retraces its own shifted copy
+    assert "3-covered circle" in br.end_reason and len(br.beta_n) < 80, br.end_reason
     k = int(np.argmin(np.abs(br.beta_n - beta_n) + br.I_c))
     assert abs(float(np.mean(br.beta[k])) - math.acos(math.cos(0.535) / 3)) < 1e-3

@@ -244,6 +244,7 @@ def _step(problem, alg, x, t, ds, bounds, start, normal0, J, have_J):
             past=c["past"] | past,
             done=~(retry | past | fallback),
             use_chord=jnp.asarray(chord) & ~fallback,
+            by_chord=use_chord,
             xn=xn,
             tn=tn,
             J=J,
@@ -261,6 +262,7 @@ def _step(problem, alg, x, t, ds, bounds, start, normal0, J, have_J):
         past=jnp.array(False),
         done=jnp.array(False),
         use_chord=jnp.asarray(chord) & (~start | jnp.asarray(have_J, dtype=bool)),
+        by_chord=jnp.array(False),
         xn=zeros[0],
         tn=zeros[1],
         J=zeros[2],
@@ -289,6 +291,11 @@ def _step(problem, alg, x, t, ds, bounds, start, normal0, J, have_J):
     ds_ok = c["ds"]
     easy = c["steps"] <= alg.easy_newton_steps
     ds_next = jnp.where(easy, jnp.minimum(ds_ok * alg.step_growth, alg.ds_max), ds_ok)
+    if chord:
+        # accepted by the Newton fallback: the step was past the chord's basin, so the next
+        # one is shorter (a failed chord costs chord_max_steps residuals for nothing)
+        ds_next = jnp.where(c["by_chord"], ds_next,
+                            jnp.maximum(ds_ok / alg.step_growth, alg.ds_min))
     ds_next = jnp.where(start, jnp.asarray(alg.ds, dtype=x.dtype), ds_next)
     return _Point(
         x=jnp.where(record, xn, x),

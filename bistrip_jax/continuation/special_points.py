@@ -198,14 +198,14 @@ def _locate_fold_along_branch(problem, alg, xa, ta, xb, w):
     ds0 = jnp.asarray(alg.ds, dtype=jnp.float64)
     free = jnp.asarray([-np.inf, np.inf])
     cache = {}
-    # the chord corrector's matrix for every probe: the Jacobian at xa (probes lie between
-    # xa and xb, one step apart)
-    J_a = _jacobian(problem, jnp.asarray(xa)) if alg.corrector == "chord" else None
 
+    # Newton probes even with the chord corrector: with the chord matrix of xa, the probes
+    # next to the default scene's 3-covered circle (a branch point, where the hyperplane
+    # also cuts the covered-circle family) converged onto that family and put the turning
+    # point at beta_n = 1.269431, past the branch's own largest beta_n 1.269180
     def probe(s):
         if s not in cache:
-            cache[s] = _step_jit(problem, alg, jnp.asarray(xa + s * ta), tj, ds0, free, jnp.array(True),
-                                 wt, J_a)
+            cache[s] = _step_jit(problem, alg, jnp.asarray(xa + s * ta), tj, ds0, free, jnp.array(True), wt)
         return cache[s]
 
     def tp(s):

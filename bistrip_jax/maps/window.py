@@ -100,8 +100,11 @@ class WindowSettings(eqx.Module):
     def algorithm(self) -> PseudoArclength:
         if self.continuation is not None:
             return self.continuation
-        return default_algorithm(self.shooting, detect_branch_points=False,
-                                 max_points=self.num_points)
+        # Newton and its step control (the settings the window map was measured with), not
+        # the ring's default chord corrector: under vmap the chord's fallback (a lax.cond)
+        # runs both correctors on every step
+        return default_algorithm(self.shooting, detect_branch_points=False, max_points=self.num_points,
+                                 corrector="newton", ds_max=0.1, easy_newton_steps=4)
 
     def settings(self) -> dict:
         alg = self.algorithm()
@@ -247,16 +250,18 @@ def window_map(Kr_bar, beta0, win: WindowSettings | None = None, thresholds=None
     `num_valid`, `newton_steps`, `threshold_status[K,B]` (of step 1), and `"info"`.
 
     `batch`: `"vmap"` (every point of a device in one batched program) or `"serial"`
-    (vmap over the devices, `lax.map` over each device's points); default `"serial"` on
-    the CPU backend, where the batched kernel (two or more points per device) was
-    measured to deadlock XLA:CPU (jax 0.10.2, idle process: jaxlib's batched LAPACK
-    kernels, the SVD of the switch and the LUs of the Newton solves, wait on tasks of
-    their own busy thread pool; `--xla_cpu_multi_thread_eigen=false` and synchronous
-    CPU dispatch do not help: ``docs/maps.md``, *CPU batching*), else `"vmap"`.  Both
+    (vmap over the devices, `lax.map` over each device's points); default `"vmap"`, except
+    on the CPU backend with a multi-threaded OpenBLAS, where the batched kernel (two or
+    more points per device) deadlocked (jax 0.10.2: jaxlib's batched LAPACK kernels, the
+    SVD of the switch and the LUs of the Newton solves, waited on tasks of their own busy
+    thread pool; with `OPENBLAS_NUM_THREADS=1`, which importing `bistrip_jax` first sets,
+    the same run finished in 109 s: ``docs/maps.md``, *CPU batching*).  Both
     give the same numbers (one per-point program).
     """
     if batch is None:
-        batch = "serial" if jax.default_backend() == "cpu" else "vmap"
+        from .. import SINGLE_THREAD_BLAS
+
+        batch = "serial" if (jax.default_backend() == "cpu" and not SINGLE_THREAD_BLAS) else "vmap"
     if batch not in ("vmap", "serial"):
         raise ValueError(f"batch must be 'vmap' or 'serial', got {batch!r}.")
     win = WindowSettings() if win is None else win

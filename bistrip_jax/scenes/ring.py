@@ -129,9 +129,15 @@ def default_algorithm(shooting: Shooting, **overrides) -> PseudoArclength:
     # (~1e7 measured) puts round-off jitter of ~1e-9 on the iterates, and a 1e-10 criterion
     # then never triggers (measured: 9-12 iterations, then step collapse); the residual
     # itself is still checked at residual_tol.
-    kw = dict(ds=0.02, ds_min=1e-5, ds_max=0.1, max_points=400, weights=jnp.asarray(w),
+    # The chord corrector: one Jacobian (151 ms at 32 x 64 Tsit5 steps) per point instead of
+    # one per Newton step, each chord step one residual (7 ms); it converges in 10-15 steps
+    # up to ds ~ 0.1-0.15 and fails beyond (then Newton redoes the step and ds shrinks).
+    # Turning points are located to 1e-6 in arclength: p(s) is quadratic there, so p is
+    # then known to ~1e-12 (docs/numerics.md).
+    kw = dict(ds=0.02, ds_min=1e-5, ds_max=0.3, max_points=400, weights=jnp.asarray(w),
               newton_rtol=1e-8, newton_atol=1e-8, newton_max_steps=12, residual_tol=1e-8,
-              null_rtol=1e-4)
+              null_rtol=1e-4, corrector="chord", chord_max_steps=15, easy_newton_steps=12,
+              locate_atol=1e-6)
     kw.update(overrides)
     return PseudoArclength(**kw)
 
