@@ -113,7 +113,7 @@ def bench_shooting(shooting, beta_ns, repeats, ref=None, method="newton"):
         per_step.append(best)
         iters.append(int(new.iterations))
         ok = ok and new.converged
-        prev = new
+        prev = new if new.converged else prev  # a failed re-solve is no guess for the next
     rec.update({"resolve_s_per_step": per_step,
                 "resolve_s": float(np.median(per_step)) if per_step else None,
                 "iterations_resolve": iters, "all_converged": bool(ok)})
@@ -288,7 +288,9 @@ def main(argv=None):
     # whose beta error is no larger
     for r in shooting_recs:
         ok = [q for q in scipy_recs if q["converged"] and q["err_beta_max"] <= r["err_beta_max"]]
-        if ok:
+        if not r["all_converged"]:  # a failed re-solve has no time worth comparing
+            r["scipy_match"] = None
+        elif ok:
             q = min(ok, key=lambda q: q["resolve_s"] or math.inf)
             r["scipy_match"] = {"tol": q["tol"], "err_beta_max": q["err_beta_max"],
                                 "resolve_s": q["resolve_s"], "seed_solve_s": q["seed_solve_s"],
@@ -296,6 +298,16 @@ def main(argv=None):
                                 "speedup_seed": q["seed_solve_s"] / r["seed_solve_s"]}
         else:
             r["scipy_match"] = None
+    # and from scipy's side: for each solve_bvp run, the fastest converged bistrip_jax
+    # setting at least as accurate
+    for q in scipy_recs:
+        ok = [r for r in shooting_recs if r["all_converged"] and r["err_beta_max"] <= q["err_beta_max"]]
+        q["bistrip_match"] = None
+        if q["converged"] and ok:
+            r = min(ok, key=lambda r: r["resolve_s"])
+            q["bistrip_match"] = {"setting": f"{r['segments']}x{r['steps_per_segment']} {r['resolve_method']}",
+                                  "err_beta_max": r["err_beta_max"], "resolve_s": r["resolve_s"],
+                                  "speedup_resolve": q["resolve_s"] / r["resolve_s"]}
 
     dev = jax.devices()[0]
     rec = {
@@ -357,11 +369,18 @@ def format_table(rec):
         m = r["scipy_match"]
         name = f"  {r['segments']}x{r['steps_per_segment']} {r['resolve_method']}"
         if m is None:
-            lines.append(f"{name}: no solve_bvp run reached its accuracy")
+            lines.append(f"{name}: " + ("no solve_bvp run reached its accuracy" if r["all_converged"]
+                                        else "a re-solve failed: not compared"))
         else:
             lines.append(f"{name}: solve_bvp tol={m['tol']:.0e}: re-solve "
                          f"{m['resolve_s']:.3f}s vs {r['resolve_s']:.3f}s -> "
                          f"{m['speedup_resolve']:.1f}x; seeded solve {m['speedup_seed']:.1f}x")
+    lines.append("from solve_bvp's side (fastest converged bistrip_jax setting at least as accurate):")
+    for q in rec["scipy_solve_bvp"]:
+        m = q.get("bistrip_match")
+        name = f"  solve_bvp tol={q['tol']:.0e} (err beta {q['err_beta_max']:.1e}, re-solve {q['resolve_s']:.3f}s)"
+        lines.append(f"{name}: " + ("none" if m is None else
+                     f"{m['setting']} ({m['err_beta_max']:.1e}) {m['resolve_s']:.3f}s -> {m['speedup_resolve']:.1f}x"))
     return "\n".join(lines)
 
 
