@@ -205,14 +205,18 @@ def test_chord_corrector_follows_the_same_curve_with_one_jacobian_per_point():
 
 
 def test_chord_falls_back_to_newton_where_the_chord_diverges():
-    # x^2 + p^2 = 1 from near the fold with a step long enough that the chord matrix
-    # (the previous point's Jacobian) is a poor model: each step is then retried with
-    # Newton before it is halved, so the branch still goes round the fold to p = -1.
+    # x^2 + p^2 = 1 with a first step (0.3) too long for 8 chord steps to reach 1e-12 with
+    # the previous point's Jacobian: that step is redone by Newton (4 steps, measured) and
+    # the next one is shorter (0.2), where the chord converges; the branch goes round both
+    # folds.  (With 3 chord steps every step falls back, and the shrinking steps never get
+    # round: the fallback is for occasional failures.)
     problem = ContinuationProblem(circle)
-    alg = PseudoArclength(ds=0.3, ds_max=0.5, max_points=30, corrector="chord", chord_max_steps=3, **TOL)
+    alg = PseudoArclength(ds=0.3, ds_max=0.5, max_points=30, corrector="chord", chord_max_steps=8, **TOL)
     b = continue_branch(problem, jnp.ones(1), 0.0, alg)
     assert np.max(np.abs(b.u[:, 0] ** 2 + b.p**2 - 1)) < 1e-12
     assert {round(f.p) for f in b.folds()} == {-1, 1}
+    # the fallback's trace: the second step was taken at 0.3 and the third at 0.3 / 1.5
+    np.testing.assert_allclose(b.ds[1:3], [0.3, 0.2], rtol=1e-12)
 
 
 def test_chord_corrector_under_vmap_equals_loop():
