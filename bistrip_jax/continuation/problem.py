@@ -52,15 +52,16 @@ class ContinuationProblem(eqx.Module):
         p = x[-1]
         return jax.jvp(lambda u: self.residual(u, p, self.args), (x[:-1],), (v,))[1]
 
-    def stop(self, x) -> Any:
-        if self.stop_condition is None:
+    def _ask(self, condition, x) -> Any:
+        if condition is None:
             return jnp.array(False)
-        return jnp.asarray(self.stop_condition(x[:-1], x[-1], self.args), dtype=bool)
+        return jnp.asarray(condition(x[:-1], x[-1], self.args), dtype=bool)
+
+    def stop(self, x) -> Any:
+        return self._ask(self.stop_condition, x)
 
     def stop_turn(self, x) -> Any:
-        if self.stop_at_turn is None:
-            return jnp.array(False)
-        return jnp.asarray(self.stop_at_turn(x[:-1], x[-1], self.args), dtype=bool)
+        return self._ask(self.stop_at_turn, x)
 
 
 def wdot(w, a, b):

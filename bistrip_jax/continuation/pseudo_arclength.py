@@ -168,7 +168,7 @@ def _weights(alg, n1, dtype):
     return jnp.asarray(alg.weights, dtype=dtype)
 
 
-def _step(problem, alg, x, t, ds, bounds, start, normal0, J, have_J):
+def _step(problem, alg, x, t, ds, bounds, start, normal0, J):
     """One point of a branch: the single jitted function of a continuation.
 
     - `start = False`: one accepted pseudo-arclength step from `(x, t)` with step
@@ -184,11 +184,9 @@ def _step(problem, alg, x, t, ds, bounds, start, normal0, J, have_J):
     Chord corrector (`alg.corrector == "chord"`): a pseudo-arclength step first tries
     the chord method with `J`, the Jacobian at `x` (the previous step's tangent computed
     it); if that fails, the same step with Newton; if that fails too, half the step
-    (chord first again).  A start solve uses the chord only when `have_J` (traced) says
-    that `J` was given (probes near a computed point, which pass that point's Jacobian);
-    otherwise Newton: a start guess can be far from the branch, where the chord method
-    diverges (measured on the ring's branch switch: NaN after 6 chord steps where Newton
-    converges in 5).
+    (chord first again).  A start solve uses Newton (`J` is then unused): a start guess
+    can be far from the branch, where the chord method diverges (measured on the ring's
+    branch switch: NaN after 6 chord steps where Newton converges in 5).
 
     **Returns:** a `_Point`; `record` says whether `x` is a new point of the branch.
     """
@@ -261,7 +259,7 @@ def _step(problem, alg, x, t, ds, bounds, start, normal0, J, have_J):
         x_land=x,
         past=jnp.array(False),
         done=jnp.array(False),
-        use_chord=jnp.asarray(chord) & (~start | jnp.asarray(have_J, dtype=bool)),
+        use_chord=jnp.asarray(chord) & ~start,
         by_chord=jnp.array(False),
         xn=zeros[0],
         tn=zeros[1],
@@ -321,11 +319,10 @@ def no_jacobian(x):
 
 
 def _step_jit(problem, alg, x, t, ds, bounds, start, normal0, J=None):
-    """The jitted :func:`_step`; `J`: a Jacobian at (or near) `x` for the chord corrector,
-    or `None` (a start solve then uses Newton; same compiled code either way)."""
-    have_J = J is not None
+    """The jitted :func:`_step`; `J`: the Jacobian at `x` for the chord corrector of a
+    pseudo-arclength step, or `None` for a start solve (same compiled code either way)."""
     J = no_jacobian(x) if J is None else J
-    return _step_compiled(problem, alg, x, t, ds, bounds, start, normal0, J, jnp.asarray(have_J))
+    return _step_compiled(problem, alg, x, t, ds, bounds, start, normal0, J)
 
 
 def _prepare(problem, u0, p0, alg, direction, p_bounds, tangent0):
@@ -542,7 +539,7 @@ def continue_branch_fixed(
         active = first | (stop == STOP.running)
 
         def go(pt):
-            return _step(problem, algorithm, pt.x, pt.t, pt.ds_next, bounds, first, normal, pt.J, ~first)
+            return _step(problem, algorithm, pt.x, pt.t, pt.ds_next, bounds, first, normal, pt.J)
 
         def frozen(pt):
             return eqx.tree_at(lambda q: (q.record, q.stop), pt, (jnp.array(False), stop))

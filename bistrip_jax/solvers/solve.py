@@ -55,8 +55,9 @@ class NewtonOptions(eqx.Module):
     `eq:auto-BVP`: a converged point with a larger one solves the relaxed problem only);
     `max_steps`: Newton iteration limit; `method`: `"newton"` (default),
     `"chord"` (`optx.Chord`: the Jacobian once, at the guess, then one residual evaluation
-    and one triangular solve per step; for re-solves from a nearby solution, where a
-    Jacobian costs ~10-20 residuals: ``benchmarks/solve.py``) or `"levenberg-marquardt"`
+    and one triangular solve per step; for re-solves from a very near solution, where a
+    Jacobian costs ~10-20 residuals; from 1e-3 away in `beta_n` near the ridge threshold
+    it did not converge: ``benchmarks/solve.py``) or `"levenberg-marquardt"`
     (damped, for poor guesses).
     """
 
