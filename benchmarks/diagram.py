@@ -50,6 +50,7 @@ def main():
     record = dict(
         benchmark="diagram", settings=summary["settings"], cold_s=cold, warm_s=warm,
         points=points, points_per_s_warm=points / warm,
+        phases_cold_s=summary.get("timings_s"), phases_warm_s=summary_w.get("timings_s"),
         branches=[{k: b[k] for k in ("family", "n", "bifurcation", "folds", "end_reason", "num_points")}
                   for b in summary_w["branches"]],
         jax=jax.__version__, device=str(jax.devices()[0]), dtype="float64", python=platform.python_version(),
@@ -63,6 +64,9 @@ def main():
     print(f"{'cold':8s} {cold:10.1f} {60.0:11.1f}")
     print(f"{'warm':8s} {warm:10.1f} {20.0:11.1f}")
     print(f"points computed (warm run): {points}, {points / warm:.2f} points/s")
+    print("phases inside the job (cold / warm, s; the rest is start-up: imports, cache loading):")
+    for k, v in (record["phases_warm_s"] or {}).items():
+        print(f"  {k:28s} {record['phases_cold_s'].get(k, float('nan')):7.1f} {v:7.1f}")
     for b in record["branches"]:
         print(f"  {b['family']:10s} n={b['n']} bifurcation {b['bifurcation']:.6f} folds {b['folds']} "
               f"({b['num_points']} points; {b['end_reason']})")

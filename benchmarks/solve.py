@@ -4,7 +4,7 @@
 Scene: Kr_bar = 155, beta0 = 0.535, n = 2 ridge branch; accuracy at beta_n = 0.18 (between
 the ridge threshold 0.177 and the fold 0.196: a buckled solution, I_r ~ 0.05).
 
-bistrip_jax, for each shooting configuration (segments x fixed steps, Tsit5):
+bistrip_jax, for each shooting configuration (segments x fixed steps, Tsit5 or Dopri8):
 
 * compile time: first call (the seeded solve at beta_n = 0.18) minus the same call again;
 * time per solve from a nearby guess: re-solves at beta_n = 0.181, 0.182, ... each from the
@@ -237,10 +237,15 @@ def bench_scipy(tol, beta_ns, repeats, mesh0, ref, use_jac=True):
         fun, fun_jac, bc, bc_jac = make_scipy_problem(p)
         kw.update(fun_jac=fun_jac if use_jac else None, bc_jac=bc_jac if use_jac else None)
         best = math.inf
-        for _ in range(repeats):
-            t0 = time.perf_counter()
-            new = solve_bvp(fun, bc, prev.x, prev.y, p=prev.p, **kw)
-            best = min(best, time.perf_counter() - t0)
+        try:
+            for _ in range(repeats):
+                t0 = time.perf_counter()
+                new = solve_bvp(fun, bc, prev.x, prev.y, p=prev.p, **kw)
+                best = min(best, time.perf_counter() - t0)
+        except MemoryError:  # measured at tol 1e-9: SuperLU ran out of 23 GB on a re-solve
+            rec.update(all_converged=False, resolve_s=None, resolve_s_per_step=per_step,
+                       message=f"MemoryError in the re-solve at beta_n = {bn} (SuperLU)")
+            return rec
         per_step.append(best)
         ok = ok and new.success
         prev = new
@@ -273,21 +278,26 @@ def main(argv=None):
         raise RuntimeError(f"reference solve failed: {rs.reason}")
     ref = {"I_r": float(rs.I_r), "beta": np.asarray(rs.beta)}
 
-    configs = [(32, 8)] if args.quick else [(32, 4), (32, 8), (64, 8)]
+    # (segments, fixed steps per segment, diffrax solver): Dopri8 (8th order, 13 stages)
+    # on 4 steps costs about as much as Tsit5 (5th order, 6 stages) on 8 and is far more
+    # accurate, so solve_bvp must then be run tighter to match it
+    configs = [(32, 8, "Tsit5")] if args.quick else [
+        (32, 4, "Tsit5"), (32, 8, "Tsit5"), (64, 8, "Tsit5"), (32, 2, "Dopri8"), (32, 4, "Dopri8")]
     shooting_recs = []
-    for M, S in configs:
+    for M, S, name in configs:
         for method in ("newton", "chord"):
-            out = bench_shooting(Shooting(num_segments=M, steps_per_segment=S), beta_ns, repeats, ref, method)
+            sh = Shooting(num_segments=M, steps_per_segment=S, solver=getattr(diffrax, name)())
+            out = bench_shooting(sh, beta_ns, repeats, ref, method)
             shooting_recs.append(out["rec"])
 
-    tols = [1e-4, 1e-6] if args.quick else [1e-3, 1e-4, 1e-5, 1e-6, 1e-7]
+    tols = [1e-4, 1e-6] if args.quick else [1e-3, 1e-4, 1e-5, 1e-6, 1e-7, 1e-8]
     scipy_jit_s = warm_buckets(RingParameters(KR, BETA0, BETA_N))
     scipy_recs = [bench_scipy(t, beta_ns, repeats, 257, ref) for t in tols]
 
     # matched accuracy: for each shooting configuration, the fastest converged scipy run
     # whose beta error is no larger
     for r in shooting_recs:
-        ok = [q for q in scipy_recs if q["converged"] and q["err_beta_max"] <= r["err_beta_max"]]
+        ok = [q for q in scipy_recs if q["all_converged"] and q["err_beta_max"] <= r["err_beta_max"]]
         if not r["all_converged"]:  # a failed re-solve has no time worth comparing
             r["scipy_match"] = None
         elif ok:
@@ -303,9 +313,9 @@ def main(argv=None):
     for q in scipy_recs:
         ok = [r for r in shooting_recs if r["all_converged"] and r["err_beta_max"] <= q["err_beta_max"]]
         q["bistrip_match"] = None
-        if q["converged"] and ok:
+        if q["all_converged"] and ok:
             r = min(ok, key=lambda r: r["resolve_s"])
-            q["bistrip_match"] = {"setting": f"{r['segments']}x{r['steps_per_segment']} {r['resolve_method']}",
+            q["bistrip_match"] = {"setting": _setting(r),
                                   "err_beta_max": r["err_beta_max"], "resolve_s": r["resolve_s"],
                                   "speedup_resolve": q["resolve_s"] / r["resolve_s"]}
 
@@ -335,6 +345,10 @@ def main(argv=None):
     return rec
 
 
+def _setting(r):
+    return f"{r['solver']} {r['segments']}x{r['steps_per_segment']} {r['resolve_method']}"
+
+
 def format_table(rec):
     lines = [
         f"Ring solve at Kr_bar={KR:g}, beta0={BETA0:g}, beta_n={BETA_N} (n=2 ridge), "
@@ -342,21 +356,21 @@ def format_table(rec):
         f"reference: Dopri8 64x16, I_r = {rec['reference']['I_r']:.10f} "
         f"(residual {rec['reference']['residual']:.1e})",
         "",
-        f"{'method':<28s} {'err I_r':>9s} {'err beta':>9s} {'compile':>8s} {'seed':>8s} "
+        f"{'method':<36s} {'err I_r':>9s} {'err beta':>9s} {'compile':>8s} {'seed':>8s} "
         f"{'re-solve':>9s} {'iters':>6s} {'conv':>5s}",
     ]
     for r in rec["bistrip_jax"]:
-        name = f"bistrip_jax {r['segments']}x{r['steps_per_segment']} {r['resolve_method']}"
+        name = f"bistrip_jax {_setting(r)}"
         lines.append(
-            f"{name:<28s} {r['err_I_r']:9.1e} {r['err_beta_max']:9.1e} {r['compile_s']:7.1f}s "
+            f"{name:<36s} {r['err_I_r']:9.1e} {r['err_beta_max']:9.1e} {r['compile_s']:7.1f}s "
             f"{r['seed_solve_s']:7.3f}s {r['resolve_s']:8.3f}s "
             f"{str(r['iterations_seed']) + '/' + str(max(r['iterations_resolve'] or [0])):>6s} "
             f"{'yes' if r['all_converged'] else 'NO':>5s}")
     for q in rec["scipy_solve_bvp"]:
         name = f"solve_bvp tol={q['tol']:.0e} mesh={q['mesh']}"
         lines.append(
-            f"{name:<28s} {q['err_I_r']:9.1e} {q['err_beta_max']:9.1e} {q['warmup_s']:7.1f}s "
-            f"{q['seed_solve_s']:7.3f}s {q['resolve_s']:8.3f}s {q['niter_seed']:6d} "
+            f"{name:<36s} {q['err_I_r']:9.1e} {q['err_beta_max']:9.1e} {q['warmup_s']:7.1f}s "
+            f"{q['seed_solve_s']:7.3f}s {(q['resolve_s'] or math.nan):8.3f}s {q['niter_seed']:6d} "
             f"{'yes' if q['all_converged'] else 'NO':>5s}")
     lines += ["", "(compile: bistrip_jax first call minus second; solve_bvp column: its "
               "first (warm-up) solve, after jit of Phi/Jacobian for meshes 256..8192 took "
@@ -367,7 +381,7 @@ def format_table(rec):
               "<= the shooting one):"]
     for r in rec["bistrip_jax"]:
         m = r["scipy_match"]
-        name = f"  {r['segments']}x{r['steps_per_segment']} {r['resolve_method']}"
+        name = f"  {_setting(r)}"
         if m is None:
             lines.append(f"{name}: " + ("no solve_bvp run reached its accuracy" if r["all_converged"]
                                         else "a re-solve failed: not compared"))
@@ -378,7 +392,7 @@ def format_table(rec):
     lines.append("from solve_bvp's side (fastest converged bistrip_jax setting at least as accurate):")
     for q in rec["scipy_solve_bvp"]:
         m = q.get("bistrip_match")
-        name = f"  solve_bvp tol={q['tol']:.0e} (err beta {q['err_beta_max']:.1e}, re-solve {q['resolve_s']:.3f}s)"
+        name = f"  solve_bvp tol={q['tol']:.0e} (err beta {q['err_beta_max']:.1e}, re-solve {(q['resolve_s'] or math.nan):.3f}s)"
         lines.append(f"{name}: " + ("none" if m is None else
                      f"{m['setting']} ({m['err_beta_max']:.1e}) {m['resolve_s']:.3f}s -> {m['speedup_resolve']:.1f}x"))
     return "\n".join(lines)

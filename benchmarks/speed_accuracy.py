@@ -74,7 +74,7 @@ SOLVERS = {"Tsit5": diffrax.Tsit5, "Dopri8": diffrax.Dopri8, "Kvaerno5": diffrax
 #: (solver, segments, steps per segment (the first step h/steps when adaptive), rtol or None)
 FIXED = [
     ("Tsit5", 32, 4, None), ("Tsit5", 32, 8, None), ("Tsit5", 32, 16, None),
-    ("Tsit5", 32, 64, None), ("Tsit5", 64, 8, None), ("Dopri8", 32, 8, None),
+    ("Tsit5", 32, 64, None), ("Tsit5", 64, 8, None), ("Dopri8", 32, 2, None), ("Dopri8", 32, 8, None),
 ]
 ADAPTIVE = [("Tsit5", 32, 8, 1e-6), ("Tsit5", 32, 8, 1e-9)]
 #: Kvaerno5 on 8 fixed steps: the stage root find (VeryChord) reports divergence on the first
@@ -138,7 +138,9 @@ def measure_threshold(sh):
 
 def measure_fold(sh):
     p = RingParameters(KR, BETA0, BETA0)
-    alg = ring.default_algorithm(sh, detect_branch_points=False, max_points=9)
+    # 14 points: with the chord corrector's steps the default scene's fold lies between
+    # points 10 and 11 (9, the earlier setting, ended before it)
+    alg = ring.default_algorithm(sh, detect_branch_points=False, max_points=14)
 
     def run():
         bp = next(b for b in ring.circle_bifurcations(p, sh, (0.1, 0.3), ns=(2,), families=("ridge",)))
@@ -182,7 +184,10 @@ def measure_capped(setting, repeats, cap):
         try:
             proc = subprocess.run(cmd, timeout=cap, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
             if proc.returncode != 0:
-                failure = f"worker exited with {proc.returncode}: " + (proc.stderr.strip().splitlines() or [""])[-1]
+                lines = proc.stderr.strip().splitlines() or [""]
+                # the exception's own line, not only the last one (equinox appends advice)
+                errors = [ln for ln in lines if "Error" in ln and not ln.startswith(" ")]
+                failure = f"worker exited with {proc.returncode}: " + (errors[-1] if errors else lines[-1])
         except subprocess.TimeoutExpired:
             failure = f"did not finish in {cap:.0f} s"
         if path.exists():

@@ -390,3 +390,31 @@ def test_step_is_traced_once_per_branch():
     traces.clear()
     continue_branch(ContinuationProblem(make(), args=jnp.array(2.0)), jnp.zeros(1), 0.0, short)
     assert len(traces) == n_long
+
+
+def test_a_fold_search_cut_short_accepts_its_best_probe_only_when_p_is_pinned():
+    """`_best_probe` (the fallback when a probe of the turning-point search fails): with
+    p(s) = p* - c (s - s*)^2 / 2, a probe of slope t_p lies t_p^2 / (2 c) below p*; the best
+    probe is accepted when that is below FOLD_P_TOL, not otherwise, and never without both
+    ends of the bracket."""
+    from types import SimpleNamespace
+
+    from bistrip_jax.continuation import special_points as sp
+
+    c, s_star = 2e-2, 0.05  # p'' and the turn, as at the ring's covered circle (2.6e-3 / 0.12)
+
+    def pt(s, ok=True):
+        t_p = -c * (s - s_star)
+        return SimpleNamespace(record=np.bool_(ok), t=np.array([0.0, t_p]), x=np.array([s, 1.0]))
+
+    a, b = 0.0, 0.1
+    near = s_star + 1e-6  # slope 2e-8: gap 1e-14
+    cache = {a: pt(a), b: pt(b), near: pt(near), near + 1e-8: pt(near + 1e-8, ok=False)}
+    x, ok = sp._best_probe(cache, a, b, np.array([b, 1.0]))
+    assert ok and x[0] == near
+    far = s_star + 1e-3  # slope 2e-5: gap 1e-8 > FOLD_P_TOL
+    cache = {a: pt(a), b: pt(b), far: pt(far), far + 1e-8: pt(far + 1e-8, ok=False)}
+    x, ok = sp._best_probe(cache, a, b, np.array([b, 1.0]))
+    assert not ok and x[0] == b
+    x, ok = sp._best_probe({a: pt(a), near: pt(near)}, a, b, np.array([b, 1.0]))
+    assert not ok

@@ -99,6 +99,44 @@ def test_appendix_B_symmetry_maps_a_solution_to_a_solution():
     assert np.max(np.abs(res[:-1])) < 1e-9, np.max(np.abs(res[:-1]))
 
 
+def test_refinement_hands_the_branch_over_where_mu_grows():
+    """`follow_branch(refine=...)`: the ridge branch on 32 x 4 Tsit5 steps, whose |mu|
+    passes MU_REFINE a few points after the switch, continues on 32 x 8.  The refined
+    points are a contiguous tail; every coarse point has |mu| <= MU_REFINE; each point is
+    a solution of its own discretisation and agrees with a solve of the fine one at the
+    same beta_n (Newton from its nodes): to 1e-8 for the refined points (the same
+    discretisation; the corrector's step criterion is 1e-8), and, for the coarse ones, to
+    1e-4: |mu| <= 1e-6 bounds the coarse error in I_r only loosely on 4 Tsit5 steps
+    (measured: 1.4e-5 at the last coarse point, I_r = 0.225; with Dopri8 32 x 8, the
+    diagram's default, 1.2e-6 at |mu| = 8e-7, docs/numerics.md)."""
+    from bistrip_jax.solvers import solve_ring
+    from bistrip_jax.solvers.shooting import nodes_from_unknowns
+
+    coarse = Shooting(num_segments=32, steps_per_segment=4)
+    p, bps = _bps(DEFAULT_SCENE, ns=(2,))
+    bp = next(b for b in bps if b.family == "ridge")
+    alg = ring.default_algorithm(SH, detect_branch_points=False, max_points=12)
+    br = ring.follow_branch(bp, p, coarse, alg, amplitude=0.05, refine=SH)
+    r = np.asarray(br.refined)
+    assert r.shape == br.beta_n.shape and r.any() and not r[0], (r, br.mu)
+    k = int(np.argmax(r))
+    assert r[k:].all()
+    assert np.all(np.abs(br.mu[:k]) <= ring.MU_REFINE)
+    assert len(br.beta_n) <= 12
+    for i in (k - 1, k, len(r) - 1):
+        bn = float(br.beta_n[i])
+        nodes, _ = nodes_from_unknowns(br.u[i], SH.num_segments, state_scale(p.replace(beta_n=bn)))
+        sol = solve_ring(p.replace(beta_n=bn), np.asarray(nodes), shooting=SH, family="ridge")
+        tol = 1e-8 if r[i] else 1e-4
+        assert abs(float(sol.I_r) - br.I_r[i]) < tol, (i, float(sol.I_r), br.I_r[i])
+
+
+def test_refine_needs_the_same_segments():
+    p, bps = _bps(DEFAULT_SCENE, ns=(2,))
+    with pytest.raises(ValueError, match="num_segments"):
+        ring.follow_branch(bps[0], p, SH, ALG, refine=Shooting(num_segments=16))
+
+
 @pytest.mark.slow
 def test_ridge_fold_converges_as_the_discretisation_tightens(capsys):
     """The ridge fold of the default scene (paper: 0.196), located by the bordered fold
@@ -176,21 +214,35 @@ def test_turning_point_stop_fires_next_to_a_covered_circle_only():
     assert not near(nodes)
 
 
-@pytest.mark.slow  # 32 x 64 steps, ~16 points: ~2 min on 2 cores
+@pytest.mark.slow  # Dopri8 32 x 8, refined to Tsit5 32 x 64: ~1 min on 2 cores
 def test_ridge_branch_goes_through_its_fold_to_beta_zero():
     """The default scene's ridge branch n = 2 from its threshold through its fold (paper:
     0.196) to the end of the model's domain, where beta reaches 0 at two opposite points
-    (paper: beta_n ~ 0).  Measured with 32 x 64 Tsit5 steps: fold 0.1956087, end at
-    beta_n = -0.014 with min beta 0.019; |mu| <= 1.2e-6 all along (mu = 0 on true
-    solutions: it measures the discretisation error)."""
-    sh = Shooting(num_segments=32, steps_per_segment=64)
+    (paper: beta_n ~ 0), on the diagram's discretisation: Dopri8 32 x 8, refined to Tsit5
+    32 x 64 where |mu| passes MU_REFINE (after the fold).  Measured: fold 0.1956087, end
+    at beta_n = -0.022 with min beta 0.016, |mu| <= 1.4e-6 all along (mu = 0 on true
+    solutions: it measures the discretisation error).  The last coarse point agrees with a
+    fine solve at its beta_n to 5e-6 in I_r (measured 1.2e-6 at |mu| = 8e-7)."""
+    import diffrax
+
+    from bistrip_jax.solvers import solve_ring
+
+    sh = Shooting(num_segments=32, steps_per_segment=8, solver=diffrax.Dopri8())
+    fine = Shooting(num_segments=32, steps_per_segment=64)
     p = RingParameters(beta_n=0.535, **DEFAULT_SCENE)
     bp = next(b for b in ring.circle_bifurcations(p, sh, (0.0, 0.4), ns=(2,)) if b.family == "ridge")
-    br = ring.follow_branch(bp, p, sh, ring.default_algorithm(sh, detect_branch_points=False, max_points=40))
+    br = ring.follow_branch(bp, p, sh, ring.default_algorithm(sh, detect_branch_points=False, max_points=40),
+                            refine=fine)
     assert "beta reached 0" in br.end_reason, br.end_reason
     assert len(br.folds) == 1 and abs(br.folds[0] - 0.196) < 5e-4  # the paper's 3 digits
     assert float(br.beta_min[-1]) < ring.BETA_STOP and abs(float(br.beta_n[-1])) < 0.05
     assert np.max(np.abs(br.mu)) < 1e-5
+    k = int(np.argmax(br.refined))
+    assert k > 0 and br.refined[k:].all() and br.beta_n[k] < br.folds[0]  # refined after the fold
+    bn = float(br.beta_n[k - 1])
+    nodes, _ = nodes_from_unknowns(br.u[k - 1], 32, state_scale(p.replace(beta_n=bn)))
+    sol = solve_ring(p.replace(beta_n=bn), np.asarray(nodes), shooting=fine, family="ridge")
+    assert abs(float(sol.I_r) - br.I_r[k - 1]) < 5e-6
     # the two minima of beta sit half a turn apart (n = 2), maxima at s = 0 and pi
     beta = br.beta[-1]
     k = np.argsort(beta)[:2]

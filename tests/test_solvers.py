@@ -110,6 +110,53 @@ def test_kvaerno5_fixed_steps_match_dopri8_on_a_segment():
     assert float(jnp.max(jnp.abs(X - ref))) < 1e-10
 
 
+@pytest.mark.parametrize("solver, steps", [(diffrax.Tsit5, 8), (diffrax.Dopri8, 2)])
+def test_variational_jacobians_equal_forward_mode_through_the_solve(solver, steps):
+    """The segment Jacobians the shooting uses (the variational equations on the same
+    explicit Runge-Kutta steps) against `jax.jacfwd` through `diffrax.diffeqsolve`, at the
+    nodes of a buckled ridge solution, with respect to the start state and the ODE's
+    arguments: a Runge-Kutta method's derivative is the method applied to the variational
+    system, so they agree to round-off (measured 7e-16-2e-15 relative)."""
+    from jax.flatten_util import ravel_pytree
+
+    from bistrip_jax.solvers.shooting import _ends_and_jacobians, ode_args
+
+    p = RingParameters(beta_n=0.18, **DEFAULT_SCENE)
+    sh = Shooting(num_segments=32, steps_per_segment=steps, solver=solver())
+    assert sh.variational and not Shooting(rtol=1e-6, atol=1e-8).variational
+    nodes = solve_ring(p, seed="ridge", amplitude=0.05, shooting=sh).nodes
+    args = ode_args(p)
+    theta, unravel = ravel_pytree(args)
+
+    def by_jacfwd(X):
+        return jax.jacfwd(lambda v: sh.integrate(v[:17], unravel(v[17:])))(jnp.concatenate([X, theta]))
+
+    J_ref = jax.vmap(by_jacfwd)(nodes)
+    ends, J = _ends_and_jacobians(sh, nodes, args)
+    assert J.shape == J_ref.shape == (32, 17, 17 + theta.shape[0])
+    assert float(jnp.max(jnp.abs(J - J_ref)) / jnp.max(jnp.abs(J_ref))) < 1e-13
+    assert float(jnp.max(jnp.abs(ends - jax.vmap(lambda X: sh.integrate(X, args))(nodes)))) < 1e-12
+
+
+def test_dense_output_equals_diffrax_save_times_when_the_pieces_share_the_steps():
+    """`Shooting.integrate_dense` (pieces integrated in turn, cacheable) gives the states
+    of diffrax's `SaveAt(ts=...)` when the points divide the steps (same steps, 3e-14
+    measured), and a finer answer otherwise (16 points on 8 steps: 1 step a piece)."""
+    from bistrip_jax.solvers.shooting import ode_args
+
+    p = RingParameters(beta_n=0.18, **DEFAULT_SCENE)
+    X0 = solve_ring(p, seed="ridge", amplitude=0.05, shooting=SH).nodes[3]
+    args = ode_args(p)
+    ts = np.arange(4) * SH.segment_length / 4
+    np.testing.assert_allclose(SH.integrate_dense(X0, args, 4), SH.integrate(X0, args, ts=ts), rtol=0, atol=1e-12)
+    fine = Shooting(num_segments=32, steps_per_segment=64)
+    ts16 = np.arange(16) * SH.segment_length / 16
+    dense16 = SH.integrate_dense(X0, args, 16)
+    err_pieces = np.max(np.abs(dense16 - fine.integrate_dense(X0, args, 16)))
+    err_interp = np.max(np.abs(SH.integrate(X0, args, ts=ts16) - fine.integrate_dense(X0, args, 16)))
+    assert err_pieces < err_interp
+
+
 def test_newton_returns_to_the_stable_circle():
     """beta_n = 0.4 lies between the ridge (0.1775) and centerline (0.548) thresholds:
     the circle is the only nearby solution, so a perturbed guess comes back to it."""

@@ -4,7 +4,10 @@ r"""``bistrip diagram``: the main job, the bifurcation diagram of the closed rin
 1. Bifurcation points of the circular branch from the exact Jacobian (no closed form),
    checked as double points of the shooting discretisation.
 2. For each requested family and ``n``: branch switching and pseudo-arclength
-   continuation in ``beta_n``, folds located by a bordered solve.
+   continuation in ``beta_n``, folds located by a bordered solve; on Dopri8 8 steps per
+   segment, handed over to Tsit5 64 steps where ``|mu|`` passes 1e-6 (the ridge branch as
+   ``beta`` localises towards 0 after its fold; ``--refine-steps 0`` keeps one
+   discretisation; ``docs/numerics.md``).
 3. Files in ``--out``: ``branches/<family>_n<n>.npz`` and ``.csv`` (one per finished branch,
    written as soon as it is finished: an interrupted run keeps them and a rerun with the
    same settings resumes from them), ``diagram.png``, ``beta_profiles.png``,
@@ -26,6 +29,7 @@ import math
 import time
 from pathlib import Path
 
+import diffrax
 import numpy as np
 
 from ..base_state import RingParameters, transition_beta_n
@@ -33,6 +37,7 @@ from ..solvers import Shooting
 from . import _common
 
 FAMILIES = ("ridge", "centerline")
+SOLVERS = {"tsit5": diffrax.Tsit5, "dopri8": diffrax.Dopri8}
 
 
 def add_parser(subparsers):
@@ -45,8 +50,16 @@ def add_parser(subparsers):
     p.add_argument("--out", default="out/diagram", help="output folder (default out/diagram)")
     p.add_argument("--segments", type=int, default=32,
                    help="shooting segments (default 32)")
-    p.add_argument("--steps-per-segment", type=int, default=64,
-                   help="fixed Tsit5 steps per segment (default 64: 8 lose the localising ridge profile after the fold)")
+    p.add_argument("--solver", choices=sorted(SOLVERS), default="dopri8",
+                   help="diffrax solver of the segments (default dopri8)")
+    p.add_argument("--steps-per-segment", type=int, default=8,
+                   help="fixed steps per segment (default 8)")
+    p.add_argument("--refine-solver", choices=sorted(SOLVERS), default="tsit5",
+                   help="solver of the refined discretisation (default tsit5)")
+    p.add_argument("--refine-steps", type=int, default=64,
+                   help="steps per segment of the refined discretisation, which takes a branch over where "
+                        "|mu| passes 1e-6 (scenes.ring.MU_REFINE: the ridge branch as beta localises towards 0 "
+                        "after its fold; default 64; 0: no refinement)")
     p.add_argument("--max-points", type=int, default=80, help="most points per branch (default 80)")
     p.add_argument("--beta-n-min", type=float, default=-0.2, help="lower bound of beta_n (default -0.2)")
     p.add_argument("--beta-n-max", type=float, default=math.pi / 2,
@@ -60,11 +73,26 @@ def add_parser(subparsers):
     return p
 
 
-def _settings(args, params, shooting):
+def _settings(args, params, shooting, refine):
+    from ..scenes.ring import MU_REFINE
+
     return dict(Kr_bar=float(params.Kr_bar), beta0=float(params.beta0), segments=shooting.num_segments,
                 steps_per_segment=shooting.steps_per_segment, solver=type(shooting.solver).__name__,
+                refine_steps_per_segment=None if refine is None else refine.steps_per_segment,
+                refine_solver=None if refine is None else type(refine.solver).__name__,
+                refine_mu=None if refine is None else MU_REFINE,
                 max_points=args.max_points, beta_n_bounds=[args.beta_n_min, args.beta_n_max],
                 amplitude=args.amplitude)
+
+
+def _shootings(args):
+    """The discretisation and the refined one (or `None`), from the options."""
+    shooting = Shooting(num_segments=args.segments, steps_per_segment=args.steps_per_segment,
+                        solver=SOLVERS[args.solver]())
+    if args.refine_steps == 0:
+        return shooting, None
+    return shooting, Shooting(num_segments=args.segments, steps_per_segment=args.refine_steps,
+                              solver=SOLVERS[args.refine_solver]())
 
 
 #: per-point stability fields saved in ``branches/<name>_stability.npz``
@@ -72,10 +100,11 @@ STABILITY_FIELDS = ("num_unstable", "stable", "polished", "eigenvalues", "kkt_sa
                     "shift_rayleigh", "beta_n_shift")
 
 
-def _stability_of(name, b, params, shooting, grid, folder, settings):
-    """Stability of every point of branch `b` (`stability.branch_stability`, batched, the
-    progress bar updated per chunk); saved as ``<name>_stability.npz`` + ``.json`` (written
-    last) and reloaded on a rerun with the same settings."""
+def _stability_of(name, b, params, shootings, grid, folder, settings):
+    """Stability of every point of branch `b` (`stability.branch_stability`, the progress
+    bar updated per point; each point's dense state from the discretisation that computed
+    it, `shootings[refined]`); saved as ``<name>_stability.npz`` + ``.json`` (written last)
+    and reloaded on a rerun with the same settings."""
     from ..stability import branch_stability
 
     stem = f"{name}_stability"
@@ -84,9 +113,20 @@ def _stability_of(name, b, params, shooting, grid, folder, settings):
         _common.info(f"{name}: stability loaded from {folder} (finished earlier)")
         return found[0]
     bar = _common.progress(total=len(b["beta_n"]), desc=f"{name} stability")
-    r = branch_stability(b["u"], b["beta_n"], params, shooting, grid, k=4, on_chunk=bar.update)
+    refined = np.asarray(b["refined"], dtype=bool)
+    data = {}
+    for flag in (False, True):
+        idx = np.flatnonzero(refined == flag)
+        if idx.size == 0:
+            continue
+        r = branch_stability(b["u"][idx], b["beta_n"][idx], params, shootings[flag], grid, k=4,
+                             on_chunk=bar.update)
+        for f in STABILITY_FIELDS:
+            v = np.asarray(getattr(r, f))
+            if f not in data:
+                data[f] = np.zeros((len(refined),) + v.shape[1:], v.dtype)
+            data[f][idx] = v
     bar.close()
-    data = {f: np.asarray(getattr(r, f)) for f in STABILITY_FIELDS}
     np.savez(folder / f"{stem}.npz", **data)
     _common.write_json(folder / f"{stem}.json", dict(num_points=len(b["beta_n"]), settings=settings))
     return data
@@ -106,12 +146,12 @@ def _stability_summary(b, stab):
 def _save_branch(folder: Path, name: str, b, settings):
     np.savez(folder / f"{name}.npz", beta_n=b.beta_n, u=b.u, I_r=b.I_r, I_c=b.I_c, energy=b.energy,
              beta_min=b.beta_min, mu=b.mu, s=b.s, beta=b.beta, folds=np.asarray(b.folds, dtype=float),
-             newton_steps=b.newton_steps)
+             newton_steps=b.newton_steps, refined=b.refined)
     with open(folder / f"{name}.csv", "w", newline="") as f:
         w = csv.writer(f)
-        w.writerow(["beta_n", "I_r", "I_c", "energy", "beta_min", "mu"])
-        for row in zip(b.beta_n, b.I_r, b.I_c, b.energy, b.beta_min, b.mu):
-            w.writerow([f"{x:.12g}" for x in row])
+        w.writerow(["beta_n", "I_r", "I_c", "energy", "beta_min", "mu", "refined"])
+        for row in zip(b.beta_n, b.I_r, b.I_c, b.energy, b.beta_min, b.mu, b.refined):
+            w.writerow([f"{x:.12g}" for x in row[:-1]] + [int(row[-1])])
     meta = dict(family=b.family, n=b.n, bifurcation=b.bifurcation, folds=b.folds,
                 covered_circles=_covered(b.covered_circles), end_reason=b.end_reason,
                 num_points=len(b.beta_n), settings=settings)
@@ -146,7 +186,7 @@ def _load_branch(folder: Path, name: str, settings):
 
 def _as_dict(b):
     return dict(beta_n=b.beta_n, u=b.u, I_r=b.I_r, I_c=b.I_c, energy=b.energy, beta_min=b.beta_min,
-                mu=b.mu, s=b.s, beta=b.beta, folds=b.folds, family=b.family, n=b.n,
+                mu=b.mu, s=b.s, beta=b.beta, folds=b.folds, family=b.family, n=b.n, refined=b.refined,
                 bifurcation=b.bifurcation, covered_circles=_covered(b.covered_circles),
                 end_reason=b.end_reason)
 
@@ -171,16 +211,19 @@ def run(args) -> int:
         raise ValueError(f"--beta-n-min must be below --beta-n-max, got {args.beta_n_min} and {args.beta_n_max}.")
     if args.stability_grid != 0 and args.stability_grid < 8:
         raise ValueError(f"--stability-grid must be 0 (off) or an integer >= 8, got {args.stability_grid}.")
+    if args.refine_steps < 0:
+        raise ValueError(f"--refine-steps must be 0 (off) or an integer >= 1, got {args.refine_steps}.")
     params = RingParameters(args.Kr_bar, args.beta0, args.beta0)
-    shooting = Shooting(num_segments=args.segments, steps_per_segment=args.steps_per_segment)
+    shooting, refine = _shootings(args)
     out = _common.ensure_out_dir(args.out)
     folder = _common.ensure_out_dir(out / "branches")
-    settings = _settings(args, params, shooting)
+    settings = _settings(args, params, shooting, refine)
     t0 = time.time()
     bounds = (args.beta_n_min, args.beta_n_max)
 
     _common.info(f"circle: bifurcation points for n = {list(args.n)} in beta_n {bounds}")
     bps = ring.circle_bifurcations(params, shooting, bounds, ns=tuple(int(n) for n in args.n), families=families)
+    timings = {"circle": time.time() - t0}
     for bp in bps:
         _common.info(f"  {bp.family} n={bp.n} at beta_n = {bp.beta_n:.10f} (null dim {bp.null_dim})")
     algorithm = ring.default_algorithm(shooting, detect_branch_points=False, max_points=args.max_points)
@@ -201,8 +244,10 @@ def run(args) -> int:
             if bar.disable and i % 10 == 0:  # no terminal: a log line every 10 points
                 _common.info(f"  {name}: point {i}, beta_n = {p:.6f}, {time.time() - t0:.0f} s")
 
+        t_branch = time.time()
         b = ring.follow_branch(bp, params, shooting, algorithm, amplitude=args.amplitude,
-                               beta_n_bounds=bounds, callback=tick)
+                               beta_n_bounds=bounds, callback=tick, refine=refine)
+        timings[name] = time.time() - t_branch
         bar.close()
         _save_branch(folder, name, b, settings)
         _common.info(f"{name}: {len(b.beta_n)} points, folds {['%.6f' % f for f in b.folds]}, "
@@ -217,14 +262,18 @@ def run(args) -> int:
         grid = EnergyGrid(num_cells=args.stability_grid)
         stab_settings = dict(settings, stability_grid=args.stability_grid)
         for name, b in branches.items():
-            stability[name] = _stability_of(name, b, params, shooting, grid, folder, stab_settings)
+            t_stab = time.time()
+            stability[name] = _stability_of(name, b, params, (shooting, refine), grid, folder, stab_settings)
+            timings[f"{name}_stability"] = time.time() - t_stab
         try:
             circle_interval = list(circle_stable_interval(params.Kr_bar, params.beta0, grid))
         except ValueError as e:  # the circle is unstable at beta0 on this grid: no interval
             _common.info(f"circle: no stable interval around beta0 ({e})")
     files = {"branches": str(folder)}
     if not args.no_plots:
-        files.update(_plots(out, branches, bps, params, shooting, bounds, stability, circle_interval))
+        t_plots = time.time()
+        files.update(_plots(out, branches, bps, params, (shooting, refine), bounds, stability, circle_interval))
+        timings["plots"] = time.time() - t_plots
     summary = dict(
         Kr_bar=float(params.Kr_bar), beta0=float(params.beta0),
         transition=float(transition_beta_n(params.Kr_bar, params.beta0)),
@@ -240,6 +289,7 @@ def run(args) -> int:
         settings=settings, newton=dict(rtol=algorithm.newton_rtol, atol=algorithm.newton_atol,
                                        residual_tol=algorithm.residual_tol),
         versions=_common.versions(), files=files, wall_time_s=time.time() - t0,
+        timings_s=timings,
     )
     _common.write_json(out / "diagram.json", summary)
     if args.json:
@@ -254,7 +304,7 @@ def run(args) -> int:
     return 0
 
 
-def _plots(out, branches, bps, params, shooting, bounds, stability, circle_interval):
+def _plots(out, branches, bps, params, shootings, bounds, stability, circle_interval):
     from ..plotting import close_figure
     from ..plotting.diagram import plot_beta_profiles, plot_diagram
     from ..plotting.surfaces import plot_solution_3d
@@ -285,7 +335,8 @@ def _plots(out, branches, bps, params, shooting, bounds, stability, circle_inter
         # 3-D picture of the point of largest I_r + I_c, i.e. far along the branch
         k = int(np.argmax(np.asarray(b["I_r"]) + np.asarray(b["I_c"])))
         p = params.replace(beta_n=float(b["beta_n"][k]))
-        _, X = ring.solution_states(b["u"][k], float(b["beta_n"][k]), params, shooting)
+        sh = shootings[bool(np.asarray(b["refined"])[k])]
+        _, X = ring.solution_states(b["u"][k], float(b["beta_n"][k]), params, sh)
         fig = plot_solution_3d((np.asarray(X), float(p.kappa_g)))
         fig.suptitle(f"{name} at beta_n = {float(b['beta_n'][k]):.4f}")
         fig.savefig(out / f"solution_{name}.png", dpi=120)

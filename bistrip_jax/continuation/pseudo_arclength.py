@@ -251,8 +251,11 @@ def _step(problem, alg, x, t, ds, bounds, start, normal0, J):
             ok=ok,
         )
 
-    shapes = jax.eval_shape(attempt, mode0, ds, x, jnp.array(False))
-    zeros = [jnp.zeros(s.shape, s.dtype) for s in shapes]
+    # placeholders of attempt's outputs (xn, tn, J, res, steps): built directly, since
+    # jax.eval_shape(attempt) would trace the whole corrector and tangent a second time
+    # (measured: about half of the step's trace time, which a warm run pays too)
+    zeros = [jnp.zeros(n1, x.dtype), jnp.zeros(n1, x.dtype), jnp.zeros((n1 - 1, n1), x.dtype),
+             jnp.zeros((), x.dtype), jnp.zeros((), jnp.asarray(0).dtype)]
     init = dict(
         mode=mode0,
         ds=jnp.asarray(ds, dtype=x.dtype),
@@ -389,6 +392,7 @@ def continue_branch(
     p_bounds=None,
     tangent0=None,
     callback: Callable | None = None,
+    max_points: int | None = None,
 ) -> Branch:
     """Follow a branch of `F(u, p, args) = 0` from `(u0, p0)` by pseudo-arclength.
 
@@ -409,6 +413,7 @@ def continue_branch(
       to start at a fold or at a branch point.
     - `callback`: optional `callback(index, u, p)` called with NumPy values for each
       accepted point, in order (progress bars, writing points to disk).
+    - `max_points`: overrides `algorithm.max_points` (a host-loop bound: no recompilation).
 
     **Returns:** a `Branch` (NumPy arrays) with `result` the `STOP` reason.
 
@@ -434,7 +439,7 @@ def continue_branch(
         take(pt)
     stop = pt.stop
     while bool(stop == STOP.running):
-        if len(rows) >= algorithm.max_points:
+        if len(rows) >= (algorithm.max_points if max_points is None else max_points):
             stop = STOP.max_points
             break
         pt = _step_jit(

@@ -214,8 +214,8 @@ def _locate_fold_along_branch(problem, alg, xa, ta, xb, w):
             raise _ProbeFailed
         return float(pt.t[-1])
 
+    a, b = min(0.0, S_len), max(0.0, S_len)
     try:
-        a, b = min(0.0, S_len), max(0.0, S_len)
         fa, fb = tp(a), tp(b)
         if fa * fb > 0:
             return np.asarray(xb), False
@@ -223,7 +223,32 @@ def _locate_fold_along_branch(problem, alg, xa, ta, xb, w):
                       maxiter=alg.locate_max_steps)
         return np.asarray(probe(root).x), True
     except (_ProbeFailed, RuntimeError, ValueError):
+        return _best_probe(cache, a, b, xb)
+
+
+#: a fold search cut short by a failed probe still counts as located when its best probe
+#: puts p within this of the turning point (estimate below)
+FOLD_P_TOL = 1e-10
+
+
+def _best_probe(cache, a, b, xb):
+    """The fallback of :func:`_locate_fold_along_branch` when a probe fails (measured next
+    to the 3-covered circle, a branch point: Newton's step criterion stalls one probe
+    1e-8 from an earlier one whose `dp/ds` was already 8.7e-8, against 2.5e-3 at the
+    bracket's ends).  Near the turn `p(s) = p* - c (s - s*)^2 / 2`, so a probe with slope
+    `t_p` lies `t_p^2 / (2 c)` below `p*`, with `c` estimated from the bracket's ends; the
+    best successful probe is accepted when that is below :data:`FOLD_P_TOL`.
+
+    **Returns:** `(x, located)`."""
+    done = {s: pt for s, pt in cache.items() if bool(pt.record)}
+    if a not in done or b not in done or b == a:
         return np.asarray(xb), False
+    c = abs(float(done[a].t[-1]) - float(done[b].t[-1])) / (b - a)
+    s_best = min(done, key=lambda s: abs(float(done[s].t[-1])))
+    gap = float(done[s_best].t[-1]) ** 2 / (2.0 * c) if c > 0 else np.inf
+    if gap <= FOLD_P_TOL:
+        return np.asarray(done[s_best].x), True
+    return np.asarray(xb), False
 
 
 class _ProbeFailed(Exception):

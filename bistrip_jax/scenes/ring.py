@@ -33,6 +33,7 @@ from ..continuation import (
     Branch,
     ContinuationProblem,
     PseudoArclength,
+    continue_branch,
     switch_branch,
 )
 from ..model import state as st
@@ -63,6 +64,7 @@ class RingArgs(eqx.Module):
     family: jax.Array
     shooting: Shooting = eqx.field(static=True)
     parameter: str = eqx.field(static=True, default="beta_n")
+    mu_stop: jax.Array | None = None  # traced: a new value does not recompile
 
 
 def _with(args: RingArgs, p) -> RingParameters:
@@ -80,10 +82,19 @@ def ring_residual(u, p, args: RingArgs):
 #: solutions, so mu measures the shooting's error); the branch stops with that reason
 MU_STOP = 1e-4
 
+#: |mu| above this on a coarse discretisation hands the branch to the finer one
+#: (`follow_branch(refine=...)`): the largest |mu| along the default scene's ridge branch
+#: with Tsit5 32 x 64, down to beta -> 0, was 1.2e-6 (measured)
+MU_REFINE = 1e-6
+
+
+def _mu_stop(args):
+    return MU_STOP if args.mu_stop is None else args.mu_stop
+
 
 def _edge_or_unresolved(u, p, args):
     nodes, mu = nodes_from_unknowns(u, args.shooting.num_segments, state_scale(_with(args, p)))
-    return (jnp.min(nodes[:, st.BETA]) < BETA_STOP) | (jnp.abs(mu) > MU_STOP)
+    return (jnp.min(nodes[:, st.BETA]) < BETA_STOP) | (jnp.abs(mu) > _mu_stop(args))
 
 
 #: a turning point in the continued parameter whose neighbouring point has beta this
@@ -104,8 +115,10 @@ def near_covered_circle(u, p, args):
         jnp.abs(m - jnp.round(m)) < TURN_COVERING_TOL)
 
 
-def ring_problem(params: RingParameters, shooting: Shooting, family: str, parameter: str = "beta_n"):
-    """The continuation problem of the ring for one formulation (module docstring).
+def ring_problem(params: RingParameters, shooting: Shooting, family: str, parameter: str = "beta_n",
+                 mu_stop: float = MU_STOP):
+    """The continuation problem of the ring for one formulation (module docstring); the
+    branch stops where `beta` nears 0 or `|mu| > mu_stop`.
 
     **Raises:** `ValueError` for an unknown parameter or family, or a discretisation too
     large for a dense Jacobian (:func:`solvers.shooting.check_dense_size`).
@@ -113,7 +126,8 @@ def ring_problem(params: RingParameters, shooting: Shooting, family: str, parame
     if parameter not in CONTINUATION_PARAMETERS:
         raise ValueError(f"parameter must be one of {CONTINUATION_PARAMETERS}, got {parameter!r}.")
     check_dense_size(shooting)
-    args = RingArgs(params=params, family=family_code(family), shooting=shooting, parameter=parameter)
+    args = RingArgs(params=params, family=family_code(family), shooting=shooting, parameter=parameter,
+                    mu_stop=jnp.asarray(mu_stop, dtype=float))
     return ContinuationProblem(ring_residual, args, stop_condition=_edge_or_unresolved,
                                stop_at_turn=near_covered_circle)
 
@@ -227,20 +241,22 @@ def augmented_null_vector(bp: BranchPointInfo, params: RingParameters, shooting:
     return Vt[-1], S
 
 
-#: branch_observables pads the number of points to a multiple of this, so that branches
-#: of different lengths share one compilation
+#: branch_observables works in chunks of this many points (the last one padded), so that
+#: branches of every length share one compilation
 OBSERVABLE_CHUNK = 16
 
 
 def branch_observables(u, p, args: RingArgs, points_per_segment: int = 8):
     """`I_r, I_c` (`eq:auto-buckling-indicators`), energy, `mu`, min beta and the
     `beta(s)` profile of each point of a branch, `u` `(P, N)`, `p` `(P,)`."""
+    u, p = jnp.asarray(u), jnp.asarray(p)
     P = u.shape[0]
     pad = -P % OBSERVABLE_CHUNK
     u = jnp.concatenate([u, jnp.repeat(u[-1:], pad, axis=0)])
     p = jnp.concatenate([p, jnp.repeat(p[-1:], pad, axis=0)])
-    out = _branch_observables(u, p, args, points_per_segment)
-    return {k: v[:P] for k, v in out.items()}
+    chunks = [_branch_observables(u[i:i + OBSERVABLE_CHUNK], p[i:i + OBSERVABLE_CHUNK], args, points_per_segment)
+              for i in range(0, P + pad, OBSERVABLE_CHUNK)]
+    return {k: jnp.concatenate([c[k] for c in chunks])[:P] for k in chunks[0]}
 
 
 @eqx.filter_jit
@@ -276,6 +292,7 @@ class RingBranch(NamedTuple):
     end_reason: str
     newton_steps: np.ndarray
     covered_circles: list = []  # [(beta_n, m)]: where the branch crosses an m-covered circle
+    refined: np.ndarray | None = None  # (P,) bool: computed with follow_branch's `refine`
 
 
 #: a located turning point whose beta varies by less than this along the ring, and whose
@@ -321,8 +338,9 @@ def end_reason(branch: Branch, mu_last: float, covered=(), args: RingArgs | None
                     "retraces its own shifted copy")
         return ("stopped at a turning point next to a covered circle, but the located turning point "
                 "is not one (see folds)")
-    if abs(mu_last) > MU_STOP:
-        return (f"|mu| = {abs(mu_last):.1e} > {MU_STOP:g}: the discretisation no longer resolves "
+    mu_stop = MU_STOP if args is None else float(_mu_stop(args))
+    if abs(mu_last) > mu_stop:
+        return (f"|mu| = {abs(mu_last):.1e} > {mu_stop:g}: the discretisation no longer resolves "
                 "the solution (more steps per segment or more segments needed)")
     return "beta reached 0 (edge of the model's domain, sec. 4.2)"
 
@@ -346,38 +364,87 @@ def switch_amplitude(null_vector, bp: BranchPointInfo, params: RingParameters, s
 
 
 def follow_branch(bp: BranchPointInfo, params: RingParameters, shooting: Shooting, algorithm=None,
-                  amplitude=0.05, beta_n_bounds=(-math.pi / 2, math.pi / 2), callback=None) -> RingBranch:
+                  amplitude=0.05, beta_n_bounds=(-math.pi / 2, math.pi / 2), callback=None,
+                  refine: Shooting | None = None) -> RingBranch:
     """Switch onto the buckled family at `bp` and continue it (stops: parameter bound,
     beta -> 0, |mu| growing past :data:`MU_STOP`, step too small, max points); folds are
     located by the bordered solve of `continuation/`.  The sign of `amplitude` is chosen
-    by :func:`switch_amplitude` (only its size is used)."""
+    by :func:`switch_amplitude` (only its size is used).
+
+    `refine`: a finer discretisation with the same segments (so the same unknowns).  The
+    branch is then followed with `shooting` while `|mu| <=` :data:`MU_REFINE`, and from the
+    first point past it with `refine` (its start solve corrects that point onto the finer
+    discretisation, on the hyperplane normal to its tangent), to the usual stops.  The
+    ridge branch needs fine steps only where `beta` localises towards 0 after its fold
+    (``docs/numerics.md``).  `RingBranch.refined` marks the points computed with `refine`;
+    `max_points` counts all points.
+
+    **Raises:** `ValueError` if `refine` has another segment count.
+    """
+    if refine is not None and refine.num_segments != shooting.num_segments:
+        raise ValueError(f"refine must have the same num_segments as shooting ({shooting.num_segments}), "
+                         f"got {refine.num_segments}.")
     algorithm = algorithm or default_algorithm(shooting, detect_branch_points=False)
     v, _ = augmented_null_vector(bp, params, shooting, bp.family)
-    problem = ring_problem(params, shooting, bp.family)
     amplitude = switch_amplitude(v, bp, params, shooting, amplitude)
+    problem = ring_problem(params, shooting, bp.family, mu_stop=MU_STOP if refine is None else MU_REFINE)
     br = switch_branch(problem, bp.u, bp.beta_n, v, algorithm, amplitude,
                        tangent_old=bp.tangent, p_bounds=beta_n_bounds, callback=callback)
     if br.num_points == 0:
         empty = np.zeros((0,))
         return RingBranch(bp.family, bp.n, bp.beta_n, empty, np.zeros((0, len(bp.u))), empty, empty,
-                          empty, empty, empty, empty, np.zeros((0, 0)), [], br.message, empty)
-    obs = branch_observables(jnp.asarray(br.u), jnp.asarray(br.p), problem.args)
-    obs = {k: np.asarray(v) for k, v in obs.items()}
-    folds, covered = [], []
-    for f in br.folds():
-        if not f.located:
-            continue
-        m = covered_circle_multiplicity(f.u, f.p, problem.args)
-        if m:
-            covered.append((float(f.p), m))
-        else:
-            folds.append(float(f.p))
+                          empty, empty, empty, empty, np.zeros((0, 0)), [], br.message, empty,
+                          refined=np.zeros((0,), bool))
+    pieces = [(problem, br)]
+    mu_last = float(nodes_from_unknowns(jnp.asarray(br.u[-1]), shooting.num_segments,
+                                        state_scale(params.replace(beta_n=float(br.p[-1]))))[1])
+    room = algorithm.max_points - br.num_points + 1  # the hand-over point is computed again
+    if refine is not None and br.result == STOP.stop_condition and abs(mu_last) > MU_REFINE and room > 1:
+        fine = ring_problem(params, refine, bp.family)
+        offset = br.num_points - 1
+        tick = None if callback is None else (lambda i, u, p: callback(offset + i, u, p))
+        br_fine = continue_branch(fine, br.u[-1], br.p[-1], algorithm, p_bounds=beta_n_bounds,
+                                  tangent0=br.tangents[-1], callback=tick, max_points=room)
+        if br_fine.num_points:
+            pieces = [(problem, _drop_last(br)), (fine, br_fine)]
+    return _ring_branch(bp, pieces)
+
+
+def _drop_last(br: Branch) -> Branch:
+    """`br` without its last point (the special points are kept: they lie before it)."""
+    fields = ("u", "p", "tangents", "ds", "newton_steps", "residual_norm", "sigma_min", "det_sign", "valid")
+    return eqx.tree_at(lambda b: tuple(getattr(b, f) for f in fields), br,
+                       tuple(np.asarray(getattr(br, f))[:-1] for f in fields))
+
+
+def _ring_branch(bp: BranchPointInfo, pieces) -> RingBranch:
+    """The :class:`RingBranch` of consecutive pieces `[(problem, Branch)]` of one branch
+    (observables of each piece with its own discretisation)."""
+    obs, folds, covered, refined = [], [], [], []
+    pieces = [(i, problem, br) for i, (problem, br) in enumerate(pieces) if br.num_points]
+    for i, problem, br in pieces:
+        o = branch_observables(jnp.asarray(br.u), jnp.asarray(br.p), problem.args)
+        obs.append({k: np.asarray(v) for k, v in o.items()})
+        refined.append(np.full(br.num_points, i > 0))
+        for f in br.folds():
+            if not f.located:
+                continue
+            m = covered_circle_multiplicity(f.u, f.p, problem.args)
+            if m:
+                covered.append((float(f.p), m))
+            else:
+                folds.append(float(f.p))
+    cat = lambda k: np.concatenate([o[k] for o in obs])
+    _, problem, last = pieces[-1]
     return RingBranch(
-        family=bp.family, n=bp.n, bifurcation=bp.beta_n, beta_n=np.asarray(br.p), u=np.asarray(br.u),
-        I_r=obs["I_r"], I_c=obs["I_c"], energy=obs["energy"], beta_min=obs["beta_min"], mu=obs["mu"],
-        s=obs["s"][0], beta=obs["beta"], folds=folds,
-        end_reason=end_reason(br, float(obs["mu"][-1]), covered, problem.args),
-        newton_steps=np.asarray(br.newton_steps), covered_circles=covered,
+        family=bp.family, n=bp.n, bifurcation=bp.beta_n,
+        beta_n=np.concatenate([np.asarray(b.p) for _, _, b in pieces]),
+        u=np.concatenate([np.asarray(b.u) for _, _, b in pieces]),
+        I_r=cat("I_r"), I_c=cat("I_c"), energy=cat("energy"), beta_min=cat("beta_min"), mu=cat("mu"),
+        s=obs[0]["s"][0], beta=cat("beta"), folds=folds,
+        end_reason=end_reason(last, float(obs[-1]["mu"][-1]), covered, problem.args),
+        newton_steps=np.concatenate([np.asarray(b.newton_steps) for _, _, b in pieces]),
+        covered_circles=covered, refined=np.concatenate(refined),
     )
 
 

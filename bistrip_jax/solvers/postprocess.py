@@ -3,6 +3,7 @@ buckling indicators `eq:auto-buckling-indicators` and the elastic energy."""
 
 import jax
 import jax.numpy as jnp
+import numpy as np
 
 from ..base_state.params import RING_LENGTH, RingParameters
 from ..model import flap_strains, omega_II_from_beta, sadowsky_energy_density
@@ -16,8 +17,8 @@ def dense_states(shooting: Shooting, nodes, params: RingParameters, points_per_s
     **Returns:** `(s (K,), X (K, 17))`.
     """
     h = shooting.segment_length
-    ts = jnp.arange(points_per_segment, dtype=float) * (h / points_per_segment)
-    Xs = jax.vmap(lambda X: shooting.integrate(X, ode_args(params), ts=ts))(nodes)
+    ts = np.arange(points_per_segment, dtype=float) * (h / points_per_segment)
+    Xs = jax.vmap(lambda X: shooting.integrate_dense(X, ode_args(params), points_per_segment))(nodes)
     s = (jnp.arange(shooting.num_segments, dtype=float)[:, None] * h + ts[None, :]).ravel()
     return s, Xs.reshape(-1, 17)
 

@@ -124,11 +124,27 @@ class Shooting(eqx.Module):
     def num_unknowns(self) -> int:
         return 8 + 17 * (self.num_segments - 1) + 1
 
+    def integrate_dense(self, X0, args, points: int):
+        """The states at `s = j h / points`, `j = 0 .. points - 1`, of one segment from `X0`,
+        `(points, 17)`: the segment cut into `points` pieces integrated one after the other
+        (`lax.scan`), each on `ceil(steps_per_segment / points)` fixed steps (the same steps
+        as :meth:`integrate` when `points` divides `steps_per_segment`).  Not diffrax's
+        `SaveAt(ts=...)`: its check of traced save times is a host callback, and JAX does not
+        write a program with a callback to the persistent compilation cache."""
+        piece = Shooting(num_segments=self.num_segments * points,
+                         steps_per_segment=-(-self.steps_per_segment // points), solver=self.solver,
+                         rtol=self.rtol, atol=self.atol, max_steps=self.max_steps)
+
+        def step(X, _):
+            return piece.integrate(X, args), X
+
+        return jax.lax.scan(step, X0, None, length=points)[1]
+
     def integrate(self, X0, args, ts=None):
         """Integrate one segment `[0, h]` from `X0`; returns the end state, or the states
         at `ts` (within `[0, h]`) when given."""
         h = self.segment_length
-        term = diffrax.ODETerm(lambda s, X, a: phi_unchecked(X, *a))
+        term = diffrax.ODETerm(lambda s, X, a: _phi(X, a))
         if self.rtol is None:
             controller, dt0 = diffrax.ConstantStepSize(), h / self.steps_per_segment
             max_steps = self.steps_per_segment + 2
@@ -149,15 +165,86 @@ class Shooting(eqx.Module):
         # a failed integration (step limit, non-finite step) must not look like a result
         return jnp.where(sol.result == diffrax.RESULTS.successful, ys, jnp.nan)
 
+    @property
+    def variational(self) -> bool:
+        """Whether :meth:`integrate_with_jacobian` integrates the variational equations
+        (explicit Runge-Kutta on fixed steps) rather than differentiating the solve."""
+        return self.rtol is None and not isinstance(self.solver, diffrax.AbstractImplicitSolver)
+
+    def integrate_with_jacobian(self, X0, args):
+        r"""End state of one segment and its Jacobian `17 x (17 + p)` with respect to `X0`
+        and the flattened `args` (`jax.flatten_util.ravel_pytree` order).
+
+        Explicit Runge-Kutta on fixed steps: the solver integrates the state together with
+        its variational equations $S' = \partial_X\Phi\,S + [0\ |\ \partial_	heta\Phi]$,
+        $S(0) = [I\ |\ 0]$, the same steps and stages for both.  For a Runge-Kutta method this
+        *is* the derivative of the discrete flow (linearising the stages commutes with the
+        scheme), so it equals `jax.jacfwd` through the solve to round-off (tests), and it
+        traces in a fraction of the time (one solve of a larger state instead of the
+        forward-mode batching of the solver's internals).  Otherwise (adaptive steps, implicit
+        stages): `jax.jacfwd` through the solve.
+        """
+        theta, unravel = ravel_pytree(args)
+        n, m = 17, 17 + theta.shape[0]
+        if not self.variational:
+            def f(v):
+                out = self.integrate(v[:n], unravel(v[n:]))
+                return out, out
+
+            J, end = jax.jacfwd(f, has_aux=True)(jnp.concatenate([X0, theta]))
+            return end, J
+
+        S0 = jnp.eye(n, m, dtype=X0.dtype)
+        h = self.segment_length
+        sol = diffrax.diffeqsolve(
+            diffrax.ODETerm(_variational_rhs), self.solver, 0.0, h, h / self.steps_per_segment, (X0, S0),
+            args=args,
+            stepsize_controller=diffrax.ConstantStepSize(), saveat=diffrax.SaveAt(t1=True),
+            max_steps=self.steps_per_segment + 2, throw=False,
+        )
+        ok = sol.result == diffrax.RESULTS.successful
+        return jnp.where(ok, sol.ys[0][-1], jnp.nan), jnp.where(ok, sol.ys[1][-1], jnp.nan)
+
+
+@eqx.filter_jit
+def _phi(X, args):
+    """`Phi` as one jitted function: each Runge-Kutta stage calls it with the same
+    signature, so it is traced once per solve instead of once per stage."""
+    return phi_unchecked(X, *args)
+
+
+@eqx.filter_jit
+def _variational_rhs(s, Y, args):
+    """`(Phi(X), dS/ds)` of :meth:`Shooting.integrate_with_jacobian` (jitted like :func:`_phi`)."""
+    X, S = Y
+    theta, unravel = ravel_pytree(args)
+    n = X.shape[0]
+    C = jax.jacfwd(lambda v: phi_unchecked(v[:n], *unravel(v[n:])))(jnp.concatenate([X, theta]))
+    return phi_unchecked(X, *args), C[:, :n] @ S + jnp.pad(C[:, n:], ((0, 0), (n, 0)))
+
 
 def ode_args(params: RingParameters):
     """The ODE's arguments `(kappa_g, ridge)` for a ring."""
     return (params.kappa_g, params.ridge)
 
 
+@eqx.filter_jit
+def _ends(shooting, nodes, args):
+    """End states of all segments (jitted: one trace per signature, reused wherever a
+    residual is traced, e.g. several times inside one continuation step)."""
+    return jax.vmap(lambda X: shooting.integrate(X, args))(nodes)
+
+
+@eqx.filter_jit
+def _ends_and_jacobians(shooting, nodes, args):
+    """End states and the `17 x (17 + p)` Jacobians of all segments with respect to their
+    start state and the flattened `args` (one `jax.jacfwd` each; jitted like :func:`_ends`)."""
+    return jax.vmap(lambda X: shooting.integrate_with_jacobian(X, args))(nodes)
+
+
 @jax.custom_jvp
 def _flow(shooting, unravel, nodes, theta):
-    return jax.vmap(lambda X: shooting.integrate(X, unravel(theta)))(nodes)
+    return _ends(shooting, nodes, unravel(theta))
 
 
 _flow = jax.custom_jvp(_flow.fun, nondiff_argnums=(0, 1))
@@ -167,15 +254,7 @@ _flow = jax.custom_jvp(_flow.fun, nondiff_argnums=(0, 1))
 def _flow_jvp(shooting, unravel, primals, tangents):
     nodes, theta = primals
     d_nodes, d_theta = tangents
-
-    def seg(X):
-        def f(v):
-            out = shooting.integrate(v[:17], unravel(v[17:]))
-            return out, out
-
-        return jax.jacfwd(f, has_aux=True)(jnp.concatenate([X, theta]))
-
-    J, ends = jax.vmap(seg)(nodes)
+    ends, J = _ends_and_jacobians(shooting, nodes, unravel(theta))
     d_ends = jnp.einsum("kij,kj->ki", J[:, :, :17], d_nodes) + jnp.einsum("kip,p->ki", J[:, :, 17:], d_theta)
     return ends, d_ends
 

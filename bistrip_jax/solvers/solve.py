@@ -45,10 +45,24 @@ BETA_EDGE = 1e-3
 _TRACES = {"solve": 0}
 
 
+#: default step tolerance (`rtol = atol`) of each method.  Newton: 1e-7, since optimistix
+#: stops once the step just taken and the residual before it are both below it, so the point
+#: returned is one quadratically convergent step past them.  Measured on the re-solve at
+#: beta_n = 0.181 from 0.180 (benchmarks/solve.py): relative steps 3.5e-2, 1.4e-2, 3.0e-3,
+#: 6.2e-5, 1.7e-8, 1.4e-14, max|F| after them ... 5.8e-9, 7.1e-15, 7.3e-15: with 1e-7 Newton
+#: stops after the 5th step (residual 7e-15), with 1e-8 or 1e-10 after a 6th that changes
+#: nothing.  The chord method and Levenberg-Marquardt converge linearly, so a step of 1e-7
+#: can leave an error of that order: they keep 1e-10 (measured: the chord re-solve 2e-4
+#: away then agrees with Newton to 1e-9 in I_r; at 1e-7 it was off by 1.1e-9).
+#: `residual_tol` is checked on its own in every case.
+STEP_TOL = {"newton": 1e-7, "chord": 1e-10, "levenberg-marquardt": 1e-10}
+
+
 class NewtonOptions(eqx.Module):
     """Options of the Newton solve (static).
 
-    **Arguments:** `rtol`, `atol`: optimistix Newton's Cauchy termination (on the step);
+    **Arguments:** `rtol`, `atol`: optimistix's Cauchy termination (on the step; default
+    `None`: :data:`STEP_TOL` of the method, 1e-7 for Newton, 1e-10 for the others);
     `residual_tol`: the largest accepted max-norm of the scaled residual once Newton stops,
     checked independently (optimistix does not look at the residual itself);
     `mu_tol`: the largest accepted `|mu|` (the unfolding unknown, 0 on true solutions of
@@ -61,8 +75,8 @@ class NewtonOptions(eqx.Module):
     (damped, for poor guesses).
     """
 
-    rtol: float = eqx.field(static=True, default=1e-10)
-    atol: float = eqx.field(static=True, default=1e-10)
+    rtol: float | None = eqx.field(static=True, default=None)
+    atol: float | None = eqx.field(static=True, default=None)
     residual_tol: float = eqx.field(static=True, default=1e-8)
     mu_tol: float = eqx.field(static=True, default=1e-4)
     max_steps: int = eqx.field(static=True, default=40)
@@ -71,6 +85,8 @@ class NewtonOptions(eqx.Module):
     def __check_init__(self):
         for name in ("rtol", "atol", "residual_tol", "mu_tol"):
             v = getattr(self, name)
+            if v is None and name in ("rtol", "atol"):
+                continue
             if not (np.isfinite(v) and v > 0):
                 raise ValueError(f"{name} must be a finite number > 0, got {v!r}.")
         if not (isinstance(self.max_steps, int) and self.max_steps >= 1):
@@ -79,11 +95,13 @@ class NewtonOptions(eqx.Module):
             raise ValueError(f"method must be 'newton', 'chord' or 'levenberg-marquardt', got {self.method!r}.")
 
     def solver(self):
+        rtol = STEP_TOL[self.method] if self.rtol is None else self.rtol
+        atol = STEP_TOL[self.method] if self.atol is None else self.atol
         if self.method == "newton":
-            return optx.Newton(rtol=self.rtol, atol=self.atol)
+            return optx.Newton(rtol=rtol, atol=atol)
         if self.method == "chord":
-            return optx.Chord(rtol=self.rtol, atol=self.atol)
-        return optx.LevenbergMarquardt(rtol=self.rtol, atol=self.atol)
+            return optx.Chord(rtol=rtol, atol=atol)
+        return optx.LevenbergMarquardt(rtol=rtol, atol=atol)
 
 
 class RingSolution(eqx.Module):

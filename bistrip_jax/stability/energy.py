@@ -136,22 +136,30 @@ def _cell_maps(w, h):
     return expo, integ
 
 
+def _compose(first, second):
+    """The cell chain's composition: the affine map `(E, g)` of cells `i..j` followed by
+    that of cells `j+1..k` (each maps a frame and position `(F, R)` at its start to
+    `(F E, R + F g)` at its end) is `(E_1 E_2, g_1 + E_1 g_2)`: associative."""
+    E1, g1 = first
+    E2, g2 = second
+    return E1 @ E2, g1 + jnp.einsum("...ij,...j->...i", E1, g2)
+
+
 def frame_and_centreline(x, params: RingParameters, grid: EnergyGrid):
     """Frames `F_i` (columns `D_I, D_II, D_III`) and positions `R_i` at the nodes
-    `i = 0..N` (`F_0 = I`, `R_0 = 0`): `(N+1, 3, 3)`, `(N+1, 3)`."""
+    `i = 0..N` (`F_0 = I`, `R_0 = 0`): `(N+1, 3, 3)`, `(N+1, 3)`.
+
+    The chain of cell maps is an associative product (:func:`_compose`), evaluated by a
+    parallel prefix (`jax.lax.associative_scan`, depth `log2 N`) instead of `N` sequential
+    steps: the stability polish differentiates the closure twice, and through a sequential
+    `scan` that Hessian cost 0.1 s a point at `N = 128` on 2 CPU cores (``docs/stability.md``)."""
     b, _, Om3 = cell_fields(x, grid)
     Om2 = omega_II_from_beta(b, params.kappa_g)
     ws = jnp.stack([jnp.zeros_like(Om2), Om2, Om3], axis=-1)
     expo, integ = jax.vmap(lambda w: _cell_maps(w, grid.h))(ws)
-
-    def step(carry, m):
-        F, R = carry
-        E, G = m
-        return (F @ E, R + F @ G[:, 2]), (F, R)
-
+    Fs, Rs = jax.lax.associative_scan(_compose, (expo, integ[:, :, 2]))
     I, zero = jnp.eye(3, dtype=x.dtype), jnp.zeros(3, x.dtype)
-    (FN, RN), (Fs, Rs) = jax.lax.scan(step, (I, zero), (expo, integ))
-    return jnp.concatenate([Fs, FN[None]]), jnp.concatenate([Rs, RN[None]])
+    return jnp.concatenate([I[None], Fs]), jnp.concatenate([zero[None], Rs])
 
 
 def closure(x, params: RingParameters, grid: EnergyGrid):

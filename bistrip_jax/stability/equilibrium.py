@@ -147,14 +147,20 @@ def _polish_core(x0, params, grid, k, free_beta_n, a_target):
     lam0 = en.multipliers(x0, params, grid)
     y0 = jnp.concatenate([x0, lam0, jnp.zeros((1,), x0.dtype), params.beta_n[None]])
     args = (x0, t_hat, has_shift, params, grid, free_beta_n, a_target)
-    sol = optx.root_find(_kkt_system, optx.Newton(rtol=POLISH_STEP_TOL, atol=POLISH_STEP_TOL), y0, args,
-                         max_steps=POLISH_MAX_STEPS, throw=False)
-    y = sol.value
-    F = _kkt_system(y, args)
+
+    def polish(solver):
+        sol = optx.root_find(_kkt_system, solver, y0, args, max_steps=POLISH_MAX_STEPS, throw=False)
+        F = _kkt_system(sol.value, args)
+        kkt, clo = jnp.max(jnp.abs(F[:n])), jnp.max(jnp.abs(F[n:n + 6]))
+        ok = jnp.all(jnp.isfinite(F)) & (kkt < POLISH_TOL) & (clo < POLISH_TOL)
+        return sol.value, kkt, clo, ok, sol.stats["num_steps"]
+
+    # the chord method first (one KKT Jacobian, at the sampled state, which is within the
+    # grid's truncation error of the discrete equilibrium), Newton where it fails
+    chord = polish(optx.Chord(rtol=POLISH_STEP_TOL, atol=POLISH_STEP_TOL))
+    y, kkt, clo, ok, steps = jax.lax.cond(
+        chord[3], lambda: chord, lambda: polish(optx.Newton(rtol=POLISH_STEP_TOL, atol=POLISH_STEP_TOL)))
     x, lam, c, bn = y[:n], y[n:n + 6], y[n + 6], y[n + 7]
-    kkt = jnp.max(jnp.abs(F[:n]))
-    clo = jnp.max(jnp.abs(F[n:n + 6]))
-    ok = jnp.all(jnp.isfinite(F)) & (kkt < POLISH_TOL) & (clo < POLISH_TOL)
     # tangent of the discrete branch at fixed amplitude: d y / d a = -F_y^{-1} F_a, F_a = -e_last
     Fy = jax.jacfwd(_kkt_system)(y, args)
     dy = jnp.linalg.solve(Fy, jnp.zeros_like(y).at[-1].set(1.0))
@@ -166,7 +172,7 @@ def _polish_core(x0, params, grid, k, free_beta_n, a_target):
     return PointStability(sv.num_unstable, sv.eigenvalues[:k], kkt0, kkt, clo0, clo, c, ok,
                           sv.shift_removed, sv.shift_rayleigh, sv.threshold, bn - params.beta_n,
                           jnp.asarray(free_beta_n), dbn_da, _amplitude(x, grid),
-                          sol.stats["num_steps"], x)
+                          steps, x)
 
 
 _polish_and_analyse = eqx.filter_jit(_polish_core)
@@ -178,6 +184,8 @@ def _polish_batch(x0s, params, beta_ns, a_targets, grid, k, free_beta_n):
     `(B,)`): one compilation per chunk size, grid, `k` and mode."""
     one = lambda x0, bn, a: _polish_core(x0, RingParameters(params.Kr_bar, params.beta0, bn), grid, k,
                                          free_beta_n, a)
+    if x0s.shape[0] == 1:  # no vmap: it would turn the chord/Newton `cond` into running both
+        return jax.tree.map(lambda v: v[None], one(x0s[0], beta_ns[0], a_targets[0]))
     return jax.vmap(one)(x0s, beta_ns, a_targets)
 
 
@@ -208,9 +216,9 @@ def point_stability(x0, params: RingParameters, grid: en.EnergyGrid, k: int = 6,
     a = _amplitude(x0, grid) if amplitude is None else jnp.asarray(amplitude, dtype=float)
     out = None
     if mode in ("auto", "beta_n"):
-        out = _polish_and_analyse(x0, params, grid, k, False, a)
+        out = _polish_and_analyse(x0, params, grid, k, jnp.asarray(False), a)
     if mode == "amplitude" or (mode == "auto" and not bool(out.polished)):
-        out = _polish_and_analyse(x0, params, grid, k, True, a)
+        out = _polish_and_analyse(x0, params, grid, k, jnp.asarray(True), a)
     return PointStability(*(np.asarray(v) for v in out))
 
 
@@ -261,7 +269,7 @@ def _chunked(x0s, params, beta_ns, a_targets, grid, k, free_beta_n, chunk_size, 
     for i in range(0, P, chunk_size):
         idx = np.minimum(np.arange(i, i + chunk_size), P - 1)
         r = _polish_batch(jnp.asarray(x0s[idx]), params, jnp.asarray(beta_ns[idx]), jnp.asarray(a_targets[idx]),
-                          grid, k, free_beta_n)
+                          grid, k, jnp.asarray(free_beta_n))  # traced: both modes share one compilation
         m = min(chunk_size, P - i)
         out.append([np.asarray(v)[:m] for v in r])
         if on_chunk is not None:
