@@ -396,8 +396,7 @@ def follow_branch(bp: BranchPointInfo, params: RingParameters, shooting: Shootin
                           empty, empty, empty, empty, np.zeros((0, 0)), [], br.message, empty,
                           refined=np.zeros((0,), bool))
     pieces = [(problem, br)]
-    mu_last = float(nodes_from_unknowns(jnp.asarray(br.u[-1]), shooting.num_segments,
-                                        state_scale(params.replace(beta_n=float(br.p[-1]))))[1])
+    mu_last = float(br.u[-1][-1])  # the last unknown is mu (nodes_from_unknowns)
     room = algorithm.max_points - br.num_points + 1  # the hand-over point is computed again
     if refine is not None and br.result == STOP.stop_condition and abs(mu_last) > MU_REFINE and room > 1:
         fine = ring_problem(params, refine, bp.family)

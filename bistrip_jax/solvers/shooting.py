@@ -18,9 +18,10 @@ $\beta'(0) + \Omega_{III}(0) = 0$, which removes the shift symmetry along $s$ of
 autonomous problem.  On a true solution $\mu = 0$: a built-in check.
 
 **Jacobian**: the flow of the segments is a `jax.custom_jvp` whose rule computes the 17 x
-(17 + p) transition matrix of each segment with one `jax.jacfwd` (forward mode through
-diffrax, `adjoint=ForwardMode()`), so the shooting Jacobian costs `17 + p` tangent
-integrations per segment instead of one per unknown.
+(17 + p) transition matrix of each segment once (:meth:`Shooting.integrate_with_jacobian`:
+the variational equations on the same explicit Runge-Kutta steps, or `jax.jacfwd` through
+diffrax with `adjoint=ForwardMode()` for adaptive or implicit solvers), so the shooting
+Jacobian costs `17 + p` tangent integrations per segment instead of one per unknown.
 """
 
 from typing import Literal
@@ -176,7 +177,7 @@ class Shooting(eqx.Module):
         and the flattened `args` (`jax.flatten_util.ravel_pytree` order).
 
         Explicit Runge-Kutta on fixed steps: the solver integrates the state together with
-        its variational equations $S' = \partial_X\Phi\,S + [0\ |\ \partial_	heta\Phi]$,
+        its variational equations $S' = \partial_X\Phi\,S + [0\ |\ \partial_\theta\Phi]$,
         $S(0) = [I\ |\ 0]$, the same steps and stages for both.  For a Runge-Kutta method this
         *is* the derivative of the discrete flow (linearising the stages commutes with the
         scheme), so it equals `jax.jacfwd` through the solve to round-off (tests), and it
@@ -238,7 +239,8 @@ def _ends(shooting, nodes, args):
 @eqx.filter_jit
 def _ends_and_jacobians(shooting, nodes, args):
     """End states and the `17 x (17 + p)` Jacobians of all segments with respect to their
-    start state and the flattened `args` (one `jax.jacfwd` each; jitted like :func:`_ends`)."""
+    start state and the flattened `args` (:meth:`Shooting.integrate_with_jacobian`; jitted
+    like :func:`_ends`)."""
     return jax.vmap(lambda X: shooting.integrate_with_jacobian(X, args))(nodes)
 
 
