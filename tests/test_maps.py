@@ -356,12 +356,10 @@ def test_window_map_two_devices_equals_one_device(tmp_path, capsys):
     t0 = time.perf_counter()
     one = window_map(WINDOW_KR, WINDOW_B0, win, tile_size=2)
     t_one = time.perf_counter() - t0
-    from bistrip_jax import SINGLE_THREAD_BLAS
-
-    # one OpenBLAS thread: the 2 points are batched on the one device (the vmap route, which
-    # deadlocked with OpenBLAS's default threads: docs/maps.md, CPU batching)
+    # on CPU the points of a device run one at a time (the batched route deadlocked, also
+    # once with one OpenBLAS thread: docs/maps.md, CPU batching)
     assert one["info"]["num_devices"] == 1
-    assert one["info"]["batch"] == ("vmap" if SINGLE_THREAD_BLAS else "serial")
+    assert one["info"]["batch"] == "serial"
     two = run_on_two_devices(f"""
         import time
         from bistrip_jax.maps import WindowSettings, window_map

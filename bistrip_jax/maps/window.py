@@ -251,17 +251,16 @@ def window_map(Kr_bar, beta0, win: WindowSettings | None = None, thresholds=None
 
     `batch`: `"vmap"` (every point of a device in one batched program) or `"serial"`
     (vmap over the devices, `lax.map` over each device's points); default `"vmap"`, except
-    on the CPU backend with a multi-threaded OpenBLAS, where the batched kernel (two or
-    more points per device) deadlocked (jax 0.10.2: jaxlib's batched LAPACK kernels, the
-    SVD of the switch and the LUs of the Newton solves, waited on tasks of their own busy
-    thread pool; with `OPENBLAS_NUM_THREADS=1`, which importing `bistrip_jax` first sets,
-    the same run finished in 109 s: ``docs/maps.md``, *CPU batching*).  Both
-    give the same numbers (one per-point program).
+    on the CPU backend, where the batched kernel (two or more points per device) deadlocked
+    (jax 0.10.2: jaxlib's batched LAPACK kernels, the SVD of the switch and the LUs of the
+    Newton solves, waited on tasks of their own busy thread pool).  One OpenBLAS thread
+    seemed to cure it (the same run finished in 109 s), but the slow 2-device test hung
+    again in its batched 1-device run with `OPENBLAS_NUM_THREADS=1` (fifth session:
+    idle in `BlockUntilReady`), so the CPU default is `"serial"` again (``docs/maps.md``,
+    *CPU batching*).  Both give the same numbers (one per-point program).
     """
     if batch is None:
-        from .. import SINGLE_THREAD_BLAS
-
-        batch = "serial" if (jax.default_backend() == "cpu" and not SINGLE_THREAD_BLAS) else "vmap"
+        batch = "serial" if jax.default_backend() == "cpu" else "vmap"
     if batch not in ("vmap", "serial"):
         raise ValueError(f"batch must be 'vmap' or 'serial', got {batch!r}.")
     win = WindowSettings() if win is None else win
