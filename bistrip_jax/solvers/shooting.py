@@ -220,8 +220,13 @@ def _variational_rhs(s, Y, args):
     X, S = Y
     theta, unravel = ravel_pytree(args)
     n = X.shape[0]
-    C = jax.jacfwd(lambda v: phi_unchecked(v[:n], *unravel(v[n:])))(jnp.concatenate([X, theta]))
-    return phi_unchecked(X, *args), C[:, :n] @ S + jnp.pad(C[:, n:], ((0, 0), (n, 0)))
+
+    def phi(v):  # Phi itself as the auxiliary output: one evaluation for value and Jacobian
+        out = phi_unchecked(v[:n], *unravel(v[n:]))
+        return out, out
+
+    C, F = jax.jacfwd(phi, has_aux=True)(jnp.concatenate([X, theta]))
+    return F, C[:, :n] @ S + jnp.pad(C[:, n:], ((0, 0), (n, 0)))
 
 
 def ode_args(params: RingParameters):
@@ -265,11 +270,6 @@ def flow(shooting: Shooting, nodes, args):
     """End states of all segments, `(M, 17)`, from their start states `nodes` `(M, 17)`."""
     theta, unravel = ravel_pytree(args)
     return _flow(shooting, unravel, nodes, theta)
-
-
-def transition_matrices(shooting: Shooting, nodes, args):
-    """Per-segment transition matrices `d X_end / d X_start`, `(M, 17, 17)`."""
-    return jax.vmap(jax.jacfwd(lambda X: shooting.integrate(X, args)))(nodes)
 
 
 def nodes_from_unknowns(z, num_segments: int, scale):
