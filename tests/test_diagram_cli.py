@@ -14,9 +14,9 @@ ARGS = ["diagram", "--segments", "32", "--steps-per-segment", "8", "--max-points
         "--families", "ridge,centerline", "--stability-grid", "32", "--no-plots", "--json"]
 
 
-def _run(out, cache, wait_for=None):
+def _run(out, cache, wait_for=None, extra=()):
     env = dict(os.environ, BISTRIP_JAX_CACHE=str(cache), MPLBACKEND="Agg")
-    cmd = [sys.executable, "-m", "bistrip_jax.cli.main", *ARGS, "--out", str(out)]
+    cmd = [sys.executable, "-m", "bistrip_jax.cli.main", *ARGS, "--out", str(out), *extra]
     if wait_for is None:
         r = subprocess.run(cmd, env=env, capture_output=True, text=True, timeout=900)
         assert r.returncode == 0, r.stderr
@@ -35,11 +35,14 @@ def _run(out, cache, wait_for=None):
 @pytest.mark.slow  # three CLI runs: ~3 min on 2 cores
 def test_interrupted_run_resumes_to_the_same_result(tmp_path):
     """Kill a run as soon as its first branch is on disk; the rerun loads that branch
-    (says so) and computes the rest; its summary equals an uninterrupted run's."""
+    (says so) and computes the rest; its summary equals an uninterrupted run's.  The
+    reference runs the branches on two threads, the interrupted run on one (so that it
+    is caught between its branches): the files agree, so the threads change nothing."""
     cache = tmp_path / "cache"
-    ref, _ = _run(tmp_path / "ref", cache)
+    ref, _ = _run(tmp_path / "ref", cache, extra=("--workers", "2"))
+    assert ref["workers"] == 2
     out = tmp_path / "run"
-    _run(out, cache, wait_for="ridge_n2.json")
+    _run(out, cache, wait_for="ridge_n2.json", extra=("--workers", "1"))
     assert not (out / "branches" / "centerline_n2.json").exists()  # really interrupted
     got, err = _run(out, cache)
     assert "ridge_n2: loaded" in err
@@ -82,6 +85,8 @@ def test_bad_input_exit_2(capsys):
     assert "n must be an integer >= 2" in capsys.readouterr().err
     assert main(["diagram", "--beta0", "2"]) == 2
     assert "beta0 must lie in" in capsys.readouterr().err
+    assert main(["diagram", "--workers", "-1"]) == 2
+    assert "--workers must be 0" in capsys.readouterr().err
 
 
 def test_plot_marks_a_covered_circle_crossing_apart_from_folds():
@@ -98,3 +103,24 @@ def test_plot_marks_a_covered_circle_crossing_apart_from_folds():
         assert len(marks) == 1 and marks[0].get_xdata()[0] == 1.2692
         assert not [ln for ln in ax.lines if ln.get_marker() == "x"]
         assert any("3-covered circle" in t.get_text() for t in ax.texts)
+
+
+def test_branches_on_two_threads_equal_one_thread(tmp_path, capsys):
+    """The branches run on worker threads (`--workers`); each branch is computed by the
+    same code on its own, so two threads must give the files of one thread bit for bit
+    (branches and stability)."""
+    from bistrip_jax.cli.main import main
+
+    args = ["diagram", "--max-points", "3", "--stability-grid", "16", "--refine-steps", "0", "--no-plots",
+            "--json"]
+    summaries = {}
+    for w in (2, 1):
+        assert main(args + ["--workers", str(w), "--out", str(tmp_path / f"w{w}")]) == 0
+        summaries[w] = json.loads(capsys.readouterr().out)
+    assert summaries[2]["workers"] == 2 and summaries[1]["workers"] == 1
+    for name in ("ridge_n2", "centerline_n2", "ridge_n2_stability", "centerline_n2_stability"):
+        a, b = (dict(np.load(tmp_path / f"w{w}" / "branches" / f"{name}.npz")) for w in (2, 1))
+        assert a.keys() == b.keys()
+        for k in a:
+            np.testing.assert_array_equal(a[k], b[k], err_msg=f"{name}: {k}")
+    assert [b["num_points"] for b in summaries[2]["branches"]] == [3, 3]

@@ -67,7 +67,10 @@ def add_parser(subparsers):
     p.add_argument("--amplitude", type=float, default=0.05, help="branch-switching distance (default 0.05)")
     p.add_argument("--stability-grid", type=int, default=128,
                    help="cells of the discrete energy for the stability of every point (default 128, "
-                        "~2.6 s a point on 2 cores; 0: skip)")
+                        "~0.1 s a point; 0: skip)")
+    p.add_argument("--workers", type=int, default=0,
+                   help="threads for the branches, which are independent (default 0: one per CPU, at most "
+                        "one per branch; 1: one after the other; the results do not depend on it)")
     p.add_argument("--json", action="store_true", help="print one JSON summary on stdout")
     p.add_argument("--no-plots", action="store_true", help="skip the pictures")
     return p
@@ -100,11 +103,12 @@ STABILITY_FIELDS = ("num_unstable", "stable", "polished", "eigenvalues", "kkt_sa
                     "shift_rayleigh", "beta_n_shift")
 
 
-def _stability_of(name, b, params, shootings, grid, folder, settings):
+def _stability_of(name, b, params, shootings, grid, folder, settings, position=0, check=None):
     """Stability of every point of branch `b` (`stability.branch_stability`, the progress
-    bar updated per point; each point's dense state from the discretisation that computed
-    it, `shootings[refined]`); saved as ``<name>_stability.npz`` + ``.json`` (written last)
-    and reloaded on a rerun with the same settings."""
+    bar updated per point, `check()` called after each point (it may raise to stop); each
+    point's dense state from the discretisation that computed it, `shootings[refined]`);
+    saved as ``<name>_stability.npz`` + ``.json`` (written last) and reloaded on a rerun
+    with the same settings."""
     from ..stability import branch_stability
 
     stem = f"{name}_stability"
@@ -112,7 +116,13 @@ def _stability_of(name, b, params, shootings, grid, folder, settings):
     if found is not None:
         _common.info(f"{name}: stability loaded from {folder} (finished earlier)")
         return found[0]
-    bar = _common.progress(total=len(b["beta_n"]), desc=f"{name} stability")
+    bar = _common.progress(total=len(b["beta_n"]), desc=f"{name} stability", position=position)
+
+    def on_chunk(m):
+        bar.update(m)
+        if check is not None:
+            check()
+
     refined = np.asarray(b["refined"], dtype=bool)
     data = {}
     for flag in (False, True):
@@ -120,7 +130,7 @@ def _stability_of(name, b, params, shootings, grid, folder, settings):
         if idx.size == 0:
             continue
         r = branch_stability(b["u"][idx], b["beta_n"][idx], params, shootings[flag], grid, k=4,
-                             on_chunk=bar.update)
+                             on_chunk=on_chunk)
         for f in STABILITY_FIELDS:
             v = np.asarray(getattr(r, f))
             if f not in data:
@@ -196,6 +206,125 @@ def _covered(points):
     return [dict(beta_n=float(bn), m=int(m)) for bn, m in points]
 
 
+def _workers(requested, num_jobs) -> int:
+    """Threads for the branches: `requested`, or (0) one per CPU this process may use,
+    at most one per branch."""
+    if requested:
+        return max(1, min(requested, num_jobs))
+    import os
+
+    cpus = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else (os.cpu_count() or 1)
+    return max(1, min(cpus, num_jobs))
+
+
+class _Cancelled(Exception):
+    """Raised inside a worker at its next point once the run is interrupted."""
+
+
+class _BranchJob:
+    """One branch of the diagram, start to finish, in a worker thread: loaded from disk or
+    switched onto and continued, saved, then the stability of its points (loaded or
+    computed, saved).  Branches are independent, so the workers share nothing but the
+    compiled code: JAX runs the computations outside the GIL, and on 2 cores two branches
+    take about the time of the longer one (``docs/numerics.md``)."""
+
+    def __init__(self, args, params, shootings, algorithm, bounds, folder, settings, grid, timings, t0):
+        import threading
+
+        self.args, self.params, self.shootings, self.algorithm = args, params, shootings, algorithm
+        self.bounds, self.folder, self.settings, self.grid = bounds, folder, settings, grid
+        self.timings, self.t0 = timings, t0
+        #: set once the first branch has its first point (the continuation step is then
+        #: compiled) or is done: the other workers wait for it instead of compiling the
+        #: same step a second time in parallel
+        self.warmed = threading.Event()
+        self.cancel = threading.Event()
+
+    def _check(self):
+        if self.cancel.is_set():
+            raise _Cancelled
+
+    def __call__(self, position, bp):
+        from ..scenes import ring
+
+        if position > 0:
+            self.warmed.wait()
+        self._check()
+        name = f"{bp.family}_n{bp.n}"
+        b = _load_branch(self.folder, name, self.settings)
+        if b is not None:
+            _common.info(f"{name}: loaded from {self.folder} (finished earlier)")
+            if position == 0:
+                self.warmed.set()
+        else:
+            bar = _common.progress(total=self.args.max_points, desc=name, position=position)
+
+            def tick(i, u, p):
+                self._check()
+                if position == 0:
+                    self.warmed.set()
+                bar.update(1)
+                bar.set_postfix(beta_n=f"{p:.4f}")
+                if bar.disable and i % 10 == 0:  # no terminal: a log line every 10 points
+                    _common.info(f"  {name}: point {i}, beta_n = {p:.6f}, {time.time() - self.t0:.0f} s")
+
+            t_branch = time.time()
+            try:
+                rb = ring.follow_branch(bp, self.params, self.shootings[0], self.algorithm,
+                                        amplitude=self.args.amplitude, beta_n_bounds=self.bounds,
+                                        callback=tick, refine=self.shootings[1])
+            finally:
+                if position == 0:
+                    self.warmed.set()
+                bar.close()
+            self.timings[name] = time.time() - t_branch
+            _save_branch(self.folder, name, rb, self.settings)
+            _common.info(f"{name}: {len(rb.beta_n)} points, folds {['%.6f' % f for f in rb.folds]}, "
+                         f"covered circles {rb.covered_circles}, end: {rb.end_reason}")
+            b = _as_dict(rb)
+        stab = None
+        if self.grid is not None:
+            t_stab = time.time()
+            stab_settings = dict(self.settings, stability_grid=self.args.stability_grid)
+            stab = _stability_of(name, b, self.params, self.shootings, self.grid, self.folder, stab_settings,
+                                 position=position, check=self._check)
+            self.timings[f"{name}_stability"] = time.time() - t_stab
+        return name, b, stab
+
+
+def _circle_interval(params, grid):
+    """The circle's stable interval on `grid` (`stability.circle_stable_interval`), or
+    `None` without a grid or when the circle is unstable at `beta0` on it."""
+    if grid is None:
+        return None
+    from ..stability import circle_stable_interval
+
+    try:
+        return list(circle_stable_interval(params.Kr_bar, params.beta0, grid))
+    except ValueError as e:
+        _common.info(f"circle: no stable interval around beta0 ({e})")
+        return None
+
+
+def _run_jobs(job, bps, workers, meanwhile=None):
+    """`([(name, branch, stability)], meanwhile())`: every branch point's job, in the order
+    of `bps`, on `workers` threads, while this thread runs `meanwhile`.  Ctrl-C stops
+    every worker at its next point; the branches finished by then are on disk."""
+    from concurrent.futures import ThreadPoolExecutor
+
+    with ThreadPoolExecutor(max_workers=workers, thread_name_prefix="branch") as pool:
+        futures = [pool.submit(job, i, bp) for i, bp in enumerate(bps)]
+        try:
+            extra = None if meanwhile is None else meanwhile()
+            return [f.result() for f in futures], extra
+        except BaseException:
+            job.cancel.set()
+            job.warmed.set()
+            for f in futures:
+                f.cancel()
+            raise
+
+
 def run(args) -> int:
     from ..scenes import ring
 
@@ -211,6 +340,8 @@ def run(args) -> int:
         raise ValueError(f"--beta-n-min must be below --beta-n-max, got {args.beta_n_min} and {args.beta_n_max}.")
     if args.stability_grid != 0 and args.stability_grid < 8:
         raise ValueError(f"--stability-grid must be 0 (off) or an integer >= 8, got {args.stability_grid}.")
+    if args.workers < 0:
+        raise ValueError(f"--workers must be 0 (one per CPU) or an integer >= 1, got {args.workers}.")
     if args.refine_steps < 0:
         raise ValueError(f"--refine-steps must be 0 (off) or an integer >= 1, got {args.refine_steps}.")
     params = RingParameters(args.Kr_bar, args.beta0, args.beta0)
@@ -227,48 +358,18 @@ def run(args) -> int:
     for bp in bps:
         _common.info(f"  {bp.family} n={bp.n} at beta_n = {bp.beta_n:.10f} (null dim {bp.null_dim})")
     algorithm = ring.default_algorithm(shooting, detect_branch_points=False, max_points=args.max_points)
-
-    branches = {}
-    for bp in bps:
-        name = f"{bp.family}_n{bp.n}"
-        old = _load_branch(folder, name, settings)
-        if old is not None:
-            _common.info(f"{name}: loaded from {folder} (finished earlier)")
-            branches[name] = old
-            continue
-        bar = _common.progress(total=args.max_points, desc=name)
-
-        def tick(i, u, p, bar=bar, name=name):
-            bar.update(1)
-            bar.set_postfix(beta_n=f"{p:.4f}")
-            if bar.disable and i % 10 == 0:  # no terminal: a log line every 10 points
-                _common.info(f"  {name}: point {i}, beta_n = {p:.6f}, {time.time() - t0:.0f} s")
-
-        t_branch = time.time()
-        b = ring.follow_branch(bp, params, shooting, algorithm, amplitude=args.amplitude,
-                               beta_n_bounds=bounds, callback=tick, refine=refine)
-        timings[name] = time.time() - t_branch
-        bar.close()
-        _save_branch(folder, name, b, settings)
-        _common.info(f"{name}: {len(b.beta_n)} points, folds {['%.6f' % f for f in b.folds]}, "
-                     f"covered circles {b.covered_circles}, end: {b.end_reason}")
-        branches[name] = _as_dict(b)
-
-    stability, circle_interval = {}, None
+    grid = None
     if args.stability_grid:
-        from ..stability import circle_stable_interval
         from ..stability.energy import EnergyGrid
 
         grid = EnergyGrid(num_cells=args.stability_grid)
-        stab_settings = dict(settings, stability_grid=args.stability_grid)
-        for name, b in branches.items():
-            t_stab = time.time()
-            stability[name] = _stability_of(name, b, params, (shooting, refine), grid, folder, stab_settings)
-            timings[f"{name}_stability"] = time.time() - t_stab
-        try:
-            circle_interval = list(circle_stable_interval(params.Kr_bar, params.beta0, grid))
-        except ValueError as e:  # the circle is unstable at beta0 on this grid: no interval
-            _common.info(f"circle: no stable interval around beta0 ({e})")
+    job = _BranchJob(args, params, (shooting, refine), algorithm, bounds, folder, settings, grid, timings, t0)
+    t_branches = time.time()
+    results, circle_interval = _run_jobs(job, bps, _workers(args.workers, len(bps)),
+                                         meanwhile=lambda: _circle_interval(params, grid))
+    timings["branches_wall"] = time.time() - t_branches
+    branches = {name: b for name, b, _ in results}
+    stability = {name: st for name, _, st in results if st is not None}
     files = {"branches": str(folder)}
     if not args.no_plots:
         t_plots = time.time()
@@ -286,7 +387,7 @@ def run(args) -> int:
                        stability=_stability_summary(b, stability[name]) if name in stability else None)
                   for name, b in branches.items()],
         circle_stable_interval=circle_interval, stability_grid=args.stability_grid or None,
-        settings=settings, newton=dict(rtol=algorithm.newton_rtol, atol=algorithm.newton_atol,
+        settings=settings, workers=_workers(args.workers, len(bps)), newton=dict(rtol=algorithm.newton_rtol, atol=algorithm.newton_atol,
                                        residual_tol=algorithm.residual_tol),
         versions=_common.versions(), files=files, wall_time_s=time.time() - t0,
         timings_s=timings,
