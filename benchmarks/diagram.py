@@ -1,11 +1,12 @@
 """Wall time of the full default diagram (`bistrip diagram`), cold and warm, and points
 per second along the branches.
 
-cold: a fresh persistent-compilation cache and a fresh output folder (everything
-compiles); warm: the same cache, a fresh output folder (compiled code is loaded, every
-branch is recomputed).  Each run is a separate process, as a user would run it.
+cold: a fresh persistent-compilation cache and a fresh output folder (everything is
+traced and compiles); warm: the same cache, a fresh output folder (the traced programs of
+the big functions and the compiled code are loaded, every branch is recomputed).  Each
+run is a separate process, as a user would run it.
 
-    python benchmarks/diagram.py [--segments 32] [--max-points 80]   (the CLI defaults)
+    python benchmarks/diagram.py [--segments 32] [--max-points 80] [--workers 0]   (the CLI defaults)
 
 Prints a table and writes benchmarks/results/diagram.json.
 """
@@ -38,8 +39,9 @@ def main():
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--segments", type=int, default=32)
     ap.add_argument("--max-points", type=int, default=80)
+    ap.add_argument("--workers", type=int, default=0, help="threads for the branches (0: one per CPU)")
     a = ap.parse_args()
-    extra = ["--segments", str(a.segments), "--max-points", str(a.max_points)]
+    extra = ["--segments", str(a.segments), "--max-points", str(a.max_points), "--workers", str(a.workers)]
     with tempfile.TemporaryDirectory() as tmp:
         tmp = Path(tmp)
         cold, summary = run_once(tmp / "cold", tmp / "cache", extra)
@@ -48,7 +50,8 @@ def main():
     import jax
 
     record = dict(
-        benchmark="diagram", settings=summary["settings"], cold_s=cold, warm_s=warm,
+        benchmark="diagram", settings=summary["settings"], workers=summary.get("workers"),
+        cold_s=cold, warm_s=warm,
         points=points, points_per_s_warm=points / warm,
         phases_cold_s=summary.get("timings_s"), phases_warm_s=summary_w.get("timings_s"),
         branches=[{k: b[k] for k in ("family", "n", "bifurcation", "folds", "end_reason", "num_points")}
@@ -58,13 +61,15 @@ def main():
     )
     RESULTS.mkdir(exist_ok=True)
     (RESULTS / "diagram.json").write_text(json.dumps(record, indent=2))
-    print(f"bistrip diagram, default scene, {a.segments} segments, max {a.max_points} points/branch "
-          f"({record['device']}, float64, jax {record['jax']})")
+    print(f"bistrip diagram, default scene, {a.segments} segments, max {a.max_points} points/branch, "
+          f"{record['workers']} worker thread(s) ({record['device']}, float64, jax {record['jax']}, "
+          f"{os.cpu_count()} CPUs)")
     print(f"{'run':8s} {'wall [s]':>10s} {'target [s]':>11s}")
     print(f"{'cold':8s} {cold:10.1f} {60.0:11.1f}")
     print(f"{'warm':8s} {warm:10.1f} {20.0:11.1f}")
     print(f"points computed (warm run): {points}, {points / warm:.2f} points/s")
-    print("phases inside the job (cold / warm, s; the rest is start-up: imports, cache loading):")
+    print("phases inside the job (cold / warm, s; branches_wall: all branches and their stability,\n"
+          "on the worker threads, whose phases overlap; the rest is start-up and imports):")
     for k, v in (record["phases_warm_s"] or {}).items():
         print(f"  {k:28s} {record['phases_cold_s'].get(k, float('nan')):7.1f} {v:7.1f}")
     for b in record["branches"]:

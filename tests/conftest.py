@@ -3,6 +3,10 @@
 import os
 
 os.environ.setdefault("MPLBACKEND", "Agg")
+# commands run in-process (`main([...])`) must not turn on the persistent compilation cache
+# and the exported-program cache for the rest of this process (the subprocess tests name
+# their own cache folder)
+os.environ["BISTRIP_JAX_CACHE"] = "off"
 
 import jax  # noqa: E402
 

@@ -105,18 +105,22 @@ def test_plot_marks_a_covered_circle_crossing_apart_from_folds():
         assert any("3-covered circle" in t.get_text() for t in ax.texts)
 
 
-def test_branches_on_two_threads_equal_one_thread(tmp_path, capsys):
+def test_branches_on_two_threads_equal_one_thread(tmp_path):
     """The branches run on worker threads (`--workers`); each branch is computed by the
     same code on its own, so two threads must give the files of one thread bit for bit
-    (branches and stability)."""
-    from bistrip_jax.cli.main import main
-
+    (branches and stability).  Run as separate processes, as a user runs them, sharing
+    one cache folder (the second run loads the programs the first exported)."""
+    cache = tmp_path / "cache"
     args = ["diagram", "--max-points", "3", "--stability-grid", "16", "--refine-steps", "0", "--no-plots",
             "--json"]
+    env = dict(os.environ, BISTRIP_JAX_CACHE=str(cache), MPLBACKEND="Agg")
     summaries = {}
     for w in (2, 1):
-        assert main(args + ["--workers", str(w), "--out", str(tmp_path / f"w{w}")]) == 0
-        summaries[w] = json.loads(capsys.readouterr().out)
+        cmd = [sys.executable, "-m", "bistrip_jax.cli.main", *args, "--workers", str(w), "--out",
+               str(tmp_path / f"w{w}")]
+        r = subprocess.run(cmd, env=env, capture_output=True, text=True, timeout=900)
+        assert r.returncode == 0, r.stderr
+        summaries[w] = json.loads(r.stdout)
     assert summaries[2]["workers"] == 2 and summaries[1]["workers"] == 1
     for name in ("ridge_n2", "centerline_n2", "ridge_n2_stability", "centerline_n2_stability"):
         a, b = (dict(np.load(tmp_path / f"w{w}" / "branches" / f"{name}.npz")) for w in (2, 1))
@@ -124,3 +128,5 @@ def test_branches_on_two_threads_equal_one_thread(tmp_path, capsys):
         for k in a:
             np.testing.assert_array_equal(a[k], b[k], err_msg=f"{name}: {k}")
     assert [b["num_points"] for b in summaries[2]["branches"]] == [3, 3]
+    # the first run exported its big programs into the cache folder (the second one loaded them)
+    assert any(cache.joinpath("exported").glob("*.hlo"))

@@ -39,14 +39,19 @@ def setup_compilation_cache(environ=None) -> str | None:
 
     A cache folder the user already configured (``JAX_COMPILATION_CACHE_DIR`` or
     ``jax.config``) is kept.  Every compilation is cached (minimum compile time 0 s, no
-    size threshold): the closed-form kernels compile in well under the 1 s default.
+    size threshold): the closed-form kernels compile in well under the 1 s default.  The
+    traced programs of the big jitted functions are kept in its ``exported/`` subfolder
+    (:mod:`bistrip_jax._export_cache`), so that a second run does not trace them again.
 
     **Returns:** the cache folder in use, or ``None`` when disabled.
     """
     import jax
 
+    from .. import _export_cache
+
     current = jax.config.jax_compilation_cache_dir
     if current:
+        _export_cache.enable(Path(current) / "exported")
         return str(current)
     path = cache_dir_from_env(environ)
     if path is None:
@@ -55,6 +60,7 @@ def setup_compilation_cache(environ=None) -> str | None:
     jax.config.update("jax_compilation_cache_dir", str(path))
     jax.config.update("jax_persistent_cache_min_compile_time_secs", 0.0)
     jax.config.update("jax_persistent_cache_min_entry_size_bytes", -1)
+    _export_cache.enable(path / "exported")
     return str(path)
 
 

@@ -19,6 +19,12 @@ r"""``bistrip diagram``: the main job, the bifurcation diagram of the closed rin
    ``docs/stability.md``), saved as ``branches/<name>_stability.npz`` (resumable too); the
    diagram draws stable parts solid and unstable parts dashed.
 
+The branches are independent: each one, then its stability, runs on a worker thread
+(``--workers``, default one per CPU, at most one per branch), the circle's stable interval
+meanwhile on the main thread.  JAX runs compiled code outside the GIL, so on 2 cores two
+branches take about as long as the longer one; the files are the same bit for bit as
+with ``--workers 1`` (tests).
+
 ``--json`` prints a summary with, per branch, ``family, n, bifurcation, folds,
 covered_circles, end_reason, stability`` (unstable directions per point and where they
 change), and the circle's stable interval.

@@ -33,6 +33,7 @@ import numpy as np
 from jaxtyping import Array, Bool, Float, Int
 
 from .._config import check_x64
+from .._export_cache import export_jit
 from .branch import STOP, Branch
 from .problem import (
     ContinuationProblem,
@@ -313,7 +314,7 @@ def _step(problem, alg, x, t, ds, bounds, start, normal0, J):
     )
 
 
-_step_compiled = eqx.filter_jit(_step)
+_step_compiled = export_jit(_step)
 
 
 def no_jacobian(x):

@@ -43,6 +43,7 @@ At the located point the SVD of `F_u` gives the singular values, the null-space 
 """
 
 import math
+from typing import NamedTuple
 
 import equinox as eqx
 import jax.numpy as jnp
@@ -50,6 +51,7 @@ import numpy as np
 from scipy.optimize import brentq
 from jaxtyping import Array, Bool, Float, Int
 
+from .._export_cache import export_jit
 from .branch import Branch, SpecialPoint
 from .problem import ContinuationProblem, newton_solve, wnorm
 from .pseudo_arclength import PseudoArclength, _step_jit, _weights
@@ -99,7 +101,7 @@ def _locate_fold(problem, alg, xa, ta, xb, tb):
 _locate_fold_jit = eqx.filter_jit(_locate_fold)
 
 
-@eqx.filter_jit
+@export_jit
 def _jacobian(problem, x):
     return problem.jacobian(x)
 
@@ -178,7 +180,7 @@ def _locate_branch_point(problem, alg, xa, ta, xb, w):
     return np.asarray(pt.x), bool(pt.record), float(pt.sigma_min)
 
 
-def _locate_fold_along_branch(problem, alg, xa, ta, xb, w):
+def _locate_fold_along_branch(problem, alg, xa, ta, xb, w, tb=None):
     """The fold between `xa` and `xb` as the zero of `dp/ds` along the branch.
 
     Each probe is the continuation's own jitted step in hyperplane mode (the bordered
@@ -190,6 +192,11 @@ def _locate_fold_along_branch(problem, alg, xa, ta, xb, w):
     diffrax) the augmented fold system `F = 0, F_u v = 0` of :func:`_locate_fold` costs
     minutes to compile and run, this a few probes.
 
+    The ends of the bracket are the branch points themselves: `xa` (tangent `ta`) at
+    `s = 0`, and `xb`, which lies on the hyperplane of `s = t_a^T W (x_b - x_a)`, with its
+    tangent `tb` (oriented along `ta`, as a probe's is) when given, so they are not solved
+    again (two Newton solves saved per fold).
+
     **Returns:** `(x, ok)`.
     """
     S_len = float(np.sum(w * ta * (xb - xa)))
@@ -197,7 +204,9 @@ def _locate_fold_along_branch(problem, alg, xa, ta, xb, w):
     tj = jnp.asarray(ta)
     ds0 = jnp.asarray(alg.ds, dtype=jnp.float64)
     free = jnp.asarray([-np.inf, np.inf])
-    cache = {}
+    cache = {0.0: _Known(np.asarray(xa), np.asarray(ta))}
+    if tb is not None:
+        cache[S_len] = _Known(np.asarray(xb), np.asarray(tb))
 
     # Newton probes even with the chord corrector: with the chord matrix of xa, the probes
     # next to the default scene's 3-covered circle (a branch point, where the hyperplane
@@ -224,6 +233,14 @@ def _locate_fold_along_branch(problem, alg, xa, ta, xb, w):
         return np.asarray(probe(root).x), True
     except (_ProbeFailed, RuntimeError, ValueError):
         return _best_probe(cache, a, b, xb)
+
+
+class _Known(NamedTuple):
+    """A point of the branch itself, standing in for a probe at the bracket's ends."""
+
+    x: np.ndarray
+    t: np.ndarray
+    record: bool = True
 
 
 #: a fold search cut short by a failed probe still counts as located when its best probe
@@ -286,7 +303,7 @@ def find_special_points(
     if algorithm.detect_folds:
         tp = T[:, -1]
         for i in np.nonzero(tp[:-1] * tp[1:] < 0)[0]:
-            x, ok = _locate_fold_along_branch(problem, algorithm, X[i], T[i], X[i + 1], w)
+            x, ok = _locate_fold_along_branch(problem, algorithm, X[i], T[i], X[i + 1], w, T[i + 1])
             t, U, S, Vt, scale, _, _ = _host_info(problem, x, T[i], w, (X[i], X[i + 1]))
             null_dim, right, left = _null_info(U, S, Vt, scale, algorithm.null_rtol)
             out.append(

@@ -27,6 +27,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from .._export_cache import export_jit
 from ..base_state.params import RingParameters
 from ..continuation import (
     STOP,
@@ -199,7 +200,7 @@ def _circle_null_space(beta_n, params, shooting, k=2):
     return np.asarray(z), S / S[0], Vt[-k:].T
 
 
-_jacobian = eqx.filter_jit(lambda z, p, sh, fam: jax.jacfwd(shooting_residual)(z, p, sh, fam))
+_jacobian = export_jit(lambda z, p, sh, fam: jax.jacfwd(shooting_residual)(z, p, sh, fam))
 
 
 def circle_tangent(params: RingParameters, shooting: Shooting, beta_n):
@@ -259,7 +260,7 @@ def branch_observables(u, p, args: RingArgs, points_per_segment: int = 8):
     return {k: jnp.concatenate([c[k] for c in chunks])[:P] for k in chunks[0]}
 
 
-@eqx.filter_jit
+@export_jit
 def _branch_observables(u, p, args: RingArgs, points_per_segment: int):
 
     def one(u, p):

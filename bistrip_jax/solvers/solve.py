@@ -17,6 +17,7 @@ import jax.numpy as jnp
 import numpy as np
 import optimistix as optx
 
+from .._export_cache import export_jit
 from .._config import check_x64
 from ..base_state.params import RingParameters
 from ..model import lambda_plus_nearly_circular, omega_II_from_beta
@@ -194,7 +195,7 @@ def _outcome(opt_result, finite, beta_min, res_norm, mu, newton):
     return RESULTS.where(finite, r, RESULTS.nonfinite)
 
 
-@eqx.filter_jit
+@export_jit
 def _solve(params, z0, shooting, family, newton, points_per_segment):
     _TRACES["solve"] += 1
     fn = lambda z, p: shooting_residual(z, p, shooting, family)

@@ -21,12 +21,12 @@ with $\Omega_{III} = 0$, a centerline mode the reverse (appendix B).
 
 import math
 
-import equinox as eqx
 import jax
 import jax.numpy as jnp
 import numpy as np
 from scipy.optimize import brentq
 
+from .._export_cache import export_jit
 from ..base_state.params import RingParameters
 from ..base_state.ring import circular_state
 from ..model import state as st
@@ -50,13 +50,13 @@ def corotating_state(params: RingParameters):
     return X0.at[st.R].add(-_CENTRE)
 
 
-@eqx.filter_jit
+@export_jit
 def corotating_jacobian(params: RingParameters):
     """$A = \\partial G / \\partial Y$ at $Y_0$, `(17, 17)`, by `jax.jacfwd`."""
     return jax.jacfwd(corotating_rhs)(corotating_state(params), params.kappa_g, params.ridge)
 
 
-@eqx.filter_jit
+@export_jit
 def _dets(beta_n, Kr_bar, beta0, n):
     def one(b):
         p = RingParameters(Kr_bar, beta0, b)  # tracers: range checks skipped

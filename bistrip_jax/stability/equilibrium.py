@@ -29,13 +29,13 @@ import functools
 import math
 from typing import NamedTuple
 
-import equinox as eqx
 import jax
 import jax.numpy as jnp
 import numpy as np
 import optimistix as optx
 from scipy.optimize import brentq
 
+from .._export_cache import export_jit
 from .._validation import check_beta0, check_Kr_bar
 from ..base_state.params import RING_LENGTH, RingParameters
 from ..model import state as st
@@ -175,10 +175,10 @@ def _polish_core(x0, params, grid, k, free_beta_n, a_target):
                           steps, x)
 
 
-_polish_and_analyse = eqx.filter_jit(_polish_core)
+_polish_and_analyse = export_jit(_polish_core)
 
 
-@eqx.filter_jit
+@export_jit
 def _polish_batch(x0s, params, beta_ns, a_targets, grid, k, free_beta_n):
     """:func:`_polish_core` of `B` points at once (`jax.vmap`; `beta_ns`, `a_targets`
     `(B,)`): one compilation per chunk size, grid, `k` and mode."""
@@ -231,7 +231,7 @@ def dense_state(u, beta_n, params: RingParameters, shooting: Shooting, points_pe
     return np.asarray(s), np.asarray(X)
 
 
-_dense = eqx.filter_jit(postprocess.dense_states)
+_dense = export_jit(postprocess.dense_states)
 
 
 class BranchStability(NamedTuple):
@@ -343,7 +343,7 @@ def branch_stability(u, beta_n, params: RingParameters, shooting: Shooting,
 # ---------------------------------------------------------------- the circle
 
 
-@eqx.filter_jit
+@export_jit
 def _circle_spectrum(params, grid, k, covering):
     x = en.circle_unknowns(params, grid, covering)
     sv = en.second_variation(x, params, grid)

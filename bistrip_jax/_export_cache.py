@@ -1,0 +1,268 @@
+r"""Traced programs kept across processes (`jax.export`), so that a second run of a job
+neither traces nor lowers its big jitted functions again.
+
+JAX's persistent compilation cache (set up by the CLI) stores *compiled* programs, but
+every new process still traces and lowers each jitted function before it can look the
+program up: for the diagram job that is about 15 s of a warm run (measured,
+``docs/numerics.md``).  :func:`export_jit` wraps a function like `equinox.filter_jit`
+(arrays traced, everything else static) and, once :func:`enable` has named a folder,
+stores each traced program there with `jax.export` (StableHLO, plus a pickled template of
+the output's tree structure).  A later process loads it and calls it: no tracing, no
+lowering of the function; the compiled program then comes from the persistent
+compilation cache as before.
+
+The key of a program is everything that can change it: the function (module, name,
+code), every static argument (recursively: module fields, functions and their closures,
+numbers by `repr`), the shapes, dtypes and weak types of the arrays, the source of this
+package (a hash of every ``.py`` file), the versions of jax, jaxlib, equinox, diffrax,
+optimistix, lineax and numpy, the backend and the x64 flag.  Anything the key cannot
+describe (e.g. an array captured by a closure), a call with tracers (inside another
+trace), keyword arguments, or a program `jax.export` refuses (host callbacks) takes the
+plain `equinox.filter_jit` route, so results never depend on the cache; a refusal is
+remembered on disk so that later runs do not try again.
+"""
+
+import dataclasses
+import functools
+import hashlib
+import os
+import pickle
+import threading
+import types
+from pathlib import Path
+
+import equinox as eqx
+import jax
+import numpy as np
+
+_STATE = {"folder": None, "salt": None}
+_MEMORY: dict = {}  # key -> _Entry or _REFUSED
+_LOCKS: dict = {}
+_LOCK = threading.Lock()
+_REFUSED = object()
+#: counters (tests, benchmarks): programs exported, loaded from disk, calls on the plain route
+STATS = {"exported": 0, "loaded": 0, "fallback_calls": 0, "refused": 0}
+
+
+class _Unkeyable(Exception):
+    pass
+
+
+def enable(folder) -> Path:
+    """Keep exported programs in `folder` (created); returns it."""
+    folder = Path(folder).expanduser()
+    folder.mkdir(parents=True, exist_ok=True)
+    _STATE["folder"], _STATE["salt"] = folder, _salt()
+    return folder
+
+
+def disable() -> None:
+    """Back to plain `equinox.filter_jit` (and forget the programs held in memory)."""
+    _STATE["folder"] = None
+    _MEMORY.clear()
+
+
+def enabled_folder() -> Path | None:
+    return _STATE["folder"]
+
+
+def _salt() -> str:
+    """Hash of this package's source and of the versions and flags that change traces."""
+    from importlib.metadata import PackageNotFoundError, version
+
+    h = hashlib.sha256()
+    root = Path(__file__).parent
+    for path in sorted(root.rglob("*.py")):
+        h.update(str(path.relative_to(root)).encode())
+        h.update(path.read_bytes())
+    for dist in ("jax", "jaxlib", "equinox", "diffrax", "optimistix", "lineax", "numpy"):
+        try:
+            h.update(f"{dist}={version(dist)}".encode())
+        except PackageNotFoundError:
+            h.update(f"{dist}=none".encode())
+    h.update(f"{jax.default_backend()} x64={jax.config.jax_enable_x64}".encode())
+    return h.hexdigest()
+
+
+def _describe(obj, out: list) -> None:
+    """Append a process-independent description of `obj` to `out` (arrays by shape,
+    dtype and weak type only: they are the traced inputs)."""
+    if isinstance(obj, jax.core.Tracer):
+        raise _Unkeyable("tracer")
+    if isinstance(obj, (jax.Array, np.ndarray)):
+        out.append(("array", tuple(obj.shape), str(obj.dtype), bool(getattr(obj, "weak_type", False))))
+    elif obj is None or isinstance(obj, (bool, int, float, complex, str, bytes, np.generic)):
+        out.append((type(obj).__name__, repr(obj)))
+    elif isinstance(obj, (tuple, list)):
+        out.append((type(obj).__qualname__, len(obj)))
+        for v in obj:
+            _describe(v, out)
+    elif isinstance(obj, dict):
+        out.append(("dict", len(obj)))
+        for k in sorted(obj, key=repr):
+            out.append(repr(k))
+            _describe(obj[k], out)
+    elif isinstance(obj, type):
+        out.append(("type", obj.__module__, obj.__qualname__))
+    elif isinstance(obj, np.dtype):
+        out.append(("dtype", str(obj)))
+    elif isinstance(obj, types.FunctionType):
+        out.append(("function", obj.__module__, obj.__qualname__))
+        _describe(obj.__code__, out)
+        _describe(obj.__defaults__, out)
+        _describe(obj.__kwdefaults__, out)
+        for cell in obj.__closure__ or ():
+            v = cell.cell_contents
+            if isinstance(v, (jax.Array, np.ndarray)):
+                raise _Unkeyable("closure over an array")  # its values are baked into the trace
+            _describe(v, out)
+    elif isinstance(obj, types.CodeType):  # by content: a repr would hold addresses
+        out.append(("code", obj.co_name, obj.co_firstlineno, hashlib.sha256(obj.co_code).hexdigest(),
+                    obj.co_names, obj.co_varnames))
+        for c in obj.co_consts:
+            _describe(c, out) if isinstance(c, (types.CodeType, tuple, frozenset)) else out.append(repr(c))
+    elif isinstance(obj, frozenset):
+        out.append(("frozenset", sorted(repr(v) for v in obj)))
+    elif isinstance(obj, types.MethodType):
+        out.append("method")
+        _describe(obj.__func__, out)
+        _describe(obj.__self__, out)
+    elif isinstance(obj, functools.partial):
+        out.append("partial")
+        _describe((obj.func, obj.args, obj.keywords), out)
+    elif isinstance(obj, types.BuiltinFunctionType):
+        out.append(("builtin", getattr(obj, "__module__", None), obj.__qualname__))
+    elif dataclasses.is_dataclass(obj):  # equinox modules included
+        out.append(("dataclass", type(obj).__module__, type(obj).__qualname__))
+        for f in dataclasses.fields(obj):
+            out.append(f.name)
+            _describe(getattr(obj, f.name), out)
+    else:
+        raise _Unkeyable(type(obj).__qualname__)
+
+
+def _key(fun, args) -> str:
+    out = [_STATE["salt"]]
+    _describe(fun, out)
+    _describe(args, out)
+    return hashlib.sha256(repr(out).encode()).hexdigest()[:40]
+
+
+class _Entry:
+    def __init__(self, exported, treedef):
+        self.call = jax.jit(exported.call)
+        self.treedef = treedef
+
+
+def _export(fun, args, key, folder):
+    from jax import export
+
+    dyn, static = eqx.partition(args, eqx.is_array)
+    leaves, dyn_def = jax.tree.flatten(dyn)
+    holder = []
+
+    def flat(*xs):
+        out = fun(*eqx.combine(jax.tree.unflatten(dyn_def, list(xs)), static))
+        out_leaves, out_def = jax.tree.flatten(out)
+        if not all(eqx.is_array(v) for v in out_leaves):
+            raise _Unkeyable("non-array output")
+        holder.append(out_def)
+        return out_leaves
+
+    specs = [jax.ShapeDtypeStruct(v.shape, v.dtype, weak_type=bool(getattr(v, "weak_type", False)))
+             for v in leaves]
+    exported = export.export(jax.jit(flat))(*specs)
+    out_def = holder[-1]
+    template = jax.tree.unflatten(out_def, [0] * out_def.num_leaves)
+    blob = pickle.dumps(template)
+    if jax.tree.structure(pickle.loads(blob)) != out_def:
+        raise _Unkeyable("output structure does not survive pickling")
+    _write(folder / f"{key}.tree", blob)
+    _write(folder / f"{key}.hlo", bytes(exported.serialize()))
+    STATS["exported"] += 1
+    return _Entry(exported, out_def)
+
+
+def _write(path: Path, data: bytes) -> None:
+    tmp = path.with_name(f"{path.name}.{os.getpid()}.{threading.get_ident()}.tmp")
+    tmp.write_bytes(data)
+    os.replace(tmp, path)  # atomic: a reader sees the whole file or none
+
+
+def _load(key, folder):
+    from jax import export
+
+    hlo, tree = folder / f"{key}.hlo", folder / f"{key}.tree"
+    if (folder / f"{key}.refused").exists():
+        return _REFUSED
+    if not (hlo.exists() and tree.exists()):
+        return None
+    try:
+        exported = export.deserialize(bytearray(hlo.read_bytes()))
+        treedef = jax.tree.structure(pickle.loads(tree.read_bytes()))
+    except Exception:  # noqa: BLE001 - a damaged file: export again
+        return None
+    if treedef.num_leaves != len(exported.out_avals):
+        return None
+    STATS["loaded"] += 1
+    return _Entry(exported, treedef)
+
+
+def _entry(fun, args, key):
+    folder = _STATE["folder"]
+    with _LOCK:
+        lock = _LOCKS.setdefault(key, threading.Lock())
+    with lock:
+        if key in _MEMORY:
+            return _MEMORY[key]
+        entry = _load(key, folder)
+        if entry is None:
+            try:
+                entry = _export(fun, args, key, folder)
+            except Exception as e:  # noqa: BLE001 - jax.export refused (e.g. a host callback)
+                STATS["refused"] += 1
+                _write(folder / f"{key}.refused", f"{fun.__qualname__}: {type(e).__name__}: {e}"[:2000].encode())
+                entry = _REFUSED
+        _MEMORY[key] = entry
+        return entry
+
+
+def _committed(leaves):
+    """`leaves` all committed to one device (the one they are on, else the default),
+    or `None` if they are on several: a jitted exported call compiles again when the
+    mix of committed and uncommitted arguments changes (measured: the continuation step,
+    12 s, twice)."""
+    devices = {d for v in leaves if isinstance(v, jax.Array) and v.committed for d in v.devices()}
+    if len(devices) > 1:
+        return None
+    device = devices.pop() if devices else (jax.config.jax_default_device or jax.devices()[0])
+    return jax.device_put(leaves, device)
+
+
+def export_jit(fun):
+    """`equinox.filter_jit(fun)` whose traced programs are kept across processes once
+    :func:`enable` has been called (module docstring); positional arguments only on the
+    cached route (keyword arguments take the plain route)."""
+    jitted = eqx.filter_jit(fun)
+
+    @functools.wraps(fun)
+    def wrapper(*args, **kwargs):
+        if _STATE["folder"] is None or kwargs:
+            return jitted(*args, **kwargs)
+        try:
+            key = _key(fun, args)
+        except _Unkeyable:
+            STATS["fallback_calls"] += 1
+            return jitted(*args)
+        entry = _MEMORY.get(key) or _entry(fun, args, key)
+        if entry is _REFUSED:
+            STATS["fallback_calls"] += 1
+            return jitted(*args)
+        leaves = _committed([v for v in jax.tree.leaves(args) if eqx.is_array(v)])
+        if leaves is None:  # arrays on several devices: the plain route decides
+            STATS["fallback_calls"] += 1
+            return jitted(*args)
+        return jax.tree.unflatten(entry.treedef, entry.call(*leaves))
+
+    wrapper.plain = jitted
+    return wrapper

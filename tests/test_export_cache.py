@@ -1,0 +1,116 @@
+"""`bistrip_jax._export_cache`: traced programs kept across processes give the results
+of the plain `equinox.filter_jit` route, are loaded without tracing, and step aside
+(plain route) wherever they cannot be trusted."""
+
+import equinox as eqx
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+from bistrip_jax import _export_cache as ec
+from bistrip_jax.continuation import ContinuationProblem, PseudoArclength, continue_branch
+
+TRACES = []  # appended to at trace time only: a load from disk must not add to it
+
+
+class Scaled(eqx.Module):
+    factor: float = eqx.field(static=True)
+    offset: jax.Array
+
+
+def _f(x, m, power):
+    TRACES.append(power)
+    return {"y": m.factor * jnp.sin(x) ** power + m.offset, "n": jnp.sum(x)}
+
+
+f = ec.export_jit(_f)
+
+
+@pytest.fixture
+def folder(tmp_path):
+    saved = dict(ec._STATE)
+    ec.disable()
+    ec.enable(tmp_path / "exported")
+    TRACES.clear()
+    yield tmp_path / "exported"
+    ec.disable()
+    ec._STATE.update(saved)
+
+
+def _new_process():
+    """What a new process sees: the files on disk, nothing in memory."""
+    ec._MEMORY.clear()
+
+
+def test_program_is_loaded_without_tracing_and_equals_the_plain_route(folder):
+    x, m = jnp.linspace(0.0, 1.0, 7), Scaled(2.5, jnp.asarray(0.25))
+    plain = f.plain(x, m, 3)
+    before = dict(ec.STATS)
+    got = f(x, m, 3)
+    assert ec.STATS["exported"] == before["exported"] + 1 and len(TRACES) == 2  # plain + export
+    assert len(list(folder.glob("*.hlo"))) == 1 and len(list(folder.glob("*.tree"))) == 1
+    _new_process()
+    again = f(x, m, 3)
+    assert ec.STATS["loaded"] == before["loaded"] + 1 and len(TRACES) == 2  # no new trace
+    for out in (got, again):
+        assert out.keys() == plain.keys()
+        for k in plain:
+            np.testing.assert_array_equal(out[k], plain[k])
+    # new array values reuse the program; a new static value or shape is a new program
+    np.testing.assert_array_equal(f(x + 1.0, m, 3)["y"], f.plain(x + 1.0, m, 3)["y"])
+    assert len(TRACES) == 2  # same shapes: neither route traced again
+    f(x, m, 2)
+    f(x, Scaled(1.0, jnp.asarray(0.25)), 3)
+    f(jnp.ones(5), m, 3)
+    assert len(list(folder.glob("*.hlo"))) == 4
+
+
+def test_what_the_key_cannot_describe_takes_the_plain_route(folder):
+    captured = jnp.arange(3.0)
+
+    def closure(x):
+        return x + captured  # the values of `captured` would be baked into the program
+
+    g = ec.export_jit(closure)
+    before = dict(ec.STATS)
+    np.testing.assert_array_equal(g(jnp.ones(3)), jnp.ones(3) + captured)
+    assert ec.STATS["fallback_calls"] == before["fallback_calls"] + 1 and not list(folder.iterdir())
+    # inside another trace (tracers): the plain route, nested in the outer program
+    out = jax.jit(lambda x: f(x, Scaled(1.0, jnp.asarray(0.0)), 1)["y"])(jnp.zeros(2))
+    np.testing.assert_array_equal(out, jnp.zeros(2))
+
+
+def test_a_program_jax_export_refuses_is_remembered(folder):
+    def with_callback(x):
+        return jax.pure_callback(lambda v: np.asarray(v) * 2, jax.ShapeDtypeStruct(x.shape, x.dtype), x)
+
+    g = ec.export_jit(with_callback)
+    before = dict(ec.STATS)
+    np.testing.assert_array_equal(g(jnp.ones(2)), 2 * jnp.ones(2))
+    assert ec.STATS["refused"] == before["refused"] + 1 and len(list(folder.glob("*.refused"))) == 1
+    _new_process()
+    np.testing.assert_array_equal(g(jnp.ones(2)), 2 * jnp.ones(2))
+    assert ec.STATS["refused"] == before["refused"] + 1  # not tried again
+
+
+def _s_curve(u, p, args):
+    return u**3 - args * u + p
+
+
+def test_continuation_on_exported_steps_is_the_plain_one_bit_for_bit(folder):
+    """The continuation step (`_step`, the biggest exported program) through the cache,
+    then reloaded, gives the branch of the plain route exactly."""
+    problem = ContinuationProblem(_s_curve, args=jnp.array(1.0))
+    alg = PseudoArclength(ds=0.1, ds_max=0.2, max_points=30, newton_rtol=1e-10, newton_atol=1e-10)
+    run = lambda: continue_branch(problem, jnp.array([1.5]), -1.875, alg, p_bounds=(-2.0, 2.0))
+    branches = [run()]
+    _new_process()
+    branches.append(run())
+    ec.disable()
+    plain = run()
+    for b in branches:
+        np.testing.assert_array_equal(b.u, plain.u)
+        np.testing.assert_array_equal(b.p, plain.p)
+        assert [s.p for s in b.folds()] == [s.p for s in plain.folds()]
+    assert len(plain.folds()) == 2
