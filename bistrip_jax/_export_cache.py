@@ -62,10 +62,6 @@ def disable() -> None:
     _MEMORY.clear()
 
 
-def enabled_folder() -> Path | None:
-    return _STATE["folder"]
-
-
 def _salt() -> str:
     """Hash of this package's source and of the versions and flags that change traces."""
     from importlib.metadata import PackageNotFoundError, version
