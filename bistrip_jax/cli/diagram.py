@@ -250,44 +250,48 @@ class _BranchJob:
         if self.cancel.is_set():
             raise _Cancelled
 
-    def __call__(self, position, bp):
+    def _branch(self, position, bp, name):
+        """The branch `name` as a dict: loaded from disk, or followed and saved."""
         from ..scenes import ring
 
+        b = _load_branch(self.folder, name, self.settings)
+        if b is not None:
+            _common.info(f"{name}: loaded from {self.folder} (finished earlier)")
+            return b
+        bar = _common.progress(total=self.args.max_points, desc=name, position=position)
+
+        def tick(i, u, p):
+            self._check()
+            if position == 0:
+                self.warmed.set()
+            bar.update(1)
+            bar.set_postfix(beta_n=f"{p:.4f}")
+            if bar.disable and i % 10 == 0:  # no terminal: a log line every 10 points
+                _common.info(f"  {name}: point {i}, beta_n = {p:.6f}, {time.time() - self.t0:.0f} s")
+
+        t_branch = time.time()
+        try:
+            rb = ring.follow_branch(bp, self.params, self.shootings[0], self.algorithm,
+                                    amplitude=self.args.amplitude, beta_n_bounds=self.bounds,
+                                    callback=tick, refine=self.shootings[1])
+        finally:
+            bar.close()
+        self.timings[name] = time.time() - t_branch
+        _save_branch(self.folder, name, rb, self.settings)
+        _common.info(f"{name}: {len(rb.beta_n)} points, folds {['%.6f' % f for f in rb.folds]}, "
+                     f"covered circles {rb.covered_circles}, end: {rb.end_reason}")
+        return _as_dict(rb)
+
+    def __call__(self, position, bp):
         if position > 0:
             self.warmed.wait()
         self._check()
         name = f"{bp.family}_n{bp.n}"
-        b = _load_branch(self.folder, name, self.settings)
-        if b is not None:
-            _common.info(f"{name}: loaded from {self.folder} (finished earlier)")
+        try:
+            b = self._branch(position, bp, name)
+        finally:  # loaded, finished or failed: the others need not wait any longer
             if position == 0:
                 self.warmed.set()
-        else:
-            bar = _common.progress(total=self.args.max_points, desc=name, position=position)
-
-            def tick(i, u, p):
-                self._check()
-                if position == 0:
-                    self.warmed.set()
-                bar.update(1)
-                bar.set_postfix(beta_n=f"{p:.4f}")
-                if bar.disable and i % 10 == 0:  # no terminal: a log line every 10 points
-                    _common.info(f"  {name}: point {i}, beta_n = {p:.6f}, {time.time() - self.t0:.0f} s")
-
-            t_branch = time.time()
-            try:
-                rb = ring.follow_branch(bp, self.params, self.shootings[0], self.algorithm,
-                                        amplitude=self.args.amplitude, beta_n_bounds=self.bounds,
-                                        callback=tick, refine=self.shootings[1])
-            finally:
-                if position == 0:
-                    self.warmed.set()
-                bar.close()
-            self.timings[name] = time.time() - t_branch
-            _save_branch(self.folder, name, rb, self.settings)
-            _common.info(f"{name}: {len(rb.beta_n)} points, folds {['%.6f' % f for f in rb.folds]}, "
-                         f"covered circles {rb.covered_circles}, end: {rb.end_reason}")
-            b = _as_dict(rb)
         stab = None
         if self.grid is not None:
             t_stab = time.time()
@@ -371,7 +375,8 @@ def run(args) -> int:
         grid = EnergyGrid(num_cells=args.stability_grid)
     job = _BranchJob(args, params, (shooting, refine), algorithm, bounds, folder, settings, grid, timings, t0)
     t_branches = time.time()
-    results, circle_interval = _run_jobs(job, bps, _workers(args.workers, len(bps)),
+    workers = _workers(args.workers, len(bps))
+    results, circle_interval = _run_jobs(job, bps, workers,
                                          meanwhile=lambda: _circle_interval(params, grid))
     timings["branches_wall"] = time.time() - t_branches
     branches = {name: b for name, b, _ in results}
@@ -393,7 +398,7 @@ def run(args) -> int:
                        stability=_stability_summary(b, stability[name]) if name in stability else None)
                   for name, b in branches.items()],
         circle_stable_interval=circle_interval, stability_grid=args.stability_grid or None,
-        settings=settings, workers=_workers(args.workers, len(bps)), newton=dict(rtol=algorithm.newton_rtol, atol=algorithm.newton_atol,
+        settings=settings, workers=workers, newton=dict(rtol=algorithm.newton_rtol, atol=algorithm.newton_atol,
                                        residual_tol=algorithm.residual_tol),
         versions=_common.versions(), files=files, wall_time_s=time.time() - t0,
         timings_s=timings,
