@@ -37,6 +37,41 @@ def test_discrete_circle_is_a_closed_equilibrium_and_energy_matches_postprocess(
     assert abs(float(en.discrete_energy(x, p, g)) - e_ref) < 1e-10 * abs(e_ref)
 
 
+@pytest.mark.parametrize("num_cells", [17])  # odd: the roll by one cell has no symmetric twin
+def test_chain_derivatives_equal_autodiff(num_cells):
+    """The Lagrangian's gradient, Hessian and closure Jacobian from the chain structure
+    (`stability.lagrangian_derivatives`) equal jax.grad / jax.hessian / jax.jacfwd through
+    the chain of cell maps, at a random state far from equilibrium (an odd grid too): both
+    routes are exact, so they agree to round-off (1e-12 relative: the matrices' entries
+    are O(1/h), sums of O(N) terms)."""
+    from bistrip_jax.stability import lagrangian_derivatives as ld
+
+    p = RingParameters(K, B0, 0.3)
+    g = en.EnergyGrid(num_cells)
+    rng = np.random.default_rng(num_cells)
+    x = en.circle_unknowns(p, g) + 0.1 * jnp.asarray(rng.normal(size=2 * num_cells))
+    lam = jnp.asarray(rng.normal(size=6))
+    jit = eqx.filter_jit  # op by op, these take minutes
+    grad, H, J = jit(ld.lagrangian_derivatives)(x, lam, p, g)
+    rel = lambda a, b: float(jnp.max(jnp.abs(a - b)) / jnp.max(jnp.abs(b)))
+    assert rel(grad, jit(jax.grad(en.lagrangian))(x, lam, p, g)) < 1e-12
+    assert rel(H, jit(jax.hessian(en.lagrangian))(x, lam, p, g)) < 1e-12
+    assert rel(J, jit(jax.jacfwd(en.closure))(x, p, g)) < 1e-12
+    # the custom JVP (what Newton's Jacobian in the polish uses), in x, lam and all
+    # three parameters, against autodiff of the plain functions
+    def pack(f):
+        def F(y):
+            q = RingParameters(y[-3], y[-2], y[-1])
+            a, b = f(y[:2 * num_cells], y[2 * num_cells:2 * num_cells + 6], q, g)
+            return jnp.concatenate([a, b])
+        return F
+
+    y = jnp.concatenate([x, lam, jnp.array([K, B0, 0.3])])
+    A = jit(jax.jacfwd(pack(ld.lagrangian_gradient_and_closure)))(y)
+    A0 = jit(jax.jacfwd(pack(ld._plain)))(y)
+    assert rel(A, A0) < 1e-12
+
+
 def test_closure_detects_an_open_ring():
     """A uniform beta other than beta0 gives Omega_II != 1: the frame turns by
     2 pi Omega_II != 2 pi and the ring does not close (constraints of order the gap)."""

@@ -178,9 +178,10 @@ def lagrangian(x, lam, params: RingParameters, grid: EnergyGrid):
 
 def multipliers(x, params: RingParameters, grid: EnergyGrid):
     r"""$\lambda$ minimising $|\nabla\mathcal{E}_h + J^T\lambda|$ (least squares), `(6,)`."""
+    from .lagrangian_derivatives import closure_jacobian  # it builds on this module
+
     gE = jax.grad(discrete_energy)(x, params, grid)
-    J = jax.jacfwd(closure)(x, params, grid)
-    return jnp.linalg.lstsq(J.T, -gE)[0]
+    return jnp.linalg.lstsq(closure_jacobian(x, params, grid).T, -gE)[0]
 
 
 def kkt_residual(x, params: RingParameters, grid: EnergyGrid):
@@ -234,12 +235,21 @@ def second_variation(x, params: RingParameters, grid: EnergyGrid, lam=None, hess
     (of the closure, `(6, 2N)`) may be given when already computed (the polish's KKT
     Jacobian holds both: `stability.equilibrium`); by default they are computed here.
 
-    Unstable directions: eigenvalues below `-UNSTABLE_RTOL * max|eigenvalue|`.
+    Unstable directions: eigenvalues below `-UNSTABLE_RTOL * max|eigenvalue|`.  The
+    Hessian and `J` by default from the chain structure
+    (:func:`stability.lagrangian_derivatives.lagrangian_derivatives`, equal to `jax.hessian`
+    to round-off and ~20x cheaper).
     """
+    from .lagrangian_derivatives import lagrangian_derivatives  # it builds on this module
+
     if lam is None:
         lam = multipliers(x, params, grid)
-    H = jax.hessian(lagrangian)(x, lam, params, grid) / grid.h if hessian is None else hessian
-    J = jax.jacfwd(closure)(x, params, grid) if jacobian is None else jacobian
+    if hessian is None or jacobian is None:
+        _, H, J = lagrangian_derivatives(x, lam, params, grid)
+        H = H / grid.h if hessian is None else hessian
+        J = J if jacobian is None else jacobian
+    else:
+        H, J = hessian, jacobian
     _, _, Vt = jnp.linalg.svd(J, full_matrices=True)
     Z = Vt[J.shape[0]:].T  # (2N, 2N - 6), orthonormal basis of the null space of J
     HZ = Z.T @ H @ Z

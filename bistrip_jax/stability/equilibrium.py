@@ -42,6 +42,7 @@ from ..model import state as st
 from ..solvers import postprocess
 from ..solvers.shooting import Shooting, nodes_from_unknowns, state_scale
 from . import energy as en
+from .lagrangian_derivatives import lagrangian_gradient_and_closure
 
 #: Newton's polish: accepted when max|KKT residual| (stationarity / h, and closure) is below
 POLISH_TOL = 1e-8
@@ -99,8 +100,10 @@ def _kkt_system(y, args):
     n = 2 * grid.num_cells
     x, lam, c, bn = y[:n], y[n:n + 6], y[n + 6], y[n + 7]
     p = RingParameters(params.Kr_bar, params.beta0, jnp.where(free_beta_n, bn, params.beta_n))
-    gL = jax.grad(en.lagrangian)(x, lam, p, grid) / grid.h
-    g = en.closure(x, p, grid)
+    # gradient and closure with their Jacobian from the chain structure (one Hessian of
+    # ~3 ms at N = 128 instead of ~60 ms of autodiff through the chain)
+    gL, g = lagrangian_gradient_and_closure(x, lam, p, grid)
+    gL = gL / grid.h
     phase = jnp.where(has_shift, t_hat @ (x - x0), c)
     # fixed beta_n, or (fallback near folds) fixed amplitude with beta_n free
     last = jnp.where(free_beta_n, _amplitude(x, grid) - a_target, bn - params.beta_n)
