@@ -184,8 +184,9 @@ def _step(problem, alg, x, t, ds, bounds, start, normal0, J):
 
     Chord corrector (`alg.corrector == "chord"`): a pseudo-arclength step first tries
     the chord method with `J`, the Jacobian at `x` (the previous step's tangent computed
-    it); if that fails, the same step with Newton; if that fails too, half the step
-    (chord first again).  A start solve uses Newton (`J` is then unused): a start guess
+    it); if that fails, half the step (chord again) while the half is at least `alg.ds`,
+    else the same step with Newton, and if that fails too, half the step (chord first
+    again).  A start solve uses Newton (`J` is then unused): a start guess
     can be far from the branch, where the chord method diverges (measured on the ring's
     branch switch: NaN after 6 chord steps where Newton converges in 5).
 
@@ -230,7 +231,11 @@ def _step(problem, alg, x, t, ds, bounds, start, normal0, J):
         use_chord = c["use_chord"]
         xn, tn, J, res, steps, ok = attempt(mode, ds, c["x_land"], use_chord)
         is_arc = mode == 0
-        fallback = ~ok & use_chord  # chord failed: the same solve with Newton
+        # chord failed: a shorter step with the chord again while it is at least the initial
+        # step `alg.ds`, else the same step with Newton (measured on the ridge branch as beta
+        # localises, Tsit5 32 x 64: a Newton step 1.2-2.3 s, a failed chord 0.15 s and a
+        # chord step 0.2-0.3 s, so two half steps cost a third of one Newton step)
+        fallback = ~ok & use_chord & is_arc & (0.5 * ds < alg.ds) | ~ok & use_chord & ~is_arc
         past = is_arc & ok & ((xn[-1] > p_hi) | (xn[-1] < p_lo))
         pb = jnp.where(xn[-1] > p_hi, p_hi, p_lo)
         theta = (pb - x[-1]) / jnp.where(past, xn[-1] - x[-1], 1.0)
