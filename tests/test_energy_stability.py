@@ -70,6 +70,14 @@ def test_chain_derivatives_equal_autodiff(num_cells):
     A = jit(jax.jacfwd(pack(ld.lagrangian_gradient_and_closure)))(y)
     A0 = jit(jax.jacfwd(pack(ld._plain)))(y)
     assert rel(A, A0) < 1e-12
+    # as in the polish: Kr_bar and beta0 fixed (their tangents are symbolic zeros, which
+    # the rule skips), beta_n moving
+    def polish_like(f):
+        return lambda y: jnp.concatenate(f(y[:2 * num_cells], y[2 * num_cells:-1], p.replace(beta_n=y[-1]), g))
+
+    y = jnp.concatenate([x, lam, jnp.array([0.3])])
+    B = jit(jax.jacfwd(polish_like(ld.lagrangian_gradient_and_closure)))(y)
+    assert rel(B, jit(jax.jacfwd(polish_like(ld._plain)))(y)) < 1e-12
 
 
 def test_closure_detects_an_open_ring():

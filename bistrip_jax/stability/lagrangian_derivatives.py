@@ -32,6 +32,7 @@ chord solves of the polish (`stability.equilibrium`) build their Jacobian from t
 
 import functools
 
+import equinox as eqx
 import jax
 import jax.numpy as jnp
 
@@ -167,22 +168,42 @@ def lagrangian_gradient_and_closure(x, lam, params, grid: en.EnergyGrid):
     r"""$(\nabla_x(\mathcal{E}_h + \lambda\cdot g),\ g)$; its derivative (JVP) comes from
     :func:`lagrangian_derivatives` instead of autodiff through the chain (module
     docstring): a Jacobian of anything built on it costs one Hessian, not `2N` passes."""
-    return jax.grad(en.lagrangian)(x, lam, params, grid), en.closure(x, params, grid)
+    return _plain(x, lam, params, grid)
 
 
 def _plain(x, lam, params, grid):
     return jax.grad(en.lagrangian)(x, lam, params, grid), en.closure(x, params, grid)
 
 
-@lagrangian_gradient_and_closure.defjvp
+def _is_zero(t):
+    return isinstance(t, jax.custom_derivatives.SymbolicZero)
+
+
 def _jvp(grid, primals, tangents):
     x, lam, params = primals
     dx, dlam, dparams = tangents
     grad, H, J = lagrangian_derivatives(x, lam, params, grid)
     g = en.closure(x, params, grid)
-    # the parameters (three scalars) by autodiff of the plain route: their Jacobian depends
-    # on the primal point only, so it is computed once however many tangents are pushed
-    jp = jax.jacfwd(_plain, argnums=2)(x, lam, params, grid)
-    dp_grad = sum(jnp.tensordot(a, b, axes=b.ndim) for a, b in zip(jax.tree.leaves(jp[0]), jax.tree.leaves(dparams)))
-    dp_g = sum(jnp.tensordot(a, b, axes=b.ndim) for a, b in zip(jax.tree.leaves(jp[1]), jax.tree.leaves(dparams)))
-    return (grad, g), (H @ dx + J.T @ dlam + dp_grad, J @ dx + dp_g)
+    dgrad, dg = jnp.zeros_like(grad), jnp.zeros_like(g)
+    if not _is_zero(dx):
+        dgrad, dg = dgrad + H @ dx, dg + J @ dx
+    if not _is_zero(dlam):
+        dgrad = dgrad + J.T @ dlam
+    # the parameters: Kr_bar and beta_n enter the energy only, a local function whose
+    # derivative autodiff takes cheaply; beta0 (kappa_g) enters the closure too, through
+    # the chain: autodiff of the plain route, traced only when beta0 carries a tangent
+    # (it costs 5 s of compilation, and the polish never moves beta0)
+    zero = lambda t: jnp.zeros_like(t.aval) if _is_zero(t) else t
+    dp = jax.tree.map(zero, dparams, is_leaf=_is_zero)
+    if not all(_is_zero(t) for t in jax.tree.leaves(dparams, is_leaf=_is_zero)):
+        dgrad = dgrad + jax.jvp(lambda p: jax.grad(en.discrete_energy)(x, p, grid), (params,), (dp,))[1]
+    if not _is_zero(dparams.beta0):
+        only_beta0 = eqx.tree_at(lambda p: (p.Kr_bar, p.beta_n), dp,
+                                 (jnp.zeros_like(dp.Kr_bar), jnp.zeros_like(dp.beta_n)))
+        closure_part = lambda p: (jax.grad(lambda x: lam @ en.closure(x, p, grid))(x), en.closure(x, p, grid))
+        tg, tc = jax.jvp(closure_part, (params,), (only_beta0,))[1]
+        dgrad, dg = dgrad + tg, dg + tc
+    return (grad, g), (dgrad, dg)
+
+
+lagrangian_gradient_and_closure.defjvp(_jvp, symbolic_zeros=True)
