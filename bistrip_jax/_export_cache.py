@@ -145,9 +145,23 @@ def _key(fun, args) -> str:
 
 
 class _Entry:
+    """A traced program and its output structure; the first call compiles it (or loads it
+    from the persistent cache) while other threads wait for it, instead of compiling the
+    same program at the same time (the diagram's warm-ups and branches share programs)."""
+
     def __init__(self, exported, treedef):
-        self.call = jax.jit(exported.call)
+        self._call = jax.jit(exported.call)
         self.treedef = treedef
+        self._first = threading.Lock()
+        self._ready = False
+
+    def call(self, *leaves):
+        if not self._ready:
+            with self._first:
+                out = self._call(*leaves)
+                self._ready = True
+                return out
+        return self._call(*leaves)
 
 
 def _export(fun, args, key, folder):
