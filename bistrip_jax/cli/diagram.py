@@ -73,7 +73,7 @@ def add_parser(subparsers):
     p.add_argument("--amplitude", type=float, default=0.05, help="branch-switching distance (default 0.05)")
     p.add_argument("--stability-grid", type=int, default=128,
                    help="cells of the discrete energy for the stability of every point (default 128, "
-                        "~0.1 s a point; 0: skip)")
+                        "~0.03 s a point; 0: skip)")
     p.add_argument("--workers", type=int, default=0,
                    help="threads for the branches, which are independent (default 0: one per CPU, at most "
                         "one per branch; 1: one after the other; the results do not depend on it)")
