@@ -8,7 +8,9 @@ points check that it is still on.  It also sets ``OPENBLAS_NUM_THREADS=1`` unles
 set, which takes effect when the package is imported before NumPy/SciPy (the CLI does):
 the dense solves and SVDs here are 500-1000 wide, where OpenBLAS threads only compete with
 XLA's (measured on 2 cores: SVD of 536 x 537 2.4-2.6x faster, `np.linalg.solve` 9x; a
-stability point 3x, ``docs/stability.md``).
+stability point 3x, ``docs/stability.md``), and ``--xla_cpu_multi_thread_eigen=false`` in
+``XLA_FLAGS`` unless that flag is given (a deadlock of batched LAPACK calls under `vmap`,
+below).
 """
 
 import os
@@ -21,6 +23,16 @@ if _blas_threads is None:
 #: was unset and is set here before NumPy's first import.  The window map batches its
 #: kernel on CPU only then (``maps/window.py``; ``docs/maps.md``, *CPU batching*).
 SINGLE_THREAD_BLAS = _blas_threads == "1" or (_blas_threads is None and "numpy" not in sys.modules)
+
+#: XLA's CPU runtime runs a batched LAPACK call (LU, SVD of a `vmap`) on its intra-op Eigen
+#: pool and waits in that pool for the pieces: two such calls at once on the 2 threads of a
+#: 2-core machine deadlocked (native stacks of a hung test: both pool threads in
+#: `jax::ParallelBatchMap`, one in `dgetrf`, one in `dgesdd`, waiting; the process idle).
+#: Single-threaded Eigen avoids it, the workaround known upstream; the default diagram ran
+#: as fast with it (warm 23.1-23.4 s against 24.4 s) and gave the same files bit for bit.
+#: Effective when set before JAX starts its CPU backend; an explicit setting is kept.
+if "xla_cpu_multi_thread_eigen" not in os.environ.get("XLA_FLAGS", ""):
+    os.environ["XLA_FLAGS"] = (os.environ.get("XLA_FLAGS", "") + " --xla_cpu_multi_thread_eigen=false").strip()
 
 from ._config import check_x64, enable_x64  # noqa: E402
 
