@@ -235,7 +235,7 @@ def _step(problem, alg, x, t, ds, bounds, start, normal0, J):
         # step `alg.ds`, else the same step with Newton (measured on the ridge branch as beta
         # localises, Tsit5 32 x 64: a Newton step 1.2-2.3 s, a failed chord 0.15 s and a
         # chord step 0.2-0.3 s, so two half steps cost a third of one Newton step)
-        fallback = ~ok & use_chord & is_arc & (0.5 * ds < alg.ds) | ~ok & use_chord & ~is_arc
+        fallback = ~ok & use_chord & (~is_arc | (0.5 * ds < alg.ds))
         past = is_arc & ok & ((xn[-1] > p_hi) | (xn[-1] < p_lo))
         pb = jnp.where(xn[-1] > p_hi, p_hi, p_lo)
         theta = (pb - x[-1]) / jnp.where(past, xn[-1] - x[-1], 1.0)
