@@ -147,7 +147,7 @@ def _key(fun, args) -> str:
 class _Entry:
     """A traced program and its output structure; the first call compiles it (or loads it
     from the persistent cache) while other threads wait for it, instead of compiling the
-    same program at the same time (the diagram's warm-ups and branches share programs)."""
+    same program at the same time (the diagram's two branch threads share programs)."""
 
     def __init__(self, exported, treedef):
         self._call = jax.jit(exported.call)

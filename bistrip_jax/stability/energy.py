@@ -244,12 +244,11 @@ def second_variation(x, params: RingParameters, grid: EnergyGrid, lam=None, hess
 
     if lam is None:
         lam = multipliers(x, params, grid)
-    if hessian is None or jacobian is None:
-        _, H, J = lagrangian_derivatives(x, lam, params, grid)
-        H = H / grid.h if hessian is None else hessian
-        J = J if jacobian is None else jacobian
-    else:
-        H, J = hessian, jacobian
+    H, J = hessian, jacobian
+    if H is None or J is None:
+        _, H_chain, J_chain = lagrangian_derivatives(x, lam, params, grid)
+        H = H_chain / grid.h if H is None else H
+        J = J_chain if J is None else J
     _, _, Vt = jnp.linalg.svd(J, full_matrices=True)
     Z = Vt[J.shape[0]:].T  # (2N, 2N - 6), orthonormal basis of the null space of J
     HZ = Z.T @ H @ Z
