@@ -35,6 +35,14 @@ import equinox as eqx
 import jax
 import numpy as np
 
+#: XLA options of every program compiled through :func:`export_jit`: no loop-invariant code
+#: motion.  Its analysis of the trip counts of nested while loops (the continuation step
+#: nests diffrax's loops in optimistix's in its own) copies each loop's computation again
+#: and again: measured on the default diagram (one worker), 62 -> 49 s of XLA compilation
+#: (the continuation step 9.8 -> 6.6 s), and the same warm time and the same branch files
+#: bit for bit (``docs/numerics.md``).
+COMPILER_OPTIONS = {"xla_disable_hlo_passes": "while-loop-invariant-code-motion"}
+
 _STATE = {"folder": None, "salt": None}
 _MEMORY: dict = {}  # key -> _Entry or _REFUSED
 _LOCKS: dict = {}
@@ -150,7 +158,7 @@ class _Entry:
     same program at the same time (the diagram's two branch threads share programs)."""
 
     def __init__(self, exported, treedef):
-        self._call = jax.jit(exported.call)
+        self._call = jax.jit(exported.call, compiler_options=COMPILER_OPTIONS)
         self.treedef = treedef
         self._first = threading.Lock()
         self._ready = False
@@ -250,10 +258,22 @@ def _committed(leaves):
 
 
 def export_jit(fun):
-    """`equinox.filter_jit(fun)` whose traced programs are kept across processes once
-    :func:`enable` has been called (module docstring); positional arguments only on the
-    cached route (keyword arguments take the plain route)."""
-    jitted = eqx.filter_jit(fun)
+    """`equinox.filter_jit(fun)`, compiled with :data:`COMPILER_OPTIONS`, whose traced
+    programs are kept across processes once :func:`enable` has been called (module
+    docstring); positional arguments only on the cached route (keyword arguments take the
+    plain route)."""
+    top_level = eqx.filter_jit(fun, compiler_options=COMPILER_OPTIONS)
+    nested = eqx.filter_jit(fun)  # inside another trace, where JAX refuses compiler options
+
+    def jitted(*args, **kwargs):
+        if any(isinstance(v, jax.core.Tracer) for v in jax.tree.leaves((args, kwargs))):
+            return nested(*args, **kwargs)
+        try:
+            return top_level(*args, **kwargs)
+        except ValueError as e:  # under a trace with no traced argument
+            if "compiler_options" not in str(e):
+                raise
+            return nested(*args, **kwargs)
 
     @functools.wraps(fun)
     def wrapper(*args, **kwargs):

@@ -47,6 +47,10 @@ class ContinuationProblem(eqx.Module):
         """`[F_u F_p]` at `x`, shape `(N, N + 1)`, by `jax.jacfwd`."""
         return jax.jacfwd(self.F)(x)
 
+    def residual_and_jacobian(self, x: Float[Array, " N1"]):
+        """`([F_u F_p], F)` at `x` from one `jax.jacfwd` (the residual is its primal)."""
+        return jax.jacfwd(lambda y: (self.F(y),) * 2, has_aux=True)(x)
+
     def F_u_times(self, x, v):
         """`F_u(x) v` by one forward-mode JVP (no Jacobian formed)."""
         p = x[-1]
@@ -80,15 +84,12 @@ def all_finite(*xs):
     return out
 
 
-def newton_solve(fn, y0, alg, extra=None, chord: bool = False):
+def root_find(fn, y0, alg, chord: bool = False):
     """`optimistix.Newton` (or, `chord=True`, `optimistix.Chord`: one Jacobian, at `y0`)
-    root find of `fn(y) = 0` from `y0`, with our own final check.
+    root find of `fn(y) = 0` from `y0`, without a check of its own.
 
-    Optimistix terminates on a small step and a small residual at the *previous*
-    iterate; we re-evaluate `fn` at the returned value and accept only if its max-norm
-    is below `alg.residual_tol` (default `alg.newton_atol`) and everything is finite.
-
-    **Returns:** `(y, residual_max_norm, num_steps, ok)`.
+    **Returns:** `(y, num_steps, converged)`: `converged` is optimistix's verdict (a small
+    step and a small residual at the *previous* iterate) and a finite `y`.
     """
     method = optx.Chord if chord else optx.Newton
     solver = method(rtol=alg.newton_rtol, atol=alg.newton_atol, linear_solver=lx.LU())
@@ -101,10 +102,25 @@ def newton_solve(fn, y0, alg, extra=None, chord: bool = False):
         throw=False,
     )
     y = sol.value
+    return y, sol.stats["num_steps"], (sol.result == optx.RESULTS.successful) & all_finite(y)
+
+
+def _tolerance(alg):
+    return alg.newton_atol if alg.residual_tol is None else alg.residual_tol
+
+
+def newton_solve(fn, y0, alg, chord: bool = False):
+    """:func:`root_find`, then our own final check: optimistix terminates on a small step
+    and a small residual at the *previous* iterate, so `fn` is evaluated again at the
+    returned value, which is accepted only if its max-norm is below `alg.residual_tol`
+    (default `alg.newton_atol`) and everything is finite.
+
+    **Returns:** `(y, residual_max_norm, num_steps, ok)`.
+    """
+    y, steps, converged = root_find(fn, y0, alg, chord)
     res = jnp.max(jnp.abs(fn(y)))
-    tol = alg.newton_atol if alg.residual_tol is None else alg.residual_tol
-    ok = (sol.result == optx.RESULTS.successful) & all_finite(y, res) & (res <= tol)
-    return y, res, sol.stats["num_steps"], ok
+    ok = converged & jnp.isfinite(res) & (res <= _tolerance(alg))
+    return y, res, steps, ok
 
 
 def with_fixed_jacobian(F, J):
@@ -127,25 +143,43 @@ def with_fixed_jacobian(F, J):
     return lambda x: G(x, J)
 
 
-def correct(problem, alg, x0, normal, anchor, J=None):
+def corrector(problem, alg, x0, normal, anchor, J=None):
     """Newton on the bordered system `[F(x); normal . (x - anchor)] = 0` from `x0`; with
     `J` (`(N, N + 1)`, a Jacobian `[F_u F_p]` near `x0`), the chord method with the fixed
     bordered matrix `[J; normal]` instead (one LU, no new Jacobian).
 
     With `normal = W t` and `anchor = x_prev + ds t` this is the pseudo-arclength
-    corrector; with `normal = e_p` it solves at fixed `p`.
+    corrector; with `normal = e_p` it solves at fixed `p`.  No final check
+    (:func:`accepted`): the continuation step takes `F` at the result from the tangent's
+    Jacobian, one residual evaluation fewer to compile.
 
-    **Returns:** `(x, max|F(x)|, num_steps, ok)`; the residual reported is that of `F`.
+    **Returns:** `(x, num_steps, converged)` (:func:`root_find`).
     """
     F = problem.F if J is None else with_fixed_jacobian(problem.F, J)
 
     def G(x):
         return jnp.concatenate([F(x), jnp.dot(normal, x - anchor)[None]])
 
-    x, _, steps, ok = newton_solve(G, x0, alg, chord=J is not None)
-    res = jnp.max(jnp.abs(problem.F(x)))
-    tol = alg.newton_atol if alg.residual_tol is None else alg.residual_tol
-    ok = ok & jnp.isfinite(res) & (res <= tol)
+    return root_find(G, x0, alg, chord=J is not None)
+
+
+def accepted(alg, x, Fx, normal, anchor, converged):
+    """`(max|F(x)|, ok)`: `ok` when the corrector converged, everything is finite and both
+    `F(x)` and the hyperplane condition are below `alg.residual_tol` (default
+    `alg.newton_atol`)."""
+    res = jnp.max(jnp.abs(Fx))
+    tol = _tolerance(alg)
+    plane = jnp.abs(jnp.dot(normal, x - anchor))
+    return res, converged & jnp.isfinite(res) & (res <= tol) & (plane <= tol)
+
+
+def correct(problem, alg, x0, normal, anchor, J=None):
+    """:func:`corrector`, then :func:`accepted` on `F` at the result.
+
+    **Returns:** `(x, max|F(x)|, num_steps, ok)`.
+    """
+    x, steps, converged = corrector(problem, alg, x0, normal, anchor, J)
+    res, ok = accepted(alg, x, problem.F(x), normal, anchor, converged)
     return x, res, steps, ok
 
 
@@ -157,9 +191,9 @@ def tangent(problem, x, t_ref, w):
     point) the last right singular vector of `J` is used, signed along `t_ref`.
     Normalised to `t^T W t = 1`.
 
-    **Returns:** `(t, J)`.
+    **Returns:** `(t, J, F(x))` (`F` from the same forward-mode pass as `J`).
     """
-    J = problem.jacobian(x)
+    J, Fx = problem.residual_and_jacobian(x)
     n1 = x.shape[0]
     A = jnp.concatenate([J, (w * t_ref)[None, :]], axis=0)
     rhs = jnp.zeros(n1, dtype=x.dtype).at[-1].set(1.0)
@@ -172,7 +206,7 @@ def tangent(problem, x, t_ref, w):
 
     t = jax.lax.cond(all_finite(t_lu), lambda: t_lu, from_svd)
     t = t / wnorm(w, t)
-    return t, J
+    return t, J, Fx
 
 
 def branch_test_functions(J, t, w, enabled: bool):

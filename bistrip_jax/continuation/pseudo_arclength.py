@@ -37,9 +37,10 @@ from .._export_cache import export_jit
 from .branch import STOP, Branch
 from .problem import (
     ContinuationProblem,
+    accepted,
     all_finite,
     branch_test_functions,
-    correct,
+    corrector,
     tangent,
     wnorm,
 )
@@ -209,13 +210,15 @@ def _step(problem, alg, x, t, ds, bounds, start, normal0, J):
         normal = jnp.where(is_arc, w * t, jnp.where(mode == 1, e_p, normal0))
         if chord:
             def corrected(Jx):
-                xc, rc, sc, okc = correct(problem, alg, x_pred, normal, x_pred, Jx)
-                return xc, rc.astype(x.dtype), jnp.asarray(sc, dtype=jnp.asarray(0).dtype), okc
+                xc, sc, conv = corrector(problem, alg, x_pred, normal, x_pred, Jx)
+                return xc, jnp.asarray(sc, dtype=jnp.asarray(0).dtype), conv
 
-            xn, res, steps, ok = jax.lax.cond(use_chord, corrected, lambda _: corrected(None), J)
+            xn, steps, converged = jax.lax.cond(use_chord, corrected, lambda _: corrected(None), J)
         else:
-            xn, res, steps, ok = correct(problem, alg, x_pred, normal, x_pred)
-        tn, Jn = tangent(problem, xn, t, w)
+            xn, steps, converged = corrector(problem, alg, x_pred, normal, x_pred)
+        # the residual at xn comes with the tangent's Jacobian (one forward pass)
+        tn, Jn, Fn = tangent(problem, xn, t, w)
+        res, ok = accepted(alg, xn, Fn, normal, x_pred, converged)
         ok = ok & all_finite(tn)
         arc_ok = (jnp.sum(w * tn * t) >= alg.min_tangent_cos) & (
             wnorm(w, xn - x_pred) <= alg.max_corrector_distance * ds

@@ -149,16 +149,23 @@ def frame_and_centreline(x, params: RingParameters, grid: EnergyGrid):
     """Frames `F_i` (columns `D_I, D_II, D_III`) and positions `R_i` at the nodes
     `i = 0..N` (`F_0 = I`, `R_0 = 0`): `(N+1, 3, 3)`, `(N+1, 3)`.
 
-    The chain of cell maps is an associative product (:func:`_compose`), evaluated by a
-    parallel prefix (`jax.lax.associative_scan`, depth `log2 N`) instead of `N` sequential
-    steps: the stability polish differentiates the closure twice, and through a sequential
-    `scan` that Hessian cost 0.1 s a point at `N = 128` on 2 CPU cores (``docs/stability.md``)."""
+    The chain of cell maps (:func:`_compose`) is one sequential `jax.lax.scan`: a small
+    loop.  A parallel prefix (`jax.lax.associative_scan`) was used while the stability
+    polish took its Hessians by autodiff through the chain; they now come from the chain
+    structure (:mod:`stability.lagrangian_derivatives`), and the prefix's ~3700 slices
+    made the polish's compilation 10.1 s against 6.0 s with scans, for 1.8 ms less a
+    polish (20.9 against 22.7 ms, ``docs/stability.md``)."""
     b, _, Om3 = cell_fields(x, grid)
     Om2 = omega_II_from_beta(b, params.kappa_g)
     ws = jnp.stack([jnp.zeros_like(Om2), Om2, Om3], axis=-1)
     expo, integ = jax.vmap(lambda w: _cell_maps(w, grid.h))(ws)
-    Fs, Rs = jax.lax.associative_scan(_compose, (expo, integ[:, :, 2]))
     I, zero = jnp.eye(3, dtype=x.dtype), jnp.zeros(3, x.dtype)
+
+    def step(chain, cell):
+        chain = _compose(chain, cell)
+        return chain, chain
+
+    _, (Fs, Rs) = jax.lax.scan(step, (I, zero), (expo, integ[:, :, 2]))
     return jnp.concatenate([I[None], Fs]), jnp.concatenate([zero[None], Rs])
 
 

@@ -74,11 +74,12 @@ def _functional(lam):
 
 def _prefix_suffix(M):
     """`L_i = M_0..M_{i-1}` and `S_i = M_i..M_{N-1}` for `i = 0..N` (`(N+1, 4, 4)` each)."""
-    eye = jnp.eye(4, dtype=M.dtype)[None]
-    L = jax.lax.associative_scan(jnp.matmul, M)
-    # reversed, the scan combines (later, earlier): swap them back (measured, not documented)
-    S = jax.lax.associative_scan(lambda later, earlier: earlier @ later, M, reverse=True)
-    return jnp.concatenate([eye, L]), jnp.concatenate([S, eye])
+    eye = jnp.eye(4, dtype=M.dtype)
+    # sequential scans: small loops (a parallel prefix compiles to thousands of slices,
+    # stability.energy.frame_and_centreline)
+    _, L = jax.lax.scan(lambda prefix, m: (prefix @ m,) * 2, eye, M)
+    _, S = jax.lax.scan(lambda suffix, m: (m @ suffix,) * 2, eye, M, reverse=True)
+    return jnp.concatenate([eye[None], L]), jnp.concatenate([S, eye[None]])
 
 
 def _inverse(A):
