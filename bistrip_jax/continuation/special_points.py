@@ -106,23 +106,27 @@ def _jacobian(problem, x):
     return problem.jacobian(x)
 
 
-def _host_info(problem, x, t_ref, w, neighbours):
-    """Host-side SVD data at `x`: `(t, U, S, Vt, fu_scale, sig_J, sig_scale)`.
+def _host_info(problem, x, t_ref, w, neighbours, J=None):
+    """Host-side SVD data at `x` (`J`: the Jacobian there if known, else computed):
+    `(t, U, S, Vt, fu_scale, sig_J, sig_scale)`.
 
     `t`: unit tangent (null vector of `J`, sign along `t_ref`); `U, S, Vt`: SVD of
-    `F_u`; `fu_scale`: largest singular value of `F_u` at `x` and `neighbours`;
-    `sig_J`: singular values of `J W^{-1/2}`; `sig_scale`: their largest at `x` and
-    `neighbours`.
+    `F_u`; `fu_scale`: largest singular value of `F_u` at `x` and `neighbours` (without
+    neighbours: of `J` at `x`, which a fold does not make small, where `F_u` may be all
+    null: one unknown); `sig_J`: singular values of `J W^{-1/2}`; `sig_scale`: their
+    largest at `x` and `neighbours`.
     """
     sqw = np.sqrt(w)
-    J = np.asarray(_jacobian(problem, jnp.asarray(x)))
+    J = np.asarray(_jacobian(problem, jnp.asarray(x)) if J is None else J)
     U, S, Vt = np.linalg.svd(J[:, :-1])
-    _, _, VJt = np.linalg.svd(J, full_matrices=True)
+    _, SJ, VJt = np.linalg.svd(J, full_matrices=True)
     t = VJt[-1]
     t = -t if np.sum(w * t * t_ref) < 0 else t
     t = t / np.sqrt(np.sum(w * t * t))
     sig_J = np.linalg.svd(J / sqw[None, :], compute_uv=False)
     fu_scale, sig_scale = (S[0] if S.size else 0.0), sig_J[0]
+    if not neighbours:
+        fu_scale = max(fu_scale, SJ[0])
     for y in neighbours:
         Jy = np.asarray(_jacobian(problem, jnp.asarray(y)))
         fu_scale = max(fu_scale, np.linalg.svd(Jy[:, :-1], compute_uv=False)[0])
@@ -197,7 +201,8 @@ def _locate_fold_along_branch(problem, alg, xa, ta, xb, w, tb=None):
     tangent `tb` (oriented along `ta`, as a probe's is) when given, so they are not solved
     again (two Newton solves saved per fold).
 
-    **Returns:** `(x, ok)`.
+    **Returns:** `(x, ok, J)`: `J` the Jacobian `[F_u F_p]` at `x` that the step computed
+    there, or `None` where `x` is not a probe's (the fallback of :func:`_best_probe`).
     """
     S_len = float(np.sum(w * ta * (xb - xa)))
     wt = jnp.asarray(w * ta)
@@ -227,12 +232,13 @@ def _locate_fold_along_branch(problem, alg, xa, ta, xb, w, tb=None):
     try:
         fa, fb = tp(a), tp(b)
         if fa * fb > 0:
-            return np.asarray(xb), False
+            return np.asarray(xb), False, None
         root = brentq(tp, a, b, xtol=alg.locate_atol, rtol=max(alg.locate_rtol, 4 * np.finfo(float).eps),
                       maxiter=alg.locate_max_steps)
-        return np.asarray(probe(root).x), True
+        pt = probe(root)
+        return np.asarray(pt.x), True, getattr(pt, "J", None)
     except (_ProbeFailed, RuntimeError, ValueError):
-        return _best_probe(cache, a, b, xb)
+        return (*_best_probe(cache, a, b, xb), None)
 
 
 class _Known(NamedTuple):
@@ -303,8 +309,11 @@ def find_special_points(
     if algorithm.detect_folds:
         tp = T[:, -1]
         for i in np.nonzero(tp[:-1] * tp[1:] < 0)[0]:
-            x, ok = _locate_fold_along_branch(problem, algorithm, X[i], T[i], X[i + 1], w, T[i + 1])
-            t, U, S, Vt, scale, _, _ = _host_info(problem, x, T[i], w, (X[i], X[i + 1]))
+            x, ok, J = _locate_fold_along_branch(problem, algorithm, X[i], T[i], X[i + 1], w, T[i + 1])
+            # the located probe's own Jacobian (no program of its own to compile, no
+            # Jacobians of the neighbours: the scale of F_u then comes from J at the fold)
+            neighbours = () if J is not None else (X[i], X[i + 1])
+            t, U, S, Vt, scale, _, _ = _host_info(problem, x, T[i], w, neighbours, J)
             null_dim, right, left = _null_info(U, S, Vt, scale, algorithm.null_rtol)
             out.append(
                 SpecialPoint(

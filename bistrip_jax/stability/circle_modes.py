@@ -90,6 +90,11 @@ def mode_test_function(Kr_bar, beta0, n, beta_n):
     return f / np.max(np.abs(f)), raw
 
 
+def _det(A, n):
+    """`det(A - i n I)` of one 17 x 17 `A` (NumPy)."""
+    return np.linalg.det(np.asarray(A) - 1j * n * np.eye(17))
+
+
 def mode_family(Kr_bar, beta0, n, beta_n) -> str:
     """'ridge' or 'centerline' from the null vector of $A - i n I$ at a threshold."""
     A = np.asarray(corotating_jacobian(RingParameters(Kr_bar, beta0, beta_n)))
@@ -124,7 +129,9 @@ def numeric_thresholds(Kr_bar, beta0, n, beta_n_bounds=(-math.pi / 2, math.pi / 
     raw = _raw_dets(Kr_bar, beta0, n, grid)
     phase = _phase_of(raw)
     f = np.real(raw / phase)
-    g = lambda b: float(np.real(_raw_dets(Kr_bar, beta0, n, [b])[0] / phase))
+    # one point at a time: A from its own program (compiled for mode_family anyway) and
+    # the determinant in NumPy, instead of a second compilation of _dets for one point
+    g = lambda b: float(np.real(_det(corotating_jacobian(RingParameters(Kr_bar, beta0, b)), n) / phase))
     out = []
     for i in np.nonzero(np.sign(f[1:]) * np.sign(f[:-1]) < 0)[0]:
         root = brentq(g, grid[i], grid[i + 1], xtol=xtol)
