@@ -117,8 +117,10 @@ def _describe(obj, out: list) -> None:
         _describe(obj.__kwdefaults__, out)
         for cell in obj.__closure__ or ():
             v = cell.cell_contents
-            if isinstance(v, (jax.Array, np.ndarray)):
-                raise _Unkeyable("closure over an array")  # its values are baked into the trace
+            # an array anywhere in it (e.g. a Shooting's traced `pieces`): its values are
+            # baked into the trace, which the key (shapes only) would not tell apart
+            if any(isinstance(leaf, (jax.Array, np.ndarray)) for leaf in jax.tree.leaves(v)):
+                raise _Unkeyable("closure over an array")
             _describe(v, out)
     elif isinstance(obj, types.CodeType):  # by content: a repr would hold addresses
         out.append(("code", obj.co_name, obj.co_firstlineno, hashlib.sha256(obj.co_code).hexdigest(),

@@ -76,6 +76,13 @@ def test_what_the_key_cannot_describe_takes_the_plain_route(folder):
     before = dict(ec.STATS)
     np.testing.assert_array_equal(g(jnp.ones(3)), jnp.ones(3) + captured)
     assert ec.STATS["fallback_calls"] == before["fallback_calls"] + 1 and not list(folder.iterdir())
+    # an array inside a captured module (a Shooting's traced `pieces`) is baked in too
+    from bistrip_jax.solvers import Shooting
+
+    sh = Shooting(pieces=3)
+    h = ec.export_jit(lambda x: x * sh.pieces)
+    np.testing.assert_array_equal(h(jnp.ones(2)), 3 * jnp.ones(2))
+    assert ec.STATS["fallback_calls"] == before["fallback_calls"] + 2 and not list(folder.iterdir())
     # inside another trace (tracers): the plain route, nested in the outer program
     out = jax.jit(lambda x: f(x, Scaled(1.0, jnp.asarray(0.0)), 1)["y"])(jnp.zeros(2))
     np.testing.assert_array_equal(out, jnp.zeros(2))

@@ -214,21 +214,22 @@ def test_turning_point_stop_fires_next_to_a_covered_circle_only():
     assert not near(nodes)
 
 
-@pytest.mark.slow  # Dopri8 32 x 8, refined to Tsit5 32 x 64: ~1 min on 2 cores
+@pytest.mark.slow  # Dopri8 32 x 8, refined to 4 pieces of 8 steps: ~1 min on 2 cores
 def test_ridge_branch_goes_through_its_fold_to_beta_zero():
     """The default scene's ridge branch n = 2 from its threshold through its fold (paper:
     0.196) to the end of the model's domain, where beta reaches 0 at two opposite points
-    (paper: beta_n ~ 0), on the diagram's discretisation: Dopri8 32 x 8, refined to Tsit5
-    32 x 64 where |mu| passes MU_REFINE (after the fold).  Measured: fold 0.1956087, end
-    at beta_n = -0.022 with min beta 0.016, |mu| <= 1.4e-6 all along (mu = 0 on true
-    solutions: it measures the discretisation error).  The last coarse point agrees with a
-    fine solve at its beta_n to 5e-6 in I_r (measured 1.2e-6 at |mu| = 8e-7)."""
+    (paper: beta_n ~ 0), on the diagram's discretisation: Dopri8 32 x 8, refined to the
+    same in 4 pieces (Dopri8 32 x 32) where |mu| passes MU_REFINE (after the fold).
+    Measured: fold 0.1956087, end at beta_n = -0.0129 with min beta 0.020, |mu| <= 1.5e-6
+    all along (mu = 0 on true solutions: it measures the discretisation error).  The last
+    coarse point agrees with a fine solve at its beta_n to 5e-6 in I_r (measured 1.2e-6
+    at |mu| = 8e-7 against Tsit5 32 x 64, docs/numerics.md)."""
     import diffrax
 
     from bistrip_jax.solvers import solve_ring
 
     sh = Shooting(num_segments=32, steps_per_segment=8, solver=diffrax.Dopri8())
-    fine = Shooting(num_segments=32, steps_per_segment=64)
+    fine = Shooting(num_segments=32, steps_per_segment=8, solver=diffrax.Dopri8(), pieces=4)
     p = RingParameters(beta_n=0.535, **DEFAULT_SCENE)
     bp = next(b for b in ring.circle_bifurcations(p, sh, (0.0, 0.4), ns=(2,)) if b.family == "ridge")
     br = ring.follow_branch(bp, p, sh, ring.default_algorithm(sh, detect_branch_points=False, max_points=40),

@@ -138,6 +138,53 @@ def test_variational_jacobians_equal_forward_mode_through_the_solve(solver, step
     assert float(jnp.max(jnp.abs(ends - jax.vmap(lambda X: sh.integrate(X, args))(nodes)))) < 1e-12
 
 
+@pytest.mark.parametrize("solver", [diffrax.Dopri8, diffrax.Tsit5])
+def test_pieces_equal_the_same_steps_in_one_solve_and_share_one_program(solver):
+    """`Shooting(pieces=k)`: each segment as k pieces of `steps_per_segment` steps, in a
+    rescaled time.  The ends and the variational Jacobians equal those of one solve on
+    `k * steps_per_segment` steps (the same Runge-Kutta steps; round-off only, 1e-13
+    relative allowed for the Jacobian, whose entries reach ~1e3), and a jitted function
+    of the discretisation traces once for every `pieces` (it is a traced value)."""
+    import equinox as eqx
+    from jax.flatten_util import ravel_pytree
+
+    from bistrip_jax.solvers.shooting import _ends_and_jacobians, ode_args
+
+    p = RingParameters(beta_n=0.18, **DEFAULT_SCENE)
+    nodes = solve_ring(p, seed="ridge", amplitude=0.05, shooting=SH).nodes
+    args = ode_args(p)
+    pieces = Shooting(num_segments=32, steps_per_segment=2, solver=solver(), pieces=4)
+    whole = Shooting(num_segments=32, steps_per_segment=8, solver=solver())
+    assert pieces.steps_total == whole.steps_total == 8
+    e1, J1 = _ends_and_jacobians(pieces, nodes, args)
+    e2, J2 = _ends_and_jacobians(whole, nodes, args)
+    assert float(jnp.max(jnp.abs(e1 - e2))) < 1e-12
+    assert float(jnp.max(jnp.abs(J1 - J2)) / jnp.max(jnp.abs(J2))) < 1e-13
+    # the variational route equals forward mode through the pieces' loop
+    theta, unravel = ravel_pytree(args)
+    ref = jax.jacfwd(lambda v: pieces.integrate(v[:17], unravel(v[17:])))(jnp.concatenate([nodes[3], theta]))
+    assert float(jnp.max(jnp.abs(J1[3] - ref)) / jnp.max(jnp.abs(ref))) < 1e-13
+    traces = []
+
+    @eqx.filter_jit
+    def ends(sh, X):
+        traces.append(1)
+        return sh.integrate(X, args)
+
+    for k in (1, 2, 4):
+        ends(eqx.tree_at(lambda s: s.pieces, pieces, jnp.asarray(k)), nodes[0])
+    assert len(traces) == 1
+    assert len({pieces, Shooting(num_segments=32, steps_per_segment=2, solver=solver(), pieces=4)}) == 1
+
+
+@pytest.mark.parametrize("bad", [0, 1.5, [1, 2]])
+def test_pieces_must_be_a_positive_integer(bad):
+    with pytest.raises(ValueError, match="pieces"):
+        Shooting(pieces=bad)
+    with pytest.raises(ValueError, match="pieces = 1"):
+        Shooting(pieces=2).integrate(jnp.zeros(17), (1.0, jnp.zeros(3)), ts=jnp.zeros(2))
+
+
 def test_dense_output_equals_diffrax_save_times_when_the_pieces_share_the_steps():
     """`Shooting.integrate_dense` (pieces integrated in turn, cacheable) gives the states
     of diffrax's `SaveAt(ts=...)` when the points divide the steps (same steps, 3e-14

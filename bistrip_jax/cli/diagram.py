@@ -5,9 +5,10 @@ r"""``bistrip diagram``: the main job, the bifurcation diagram of the closed rin
    checked as double points of the shooting discretisation.
 2. For each requested family and ``n``: branch switching and pseudo-arclength
    continuation in ``beta_n``, folds located by a bordered solve; on Dopri8 8 steps per
-   segment, handed over to Tsit5 64 steps where ``|mu|`` passes 1e-6 (the ridge branch as
-   ``beta`` localises towards 0 after its fold; ``--refine-steps 0`` keeps one
-   discretisation; ``docs/numerics.md``).
+   segment, handed over to Dopri8 32 steps (each segment as 4 pieces of 8 steps: the same
+   compiled programs) where ``|mu|`` passes 1e-6 (the ridge branch as ``beta`` localises
+   towards 0 after its fold; ``--refine-steps 0`` keeps one discretisation;
+   ``docs/numerics.md``).
 3. Files in ``--out``: ``branches/<family>_n<n>.npz`` and ``.csv`` (one per finished branch,
    written as soon as it is finished: an interrupted run keeps them and a rerun with the
    same settings resumes from them), ``diagram.png``, ``beta_profiles.png``,
@@ -60,12 +61,14 @@ def add_parser(subparsers):
                    help="diffrax solver of the segments (default dopri8)")
     p.add_argument("--steps-per-segment", type=int, default=8,
                    help="fixed steps per segment (default 8)")
-    p.add_argument("--refine-solver", choices=sorted(SOLVERS), default="tsit5",
-                   help="solver of the refined discretisation (default tsit5)")
-    p.add_argument("--refine-steps", type=int, default=64,
+    p.add_argument("--refine-solver", choices=sorted(SOLVERS), default=None,
+                   help="solver of the refined discretisation (default: that of --solver)")
+    p.add_argument("--refine-steps", type=int, default=32,
                    help="steps per segment of the refined discretisation, which takes a branch over where "
                         "|mu| passes 1e-6 (scenes.ring.MU_REFINE: the ridge branch as beta localises towards 0 "
-                        "after its fold; default 64; 0: no refinement)")
+                        "after its fold; default 32; 0: no refinement).  With the same solver and a multiple "
+                        "of --steps-per-segment, each segment is integrated as pieces of --steps-per-segment "
+                        "steps, and both discretisations share their compiled programs")
     p.add_argument("--max-points", type=int, default=80, help="most points per branch (default 80)")
     p.add_argument("--beta-n-min", type=float, default=-0.2, help="lower bound of beta_n (default -0.2)")
     p.add_argument("--beta-n-max", type=float, default=math.pi / 2,
@@ -87,7 +90,7 @@ def _settings(args, params, shooting, refine):
 
     return dict(Kr_bar=float(params.Kr_bar), beta0=float(params.beta0), segments=shooting.num_segments,
                 steps_per_segment=shooting.steps_per_segment, solver=type(shooting.solver).__name__,
-                refine_steps_per_segment=None if refine is None else refine.steps_per_segment,
+                refine_steps_per_segment=None if refine is None else refine.steps_total,
                 refine_solver=None if refine is None else type(refine.solver).__name__,
                 refine_mu=None if refine is None else MU_REFINE,
                 max_points=args.max_points, beta_n_bounds=[args.beta_n_min, args.beta_n_max],
@@ -100,8 +103,13 @@ def _shootings(args):
                         solver=SOLVERS[args.solver]())
     if args.refine_steps == 0:
         return shooting, None
+    solver = args.refine_solver or args.solver
+    if solver == args.solver and args.refine_steps % args.steps_per_segment == 0:
+        # the coarse discretisation in pieces: `pieces` is traced, so no new compilation
+        return shooting, Shooting(num_segments=args.segments, steps_per_segment=args.steps_per_segment,
+                                  solver=SOLVERS[solver](), pieces=args.refine_steps // args.steps_per_segment)
     return shooting, Shooting(num_segments=args.segments, steps_per_segment=args.refine_steps,
-                              solver=SOLVERS[args.refine_solver]())
+                              solver=SOLVERS[solver]())
 
 
 #: per-point stability fields saved in ``branches/<name>_stability.npz``

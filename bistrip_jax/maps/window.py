@@ -67,7 +67,7 @@ class WindowSettings(eqx.Module):
 
     **Arguments:**
 
-    - `shooting`: the discretisation (static: one compilation for the grid).
+    - `shooting`: the discretisation (one compilation for the grid; its `pieces` is traced).
     - `continuation`: a `PseudoArclength` (default: `scenes.ring.default_algorithm`
       without branch-point detection).
     - `num_points`: continuation rows per point, the step budget (static).
@@ -79,7 +79,7 @@ class WindowSettings(eqx.Module):
       its square); `fold_max_steps`: bisection steps (static).
     """
 
-    shooting: Shooting = eqx.field(static=True, default_factory=Shooting)
+    shooting: Shooting = eqx.field(default_factory=Shooting)  # `pieces` traced
     continuation: PseudoArclength | None = None
     num_points: int = eqx.field(static=True, default=16)
     amplitude: float = 0.05

@@ -63,7 +63,7 @@ class RingArgs(eqx.Module):
 
     params: RingParameters
     family: jax.Array
-    shooting: Shooting = eqx.field(static=True)
+    shooting: Shooting  # its `pieces` is traced (solvers.shooting.Shooting)
     parameter: str = eqx.field(static=True, default="beta_n")
     mu_stop: jax.Array | None = None  # traced: a new value does not recompile
 

@@ -96,6 +96,11 @@ class Shooting(eqx.Module):
     - `solver`: a diffrax solver: `Tsit5()` (default), `Dopri8()`, `Kvaerno5()`, ...
     - `rtol`, `atol`: if given, adaptive steps with a PID controller instead.
     - `max_steps`: diffrax step limit per segment (adaptive mode).
+    - `pieces`: each segment is integrated as this many equal pieces one after the other,
+      each with `steps_per_segment` steps (so `pieces * steps_per_segment` steps a
+      segment).  The one knob that is *traced*, not static: discretisations that differ
+      only in `pieces` share every compiled program (the diagram's refined discretisation
+      is its coarse one with more pieces, ``docs/numerics.md``).
     """
 
     num_segments: int = eqx.field(static=True, default=32)
@@ -104,8 +109,12 @@ class Shooting(eqx.Module):
     rtol: float | None = eqx.field(static=True, default=None)
     atol: float | None = eqx.field(static=True, default=None)
     max_steps: int = eqx.field(static=True, default=4096)
+    pieces: jax.Array = eqx.field(default=1, converter=jnp.asarray)
 
     def __check_init__(self):
+        if not isinstance(self.pieces, jax.core.Tracer) and not (
+                self.pieces.shape == () and jnp.issubdtype(self.pieces.dtype, jnp.integer) and int(self.pieces) >= 1):
+            raise ValueError(f"pieces must be an integer >= 1, got {self.pieces!r}.")
         if not (isinstance(self.num_segments, int) and self.num_segments >= 2):
             raise ValueError(f"num_segments must be an integer >= 2, got {self.num_segments!r}.")
         if not (isinstance(self.steps_per_segment, int) and self.steps_per_segment >= 1):
@@ -117,9 +126,30 @@ class Shooting(eqx.Module):
             if v is not None and not (np.isfinite(v) and v > 0):
                 raise ValueError(f"{name} must be a finite number > 0, got {v!r}.")
 
+    def __hash__(self):  # `pieces` is an array: hash its value (functools caches key on this;
+        # None in the static part of `equinox.partition`)
+        pieces = None if self.pieces is None else int(self.pieces)
+        return hash((self.num_segments, self.steps_per_segment, self.solver, self.rtol, self.atol,
+                     self.max_steps, pieces))
+
     @property
     def segment_length(self) -> float:
         return RING_LENGTH / self.num_segments
+
+    @property
+    def steps_total(self) -> int:
+        """Steps per segment, all pieces together (host value)."""
+        return self.steps_per_segment * int(self.pieces)
+
+    def _piecewise(self, advance, Y0):
+        """`advance(Y, rate)` applied `pieces` times from `Y0`: `advance` integrates
+        `dY/dtau = rate f(Y)` over `tau` in `[0, h]`, and `rate = 1 / pieces` makes that one
+        piece of length `h / pieces` in `s` (a loop with a traced trip count: one program
+        for every `pieces`; time rescaled rather than a traced end time, whose check diffrax
+        makes with a host callback, which neither `jax.export` nor the persistent cache
+        takes)."""
+        rate = 1.0 / self.pieces.astype(float)
+        return jax.lax.fori_loop(0, self.pieces, lambda _, Y: advance(Y, rate), Y0)
 
     @property
     def num_unknowns(self) -> int:
@@ -134,7 +164,7 @@ class Shooting(eqx.Module):
         write a program with a callback to the persistent compilation cache."""
         piece = Shooting(num_segments=self.num_segments * points,
                          steps_per_segment=-(-self.steps_per_segment // points), solver=self.solver,
-                         rtol=self.rtol, atol=self.atol, max_steps=self.max_steps)
+                         rtol=self.rtol, atol=self.atol, max_steps=self.max_steps, pieces=self.pieces)
 
         def step(X, _):
             return piece.integrate(X, args), X
@@ -142,29 +172,40 @@ class Shooting(eqx.Module):
         return jax.lax.scan(step, X0, None, length=points)[1]
 
     def integrate(self, X0, args, ts=None):
-        """Integrate one segment `[0, h]` from `X0`; returns the end state, or the states
-        at `ts` (within `[0, h]`) when given."""
+        """Integrate one segment `[0, h]` from `X0` (its `pieces` one after the other);
+        returns the end state, or, with one piece, the states at `ts` (within `[0, h]`:
+        diffrax's interpolation, which a persistent-cache program cannot hold,
+        :meth:`integrate_dense`).
+
+        **Raises:** `ValueError` for `ts` with `pieces != 1`.
+        """
         h = self.segment_length
-        term = diffrax.ODETerm(lambda s, X, a: _phi(X, a))
         if self.rtol is None:
-            controller, dt0 = diffrax.ConstantStepSize(), h / self.steps_per_segment
-            max_steps = self.steps_per_segment + 2
+            controller, max_steps = diffrax.ConstantStepSize(), self.steps_per_segment + 2
         else:
-            controller = diffrax.PIDController(rtol=self.rtol, atol=self.atol)
-            dt0, max_steps = h / self.steps_per_segment, self.max_steps
-        saveat = diffrax.SaveAt(t1=True) if ts is None else diffrax.SaveAt(ts=ts)
+            controller, max_steps = diffrax.PIDController(rtol=self.rtol, atol=self.atol), self.max_steps
         solver = self.solver
         if self.rtol is None and isinstance(solver, diffrax.AbstractImplicitSolver):
             # fixed steps: the implicit stages' Newton needs tolerances of its own
             solver = eqx.tree_at(lambda s: s.root_finder, solver,
                                  diffrax.VeryChord(rtol=IMPLICIT_STAGE_TOL, atol=IMPLICIT_STAGE_TOL))
-        sol = diffrax.diffeqsolve(
-            term, solver, 0.0, h, dt0, X0, args=args, stepsize_controller=controller,
-            saveat=saveat, adjoint=diffrax.ForwardMode(), max_steps=max_steps, throw=False,
-        )
-        ys = sol.ys if ts is not None else sol.ys[-1]
-        # a failed integration (step limit, non-finite step) must not look like a result
-        return jnp.where(sol.result == diffrax.RESULTS.successful, ys, jnp.nan)
+
+        def advance(X, rate, saveat=diffrax.SaveAt(t1=True)):
+            term = diffrax.ODETerm(lambda s, X, a: rate * _phi(X, a))
+            sol = diffrax.diffeqsolve(
+                term, solver, 0.0, h, h / self.steps_per_segment, X, args=args,
+                stepsize_controller=controller, saveat=saveat,
+                adjoint=diffrax.ForwardMode(), max_steps=max_steps, throw=False,
+            )
+            ys = sol.ys if ts is not None else sol.ys[-1]
+            # a failed integration (step limit, non-finite step) must not look like a result
+            return jnp.where(sol.result == diffrax.RESULTS.successful, ys, jnp.nan)
+
+        if ts is not None:
+            if isinstance(self.pieces, jax.core.Tracer) or int(self.pieces) != 1:
+                raise ValueError("integrate(ts=...) needs pieces = 1 (a concrete value).")
+            return advance(X0, 1.0, diffrax.SaveAt(ts=ts))
+        return self._piecewise(advance, X0)
 
     @property
     def variational(self) -> bool:
@@ -195,16 +236,19 @@ class Shooting(eqx.Module):
             J, end = jax.jacfwd(f, has_aux=True)(jnp.concatenate([X0, theta]))
             return end, J
 
-        S0 = jnp.eye(n, m, dtype=X0.dtype)
         h = self.segment_length
-        sol = diffrax.diffeqsolve(
-            diffrax.ODETerm(_variational_rhs), self.solver, 0.0, h, h / self.steps_per_segment, (X0, S0),
-            args=args,
-            stepsize_controller=diffrax.ConstantStepSize(), saveat=diffrax.SaveAt(t1=True),
-            max_steps=self.steps_per_segment + 2, throw=False,
-        )
-        ok = sol.result == diffrax.RESULTS.successful
-        return jnp.where(ok, sol.ys[0][-1], jnp.nan), jnp.where(ok, sol.ys[1][-1], jnp.nan)
+
+        def advance(Y, rate):  # the pieces chain: S carries dX/d(X0, theta) from piece to piece
+            term = diffrax.ODETerm(lambda s, Y, a: jax.tree.map(lambda v: rate * v, _variational_rhs(s, Y, a)))
+            sol = diffrax.diffeqsolve(
+                term, self.solver, 0.0, h, h / self.steps_per_segment,
+                Y, args=args, stepsize_controller=diffrax.ConstantStepSize(), saveat=diffrax.SaveAt(t1=True),
+                max_steps=self.steps_per_segment + 2, throw=False,
+            )
+            ok = sol.result == diffrax.RESULTS.successful
+            return jnp.where(ok, sol.ys[0][-1], jnp.nan), jnp.where(ok, sol.ys[1][-1], jnp.nan)
+
+        return self._piecewise(advance, (X0, jnp.eye(n, m, dtype=X0.dtype)))
 
 
 @eqx.filter_jit
@@ -249,19 +293,20 @@ def _ends_and_jacobians(shooting, nodes, args):
     return jax.vmap(lambda X: shooting.integrate_with_jacobian(X, args))(nodes)
 
 
-@jax.custom_jvp
-def _flow(shooting, unravel, nodes, theta):
-    return _ends(shooting, nodes, unravel(theta))
+def _flow_primal(static, unravel, nodes, theta, dynamic):
+    return _ends(eqx.combine(dynamic, static), nodes, unravel(theta))
 
 
-_flow = jax.custom_jvp(_flow.fun, nondiff_argnums=(0, 1))
+# the discretisation's static part is a non-differentiable argument, its traced `pieces`
+# an ordinary one (no tangent is used)
+_flow = jax.custom_jvp(_flow_primal, nondiff_argnums=(0, 1))
 
 
 @_flow.defjvp
-def _flow_jvp(shooting, unravel, primals, tangents):
-    nodes, theta = primals
-    d_nodes, d_theta = tangents
-    ends, J = _ends_and_jacobians(shooting, nodes, unravel(theta))
+def _flow_jvp(static, unravel, primals, tangents):
+    nodes, theta, dynamic = primals
+    d_nodes, d_theta, _ = tangents
+    ends, J = _ends_and_jacobians(eqx.combine(dynamic, static), nodes, unravel(theta))
     d_ends = jnp.einsum("kij,kj->ki", J[:, :, :17], d_nodes) + jnp.einsum("kip,p->ki", J[:, :, 17:], d_theta)
     return ends, d_ends
 
@@ -269,7 +314,8 @@ def _flow_jvp(shooting, unravel, primals, tangents):
 def flow(shooting: Shooting, nodes, args):
     """End states of all segments, `(M, 17)`, from their start states `nodes` `(M, 17)`."""
     theta, unravel = ravel_pytree(args)
-    return _flow(shooting, unravel, nodes, theta)
+    dynamic, static = eqx.partition(shooting, eqx.is_array)
+    return _flow(static, unravel, nodes, theta, dynamic)
 
 
 def nodes_from_unknowns(z, num_segments: int, scale):

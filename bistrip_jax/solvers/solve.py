@@ -129,7 +129,7 @@ class RingSolution(eqx.Module):
     iterations: jax.Array
     beta_min: jax.Array
     result: RESULTS
-    shooting: Shooting = eqx.field(static=True)
+    shooting: Shooting  # its `pieces` is traced (solvers.shooting.Shooting)
     family: jax.Array  # one-hot weights, shooting.family_code
 
     @property
