@@ -39,8 +39,8 @@ import numpy as np
 #: motion.  Its analysis of the trip counts of nested while loops (the continuation step
 #: nests diffrax's loops in optimistix's in its own) copies each loop's computation again
 #: and again: measured on the default diagram (one worker), 62 -> 49 s of XLA compilation
-#: (the continuation step 9.8 -> 6.6 s), and the same warm time and the same branch files
-#: bit for bit (``docs/numerics.md``).
+#: (the continuation step 9.8 -> 6.6 s), the same branch files bit for bit
+#: (``docs/numerics.md``).
 COMPILER_OPTIONS = {"xla_disable_hlo_passes": "while-loop-invariant-code-motion"}
 
 _STATE = {"folder": None, "salt": None}

@@ -112,6 +112,9 @@ def _shootings(args):
                               solver=SOLVERS[solver]())
 
 
+#: lowest eigenvalues of the second variation kept per point
+STABILITY_K = 4
+
 #: per-point stability fields saved in ``branches/<name>_stability.npz``
 STABILITY_FIELDS = ("num_unstable", "stable", "polished", "eigenvalues", "kkt_sampled", "kkt",
                     "shift_rayleigh", "beta_n_shift")
@@ -143,7 +146,7 @@ def _stability_of(name, b, params, shootings, grid, folder, settings, position=0
         idx = np.flatnonzero(refined == flag)
         if idx.size == 0:
             continue
-        r = branch_stability(b["u"][idx], b["beta_n"][idx], params, shootings[flag], grid, k=4,
+        r = branch_stability(b["u"][idx], b["beta_n"][idx], params, shootings[flag], grid, k=STABILITY_K,
                              on_chunk=on_chunk)
         for f in STABILITY_FIELDS:
             v = np.asarray(getattr(r, f))
@@ -324,6 +327,25 @@ def _circle_interval(params, grid):
         return None
 
 
+def _warm_up_stability(job, params, grid):
+    """Compile the stability polish on the main thread while the workers follow their
+    branches, once the first has its first point (its continuation step compiled): one
+    polish of the circle at `beta0` through the route of the branches' stability, so that
+    they find the program compiled when they finish (measured, two workers: the polish's
+    tracing and compilation, ~11 s, otherwise waited for the first finished branch; cold
+    53-54 s with it against 55-56 s, warm 17.1-17.4 s against 16.9 s, ``docs/numerics.md``)."""
+    if grid is None:
+        return
+    from ..stability.energy import circle_unknowns
+    from ..stability.equilibrium import branch_points_stability
+
+    job.warmed.wait()
+    if job.cancel.is_set():
+        return
+    x0 = np.asarray(circle_unknowns(params, grid))[None]
+    branch_points_stability(x0, params, np.asarray([float(params.beta_n)]), grid, k=STABILITY_K, mode="beta_n")
+
+
 def _run_jobs(job, bps, workers, meanwhile=None):
     """`([(name, branch, stability)], meanwhile())`: every branch point's job, in the order
     of `bps`, on `workers` threads, while this thread runs `meanwhile`.  Ctrl-C stops
@@ -384,8 +406,12 @@ def run(args) -> int:
     job = _BranchJob(args, params, (shooting, refine), algorithm, bounds, folder, settings, grid, timings, t0)
     t_branches = time.time()
     workers = _workers(args.workers, len(bps))
-    results, circle_interval = _run_jobs(job, bps, workers,
-                                         meanwhile=lambda: _circle_interval(params, grid))
+    def meanwhile():
+        if bps:
+            _warm_up_stability(job, params, grid)
+        return _circle_interval(params, grid)
+
+    results, circle_interval = _run_jobs(job, bps, workers, meanwhile=meanwhile)
     timings["branches_wall"] = time.time() - t_branches
     branches = {name: b for name, b, _ in results}
     stability = {name: st for name, _, st in results if st is not None}
