@@ -28,9 +28,11 @@ SINGLE_THREAD_BLAS = _blas_threads == "1" or (_blas_threads is None and "numpy" 
 #: pool and waits in that pool for the pieces: two such calls at once on the 2 threads of a
 #: 2-core machine deadlocked (native stacks of a hung test: both pool threads in
 #: `jax::ParallelBatchMap`, one in `dgetrf`, one in `dgesdd`, waiting; the process idle).
-#: Single-threaded Eigen avoids it, the workaround known upstream; the default diagram ran
-#: as fast with it (warm 23.1-23.4 s against 24.4 s) and gave the same files bit for bit.
-#: Effective when set before JAX starts its CPU backend; an explicit setting is kept.
+#: Single-threaded Eigen is the workaround known upstream, set here (the default diagram ran
+#: as fast with it and gave the same files bit for bit), but it is not enough: the batched
+#: polish hung with it too (eighth session, same stacks), so on CPU the package runs such
+#: programs one point after the other (`stability.equilibrium._polish_batch`, the window
+#: map).  Effective when set before JAX starts its CPU backend; an explicit setting is kept.
 if "xla_cpu_multi_thread_eigen" not in os.environ.get("XLA_FLAGS", ""):
     os.environ["XLA_FLAGS"] = (os.environ.get("XLA_FLAGS", "") + " --xla_cpu_multi_thread_eigen=false").strip()
 

@@ -285,7 +285,8 @@ def _assert_same_as_loop(batched, loop):
 
 @pytest.mark.slow  # four compilations: 45-100 s on the shared 2-core CPU
 def test_batched_points_equal_one_at_a_time_in_every_mode():
-    """`branch_points_stability` (chunks of 3 under vmap, the last chunk padded) gives
+    """`branch_points_stability` (chunks of 3, the last one padded: `lax.map` on CPU, where
+    batched LAPACK kernels deadlocked, `vmap` elsewhere) gives
     the results of `point_stability` point by point, in each mode.  States: the circle
     plus a cos 2s perturbation (amplitudes 0, 1e-3, 3e-2, 0.1) at beta_n on both sides of
     the discrete threshold, N = 16 (cheap to compile)."""

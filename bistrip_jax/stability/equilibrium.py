@@ -183,12 +183,22 @@ _polish_and_analyse = export_jit(_polish_core)
 
 @export_jit
 def _polish_batch(x0s, params, beta_ns, a_targets, grid, k, free_beta_n):
-    """:func:`_polish_core` of `B` points at once (`jax.vmap`; `beta_ns`, `a_targets`
-    `(B,)`): one compilation per chunk size, grid, `k` and mode."""
+    """:func:`_polish_core` of `B` points at once (`jax.vmap`; on the CPU backend
+    `jax.lax.map`, one point after the other; `beta_ns`, `a_targets` `(B,)`): one
+    compilation per chunk size, grid, `k` and mode.
+
+    On CPU the batched program deadlocked (eighth session, jax 0.10.2, with
+    ``--xla_cpu_multi_thread_eigen=false`` set): XLA ran two of jaxlib's batched LAPACK
+    kernels (`dgesdd`, `dgetrf`) at once on the two threads of its pool, each waiting in
+    `jax::ParallelBatchMap` for pieces queued on that same pool; the window map avoids
+    them the same way (``maps/window.py``).  One point at a time was as fast as a batch
+    anyway (``docs/stability.md``)."""
     one = lambda x0, bn, a: _polish_core(x0, RingParameters(params.Kr_bar, params.beta0, bn), grid, k,
                                          free_beta_n, a)
     if x0s.shape[0] == 1:  # no vmap: it would turn the chord/Newton `cond` into running both
         return jax.tree.map(lambda v: v[None], one(x0s[0], beta_ns[0], a_targets[0]))
+    if jax.default_backend() == "cpu":
+        return jax.lax.map(lambda a: one(*a), (x0s, beta_ns, a_targets))
     return jax.vmap(one)(x0s, beta_ns, a_targets)
 
 
