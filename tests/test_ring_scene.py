@@ -273,3 +273,19 @@ def test_centerline_branch_turns_at_the_triply_covered_circle_not_at_a_fold():
     assert "3-covered circle" in br.end_reason and len(br.beta_n) < 80, br.end_reason
     k = int(np.argmin(np.abs(br.beta_n - beta_n) + br.I_c))
     assert abs(float(np.mean(br.beta[k])) - math.acos(math.cos(0.535) / 3)) < 1e-3
+
+
+def test_circle_tangent_equals_a_central_difference():
+    """`circle_tangent` (one jitted forward-mode pass) against a central difference of the
+    circle's unknowns in `beta_n` (step 1e-5: truncation ~1e-10 relative on these smooth
+    closed forms, round-off ~1e-11 at unknowns of size ~Kr_bar / scale)."""
+    p = RingParameters(beta_n=0.3, **DEFAULT_SCENE)
+    def z(b):
+        q = p.replace(beta_n=b)
+        return np.asarray(unknowns_from_nodes(circle_nodes(q, SH), state_scale(q)))
+
+    h = 1e-5
+    fd = (z(0.3 + h) - z(0.3 - h)) / (2 * h)
+    t = ring.circle_tangent(p, SH, 0.3)
+    assert t.shape == (SH.num_unknowns + 1,) and t[-1] == 1.0
+    np.testing.assert_allclose(t[:-1], fd, rtol=0, atol=1e-8 * max(1.0, np.max(np.abs(fd))))

@@ -194,7 +194,7 @@ def identify_mode(null_vectors, shooting: Shooting, params: RingParameters):
 
 def _circle_null_space(beta_n, params, shooting, k=2):
     p = params.replace(beta_n=beta_n)
-    z = unknowns_from_nodes(circle_nodes(p, shooting), state_scale(p))
+    z, _ = _circle_unknowns(p, shooting)
     J = np.asarray(_jacobian(z, p, shooting, family_code("none")))
     _, S, Vt = np.linalg.svd(J)
     return np.asarray(z), S / S[0], Vt[-k:].T
@@ -203,11 +203,21 @@ def _circle_null_space(beta_n, params, shooting, k=2):
 _jacobian = export_jit(lambda z, p, sh, fam: jax.jacfwd(shooting_residual)(z, p, sh, fam))
 
 
+@export_jit
+def _circle_unknowns(params, shooting):
+    """The circle's unknowns at `params.beta_n` and their derivative in `beta_n` (one
+    program: evaluated op by op, they compiled ~50 small programs)."""
+    def z(b):
+        p = RingParameters(params.Kr_bar, params.beta0, b)
+        return unknowns_from_nodes(circle_nodes(p, shooting), state_scale(p))
+
+    return jax.jvp(z, (params.beta_n,), (jnp.ones_like(params.beta_n),))
+
+
 def circle_tangent(params: RingParameters, shooting: Shooting, beta_n):
     """Tangent `(du/dbeta_n, 1)` of the circular branch (exact: the circle is known)."""
-    f = lambda b: unknowns_from_nodes(circle_nodes(params.replace(beta_n=b), shooting),
-                                      state_scale(params.replace(beta_n=b)))
-    return np.concatenate([np.asarray(jax.jacfwd(f)(jnp.asarray(beta_n, dtype=float))), [1.0]])
+    _, dz = _circle_unknowns(params.replace(beta_n=float(beta_n)), shooting)
+    return np.concatenate([np.asarray(dz), [1.0]])
 
 
 def circle_bifurcations(params: RingParameters, shooting: Shooting, beta_n_bounds, ns=(2,),
