@@ -406,6 +406,7 @@ def run(args) -> int:
     job = _BranchJob(args, params, (shooting, refine), algorithm, bounds, folder, settings, grid, timings, t0)
     t_branches = time.time()
     workers = _workers(args.workers, len(bps))
+
     def meanwhile():
         if bps:
             _warm_up_stability(job, params, grid)

@@ -85,8 +85,8 @@ def check_dense_size(shooting: "Shooting") -> None:
 
 
 class Shooting(eqx.Module):
-    """Multiple-shooting discretisation: the accuracy knobs (all static: changing them
-    recompiles, changing parameter values does not).
+    """Multiple-shooting discretisation: the accuracy knobs (all static but `pieces`:
+    changing them recompiles, changing parameter values or `pieces` does not).
 
     **Arguments:**
 
