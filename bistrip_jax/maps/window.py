@@ -43,6 +43,7 @@ import jax.numpy as jnp
 import numpy as np
 import optimistix as optx
 
+from .._config import batched_lapack_safe
 from ..base_state.params import RingParameters
 from ..continuation import STOP, PseudoArclength, continue_branch_fixed
 from ..continuation.problem import correct, wdot, wnorm
@@ -260,7 +261,7 @@ def window_map(Kr_bar, beta0, win: WindowSettings | None = None, thresholds=None
     *CPU batching*).  Both give the same numbers (one per-point program).
     """
     if batch is None:
-        batch = "serial" if jax.default_backend() == "cpu" else "vmap"
+        batch = "vmap" if batched_lapack_safe() else "serial"
     if batch not in ("vmap", "serial"):
         raise ValueError(f"batch must be 'vmap' or 'serial', got {batch!r}.")
     win = WindowSettings() if win is None else win

@@ -35,6 +35,7 @@ import numpy as np
 import optimistix as optx
 from scipy.optimize import brentq
 
+from .._config import batched_lapack_safe
 from .._export_cache import export_jit
 from .._validation import check_beta0, check_Kr_bar
 from ..base_state.params import RING_LENGTH, RingParameters
@@ -187,17 +188,15 @@ def _polish_batch(x0s, params, beta_ns, a_targets, grid, k, free_beta_n):
     `jax.lax.map`, one point after the other; `beta_ns`, `a_targets` `(B,)`): one
     compilation per chunk size, grid, `k` and mode.
 
-    On CPU the batched program deadlocked (eighth session, jax 0.10.2, with
-    ``--xla_cpu_multi_thread_eigen=false`` set): XLA ran two of jaxlib's batched LAPACK
-    kernels (`dgesdd`, `dgetrf`) at once on the two threads of its pool, each waiting in
-    `jax::ParallelBatchMap` for pieces queued on that same pool; the window map avoids
-    them the same way (``maps/window.py``).  One point at a time was as fast as a batch
-    anyway (``docs/stability.md``)."""
+    On CPU the batched program deadlocked (eighth session, with
+    ``--xla_cpu_multi_thread_eigen=false`` set: `dgesdd` and `dgetrf`,
+    :func:`bistrip_jax._config.batched_lapack_safe`).  One point at a time was as fast as a
+    batch anyway (``docs/stability.md``)."""
     one = lambda x0, bn, a: _polish_core(x0, RingParameters(params.Kr_bar, params.beta0, bn), grid, k,
                                          free_beta_n, a)
     if x0s.shape[0] == 1:  # no vmap: it would turn the chord/Newton `cond` into running both
         return jax.tree.map(lambda v: v[None], one(x0s[0], beta_ns[0], a_targets[0]))
-    if jax.default_backend() == "cpu":
+    if not batched_lapack_safe():
         return jax.lax.map(lambda a: one(*a), (x0s, beta_ns, a_targets))
     return jax.vmap(one)(x0s, beta_ns, a_targets)
 
