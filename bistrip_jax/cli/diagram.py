@@ -257,6 +257,16 @@ class _BranchJob:
         self.warmed = threading.Event()
         self.cancel = threading.Event()
 
+    @property
+    def stability_settings(self):
+        return dict(self.settings, stability_grid=self.args.stability_grid)
+
+    def stability_on_disk(self, bps) -> bool:
+        """Whether every branch's stability was finished earlier with these settings (a
+        resumed run: nothing to compile the polish for)."""
+        return all(_load_finished(self.folder, f"{bp.family}_n{bp.n}_stability", self.stability_settings)
+                   is not None for bp in bps)
+
     def _check(self):
         if self.cancel.is_set():
             raise _Cancelled
@@ -306,9 +316,8 @@ class _BranchJob:
         stab = None
         if self.grid is not None:
             t_stab = time.time()
-            stab_settings = dict(self.settings, stability_grid=self.args.stability_grid)
-            stab = _stability_of(name, b, self.params, self.shootings, self.grid, self.folder, stab_settings,
-                                 position=position, check=self._check)
+            stab = _stability_of(name, b, self.params, self.shootings, self.grid, self.folder,
+                                 self.stability_settings, position=position, check=self._check)
             self.timings[f"{name}_stability"] = time.time() - t_stab
         return name, b, stab
 
@@ -334,8 +343,6 @@ def _warm_up_stability(job, params, grid):
     they find the program compiled when they finish (measured, two workers: the polish's
     tracing and compilation, ~11 s, otherwise waited for the first finished branch; cold
     53-54 s with it against 55-56 s, warm 17.1-17.4 s against 16.9 s, ``docs/numerics.md``)."""
-    if grid is None:
-        return
     from ..stability.energy import circle_unknowns
     from ..stability.equilibrium import branch_points_stability
 
@@ -408,7 +415,7 @@ def run(args) -> int:
     workers = _workers(args.workers, len(bps))
 
     def meanwhile():
-        if bps:
+        if bps and grid is not None and not job.stability_on_disk(bps):
             _warm_up_stability(job, params, grid)
         return _circle_interval(params, grid)
 
