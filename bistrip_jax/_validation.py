@@ -32,15 +32,18 @@ def check_finite(name: str, x) -> None:
         raise ValueError(f"{name} must be finite, got {x!r}.")
 
 
+def _check_open_interval(name: str, x, hi: float, hi_text: str, note: str = "") -> None:
+    """``x`` finite and inside ``(0, hi)``; the message spells the interval as ``hi_text``."""
+    check_finite(name, x)
+    a = _concrete(x)
+    if a is not None and (np.any(a <= 0) or np.any(a >= hi)):
+        raise ValueError(f"{name} must lie in (0, {hi_text}) = (0, {hi:.6f}){note}, got {x_repr(x)}.")
+
+
 def check_beta0(beta0) -> None:
     """``beta0`` in the open interval ``(0, pi/2)`` (eq:beta0range, eq:beta0-cannot-cancel)."""
-    check_finite("beta0", beta0)
-    a = _concrete(beta0)
-    if a is not None and (np.any(a <= 0) or np.any(a >= math.pi / 2)):
-        raise ValueError(
-            f"beta0 must lie in (0, pi/2) = (0, {math.pi / 2:.6f}) (sec. 4, beta0 = 0 is the "
-            f"edge of the model's domain), got {x_repr(beta0)}."
-        )
+    _check_open_interval("beta0", beta0, math.pi / 2, "pi/2",
+                         " (sec. 4, beta0 = 0 is the edge of the model's domain)")
 
 
 def check_Kr_bar(Kr_bar) -> None:
@@ -75,12 +78,7 @@ def check_n(n) -> None:
 
 def check_gamma(gamma) -> None:
     """Removed sector ``gamma`` in ``(0, 2*pi)`` (eq:planar-beta0)."""
-    check_finite("gamma", gamma)
-    a = _concrete(gamma)
-    if a is not None and (np.any(a <= 0) or np.any(a >= 2 * math.pi)):
-        raise ValueError(
-            f"gamma must lie in (0, 2*pi) = (0, {2 * math.pi:.6f}), got {x_repr(gamma)}."
-        )
+    _check_open_interval("gamma", gamma, 2 * math.pi, "2*pi")
 
 
 def check_positive(name: str, x) -> None:

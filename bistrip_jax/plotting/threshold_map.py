@@ -48,22 +48,26 @@ def _hatch(ax, Kr, b0, bad):
     cs.set_linewidth(0)
 
 
+def _panel(fig, ax, Kr, b0, z, title, cmap, norm, levels, fmt, line_color, label):
+    """One map panel: `z` (masked) as colours, contours at `levels` present in it."""
+    mesh = ax.pcolormesh(Kr, b0, z.T, cmap=cmap, shading="auto", norm=norm)
+    lev = _levels_in(z.filled(np.nan), levels)
+    if lev:
+        cs = ax.contour(Kr, b0, z.T, levels=lev, colors=line_color, linewidths=0.6)
+        ax.clabel(cs, fontsize=7, fmt=fmt)
+    fig.colorbar(mesh, ax=ax, label=label)
+    ax.set_title(title, fontsize=10)
+
+
 def _beta_panel(fig, ax, Kr, b0, z, title, cmap="viridis"):
     import matplotlib
     from matplotlib import colors
 
     bad = np.abs(z) > BETA_N_MAX
-    zm = np.ma.masked_where(bad, z)
     cm = matplotlib.colormaps[cmap].with_extremes(bad="0.85")
-    mesh = ax.pcolormesh(Kr, b0, zm.T, cmap=cm, shading="auto",
-                         norm=colors.Normalize(-BETA_N_MAX, BETA_N_MAX))
+    _panel(fig, ax, Kr, b0, np.ma.masked_where(bad, z), title, cm,
+           colors.Normalize(-BETA_N_MAX, BETA_N_MAX), _BETA_LEVELS, "%.2f", "k", r"$\beta_n$ (rad)")
     _hatch(ax, Kr, b0, bad)
-    lev = _levels_in(zm.filled(np.nan), _BETA_LEVELS)
-    if lev:
-        cs = ax.contour(Kr, b0, zm.T, levels=lev, colors="k", linewidths=0.6)
-        ax.clabel(cs, fontsize=7, fmt="%.2f")
-    fig.colorbar(mesh, ax=ax, label=r"$\beta_n$ (rad)")
-    ax.set_title(title, fontsize=10)
 
 
 def _gap_panel(fig, ax, Kr, b0, gap, title):
@@ -71,15 +75,8 @@ def _gap_panel(fig, ax, Kr, b0, gap, title):
 
     g = np.ma.masked_where(~(np.asarray(gap) > 0), gap)
     lo, hi = float(g.min()), float(g.max())
-    mesh = ax.pcolormesh(Kr, b0, g.T, cmap="magma", shading="auto",
-                         norm=colors.LogNorm(lo, hi) if hi > lo else None)
-    decades = [10.0**k for k in range(-8, 4)]
-    lev = _levels_in(g.filled(np.nan), decades)
-    if lev:
-        cs = ax.contour(Kr, b0, g.T, levels=lev, colors="w", linewidths=0.6)
-        ax.clabel(cs, fontsize=7, fmt="%.0e")
-    fig.colorbar(mesh, ax=ax, label=r"$\Delta\beta_n$ (rad)")
-    ax.set_title(title, fontsize=10)
+    _panel(fig, ax, Kr, b0, g, title, "magma", colors.LogNorm(lo, hi) if hi > lo else None,
+           [10.0**k for k in range(-8, 4)], "%.0e", "w", r"$\Delta\beta_n$ (rad)")
 
 
 def plot_threshold_map(data, *, scene=DEFAULT_SCENE, figsize=None):
