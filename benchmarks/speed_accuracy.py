@@ -140,7 +140,7 @@ def measure_fold(sh):
     p = RingParameters(KR, BETA0, BETA0)
     # 14 points: with the chord corrector's steps the default scene's fold lies between
     # points 10 and 11 (9, the earlier setting, ended before it)
-    alg = ring.default_algorithm(sh, detect_branch_points=False, max_points=14)
+    alg = ring.default_algorithm(sh, detection=dict(branch_points=False), max_points=14)
 
     def run():
         bp = next(b for b in ring.circle_bifurcations(p, sh, (0.1, 0.3), ns=(2,), families=("ridge",)))

@@ -99,7 +99,7 @@ bps = ring.circle_bifurcations(p0, shooting, (0.0, 0.7), ns=(2,))
 for bp in bps:
     print(f"{bp.family:10s} n={bp.n} at beta_n = {bp.beta_n:.10f}  (null dimension {bp.null_dim})")
 bp = next(b for b in bps if b.family == "ridge")
-alg = ring.default_algorithm(shooting, detect_branch_points=False, max_points=20)
+alg = ring.default_algorithm(shooting, detection=dict(branch_points=False), max_points=20)
 t0 = time.time()
 br = ring.follow_branch(bp, p0, shooting, alg)
 print(f"{len(br.beta_n)} points in {time.time() - t0:.0f} s; folds {br.folds}; end: {br.end_reason}")

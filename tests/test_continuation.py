@@ -2,9 +2,9 @@
 
 Every expected number is a closed form of the toy problem. Newton tolerances are
 `1e-12` unless stated, so a converged point has `max|F| <= 1e-12`; location errors are
-compared with `1e-10` (fold, quadratic convergence of the augmented Newton) or `1e-8`
-(branch point, golden search to `locate_atol = 1e-14` in arclength on a V-shaped
-`sigma_min`, then one corrector at `1e-12`).
+compared with `1e-10` (fold: the zero of `dp/ds` in arclength to `locate_atol = 1e-14`,
+then one corrector at `1e-12`) or `1e-8` (branch point, golden search to `locate_atol`
+in arclength on a V-shaped `sigma_min`, then one corrector at `1e-12`).
 """
 
 import math
@@ -16,8 +16,13 @@ import pytest
 
 from bistrip_jax.continuation import (
     STOP,
+    ChordCorrector,
     ContinuationProblem,
+    Detection,
+    NewtonCorrector,
+    NewtonSettings,
     PseudoArclength,
+    StepControl,
     continue_branch,
     continue_branch_fixed,
     count_sign_changes,
@@ -25,7 +30,13 @@ from bistrip_jax.continuation import (
     switch_branch,
 )
 
-TOL = dict(newton_rtol=1e-12, newton_atol=1e-12)
+NEWTON = NewtonSettings(rtol=1e-12, atol=1e-12)
+
+
+def _alg(max_points=1000, corrector=None, weights=None, **steps):
+    """A `PseudoArclength` with Newton at 1e-12 and the given step control."""
+    return PseudoArclength(corrector=corrector or NewtonCorrector(), newton=NEWTON,
+                           steps=StepControl(**steps), weights=weights, max_points=max_points)
 
 
 # --- toy residuals (module level: one compilation per residual for the whole file) ---
@@ -82,7 +93,7 @@ def _fold_p(a):
 
 def test_pitchfork_branch_point_and_switch():
     problem = ContinuationProblem(pitchfork)
-    alg = PseudoArclength(ds=0.05, ds_max=0.1, max_points=100, **TOL)
+    alg = _alg(100, ds=0.05, ds_max=0.1)
     branch = continue_branch(problem, jnp.zeros(1), -0.47, alg, p_bounds=(-0.5, 0.5))
     assert branch.result == STOP.p_bound
     # the branch lands exactly on the bound (Newton at fixed p = 0.5)
@@ -114,7 +125,7 @@ def test_pitchfork_branch_point_and_switch():
 
 def test_pitchfork_2d_branch_point_null_vectors():
     problem = ContinuationProblem(pitchfork_2d)
-    alg = PseudoArclength(ds=0.05, ds_max=0.1, max_points=100, **TOL)
+    alg = _alg(100, ds=0.05, ds_max=0.1)
     branch = continue_branch(problem, jnp.zeros(2), -0.47, alg, p_bounds=(-0.5, 0.5))
     (bp,) = branch.branch_points()
     assert abs(bp.p) < 1e-8 and np.max(np.abs(bp.u)) < 1e-8
@@ -135,7 +146,7 @@ def test_pitchfork_2d_branch_point_null_vectors():
 
 def test_o2_double_branch_point_reports_null_dim_2():
     problem = ContinuationProblem(o2_pitchfork)
-    alg = PseudoArclength(ds=0.05, ds_max=0.1, max_points=100, **TOL)
+    alg = _alg(100, ds=0.05, ds_max=0.1)
     branch = continue_branch(problem, jnp.zeros(2), -0.47, alg, p_bounds=(-0.5, 0.5))
     (bp,) = branch.branch_points()
     assert abs(bp.p) < 1e-8 and np.max(np.abs(bp.u)) < 1e-8
@@ -152,13 +163,13 @@ def test_o2_double_branch_point_reports_null_dim_2():
 
 def test_circle_folds_and_turning_back():
     problem = ContinuationProblem(circle)
-    alg = PseudoArclength(ds=0.1, ds_max=0.2, max_points=40, **TOL)
+    alg = _alg(40, ds=0.1, ds_max=0.2)
     branch = continue_branch(problem, jnp.ones(1), 0.0, alg)
     assert branch.result == STOP.max_points and branch.num_points == 40
     folds = branch.folds()
     assert len(folds) >= 2 and not branch.branch_points()
     for f in folds:
-        # closed form (x, p) = (0, +-1); the augmented Newton converges quadratically
+        # closed form (x, p) = (0, +-1) (module docstring: 1e-10)
         assert f.located and abs(f.u[0]) < 1e-10 and abs(abs(f.p) - 1.0) < 1e-10
         assert f.null_dim == 1
     assert {round(f.p) for f in folds} == {-1, 1}
@@ -170,7 +181,7 @@ def test_circle_folds_and_turning_back():
 
 def test_s_curve_folds_and_bound():
     problem = ContinuationProblem(s_curve, args=jnp.array(1.0))
-    alg = PseudoArclength(ds=0.1, ds_max=0.2, max_points=200, **TOL)
+    alg = _alg(200, ds=0.1, ds_max=0.2)
     branch = continue_branch(problem, jnp.array([1.5]), -1.875, alg, p_bounds=(-2.0, 2.0))
     assert branch.result == STOP.p_bound
     assert branch.p[-1] == 2.0  # landed exactly on pmax
@@ -187,8 +198,8 @@ def test_chord_corrector_follows_the_same_curve_with_one_jacobian_per_point():
     # accepts must solve the same equation to the same tolerance, and the folds it brackets
     # must locate at the closed form exactly as Newton's do (the location reuses Newton).
     problem = ContinuationProblem(s_curve, args=jnp.array(1.0))
-    newton = PseudoArclength(ds=0.1, ds_max=0.2, max_points=200, **TOL)
-    chord = PseudoArclength(ds=0.1, ds_max=0.2, max_points=200, corrector="chord", easy_newton_steps=8, **TOL)
+    newton = _alg(200, ds=0.1, ds_max=0.2)
+    chord = _alg(200, ChordCorrector(), ds=0.1, ds_max=0.2, easy_newton_steps=8)
     runs = {}
     for name, alg in (("newton", newton), ("chord", chord)):
         b = continue_branch(problem, jnp.array([1.5]), -1.875, alg, p_bounds=(-2.0, 2.0))
@@ -211,7 +222,7 @@ def test_chord_falls_back_to_newton_where_the_chord_diverges():
     # folds.  (With 3 chord steps every step falls back, and the shrinking steps never get
     # round: the fallback is for occasional failures.)
     problem = ContinuationProblem(circle)
-    alg = PseudoArclength(ds=0.3, ds_max=0.5, max_points=30, corrector="chord", chord_max_steps=8, **TOL)
+    alg = _alg(30, ChordCorrector(max_steps=8), ds=0.3, ds_max=0.5)
     b = continue_branch(problem, jnp.ones(1), 0.0, alg)
     assert np.max(np.abs(b.u[:, 0] ** 2 + b.p**2 - 1)) < 1e-12
     assert {round(f.p) for f in b.folds()} == {-1, 1}
@@ -223,7 +234,7 @@ def test_chord_corrector_under_vmap_equals_loop():
     a = jnp.array([0.8, 1.25])
     x0 = 1.5 / jnp.sqrt(a)
     p0 = x0 - a * x0**3
-    alg = PseudoArclength(ds=0.1, ds_max=0.2, max_points=200, corrector="chord", **TOL)
+    alg = _alg(200, ChordCorrector(), ds=0.1, ds_max=0.2)
 
     def run(ai, xi, pi):
         return continue_branch_fixed(ContinuationProblem(s_curve, args=ai), xi[None], pi, alg, 12,
@@ -237,21 +248,42 @@ def test_chord_corrector_under_vmap_equals_loop():
         np.testing.assert_allclose(np.asarray(batched.p[k]), single.p[:12], rtol=0, atol=1e-12)
 
 
+def test_newton_and_chord_correctors_give_the_same_branch():
+    # Constant steps (no growth, and the chord's fallback to Newton then keeps ds): both
+    # correctors solve the same bordered system on the same hyperplanes, so they must find
+    # the same points, to their tolerance (1e-12 on a system of condition O(1) on this
+    # piece of the s-curve: 1e-10 leaves a margin), and the same folds.
+    problem = ContinuationProblem(s_curve, args=jnp.array(1.0))
+    steps = dict(ds=0.05, ds_max=0.05, step_growth=1.0)
+    runs = [continue_branch(problem, jnp.array([1.5]), -1.875, _alg(60, c, **steps), p_bounds=(-2.0, 2.0))
+            for c in (NewtonCorrector(), ChordCorrector())]
+    newton, chord = runs
+    assert newton.num_points == chord.num_points == 60
+    np.testing.assert_allclose(chord.u, newton.u, rtol=0, atol=1e-10)
+    np.testing.assert_allclose(chord.p, newton.p, rtol=0, atol=1e-10)
+    np.testing.assert_array_equal(chord.ds, newton.ds)
+    assert len(newton.folds()) == len(chord.folds()) >= 1
+    for a, b in zip(newton.folds(), chord.folds()):
+        assert abs(a.p - b.p) < 1e-12
+    # and they are two methods: the chord takes more (linear) corrector steps
+    assert np.sum(chord.newton_steps) > np.sum(newton.newton_steps)
+
+
 # --- scaled norm ---
 
 
 def test_weighted_norm_keeps_steps_in_p():
     # constant steps (no growth) so the step in p per point is a direct measure
-    base = dict(ds=0.05, ds_min=1e-6, ds_max=0.05, step_growth=1.0, max_points=8, **TOL)
+    base = dict(ds=0.05, ds_min=1e-6, ds_max=0.05, step_growth=1.0)
     p_bounds = (-1.0, 10.0)
     orig = ContinuationProblem(scaled_line, args=jnp.array(1.0))
     scaled = ContinuationProblem(scaled_line, args=jnp.array(600.0))
-    unweighted = continue_branch(orig, jnp.zeros(1), 0.0, PseudoArclength(weights=jnp.ones(2), **base), p_bounds=p_bounds)
+    unweighted = continue_branch(orig, jnp.zeros(1), 0.0, _alg(8, weights=jnp.ones(2), **base), p_bounds=p_bounds)
     weighted = continue_branch(
         orig, jnp.zeros(1), 0.0,
-        PseudoArclength(weights=jnp.array([1.0 / 600.0**2, 1.0]), **base), p_bounds=p_bounds,
+        _alg(8, weights=jnp.array([1.0 / 600.0**2, 1.0]), **base), p_bounds=p_bounds,
     )
-    rescaled = continue_branch(scaled, jnp.zeros(1), 0.0, PseudoArclength(weights=jnp.ones(2), **base), p_bounds=p_bounds)
+    rescaled = continue_branch(scaled, jnp.zeros(1), 0.0, _alg(8, weights=jnp.ones(2), **base), p_bounds=p_bounds)
     dp_u, dp_w, dp_s = (np.diff(b.p) for b in (unweighted, weighted, rescaled))
     # weighted norm == unweighted norm on the scaled unknown b = a / 600: the same
     # iteration up to rounding and Newton's stopping point (<= 1e-12 absolute)
@@ -270,11 +302,11 @@ def _stop_problem(nan_above=np.inf, stop_above=np.inf):
     return ContinuationProblem(stoppable_line, args=args, stop_condition=stop_when)
 
 
-STOP_ALG = PseudoArclength(ds=0.05, ds_min=1e-6, ds_max=0.1, max_points=300, **TOL)
+STOP_ALG = _alg(300, ds=0.05, ds_min=1e-6, ds_max=0.1)
 
 
 def test_stop_max_points():
-    b = continue_branch(_stop_problem(), jnp.zeros(1), 0.0, PseudoArclength(max_points=7, **TOL))
+    b = continue_branch(_stop_problem(), jnp.zeros(1), 0.0, _alg(7))
     assert b.result == STOP.max_points and b.num_points == 7
     assert b.message == STOP[STOP.max_points]
 
@@ -305,7 +337,7 @@ def test_stop_nonfinite_start():
 def test_callback_receives_every_point():
     seen = []
     b = continue_branch(
-        _stop_problem(), jnp.zeros(1), 0.0, PseudoArclength(max_points=7, **TOL),
+        _stop_problem(), jnp.zeros(1), 0.0, _alg(7),
         callback=lambda i, u, p: seen.append((i, float(u[0]), p)),
     )
     assert [s[0] for s in seen] == list(range(7))
@@ -314,7 +346,7 @@ def test_callback_receives_every_point():
 
 def test_bad_input_raises():
     with pytest.raises(ValueError, match="ds_min <= ds <= ds_max"):
-        PseudoArclength(ds=1.0, ds_max=0.5)
+        StepControl(ds=1.0, ds_max=0.5)
     with pytest.raises(ValueError, match="weights must be"):
         PseudoArclength(weights=jnp.array([1.0, -1.0]))
     with pytest.raises(ValueError, match="must return shape"):
@@ -326,6 +358,66 @@ def test_bad_input_raises():
         continue_branch(_stop_problem(), jnp.zeros(1, dtype=jnp.float32), 0.0, PseudoArclength())
 
 
+@pytest.mark.parametrize(
+    "build, match",
+    [
+        (lambda: NewtonSettings(rtol=0.0), "NewtonSettings: rtol must be a finite number > 0, got 0.0"),
+        (lambda: NewtonSettings(atol=math.inf), "NewtonSettings: atol must be a finite number > 0"),
+        (lambda: NewtonSettings(max_steps=0), "NewtonSettings: max_steps must be >= 1, got 0"),
+        (lambda: NewtonSettings(residual_tol=-1.0), "NewtonSettings: residual_tol must be > 0, got -1.0"),
+        (lambda: StepControl(ds=-0.1), "StepControl: ds must be a finite number > 0, got -0.1"),
+        (lambda: StepControl(ds_min=0.0), "StepControl: ds_min must be a finite number > 0"),
+        (lambda: StepControl(max_corrector_distance=0.0), "StepControl: max_corrector_distance must be"),
+        (lambda: StepControl(ds=0.5), "StepControl: need ds_min <= ds <= ds_max, got .*ds=0.5"),
+        (lambda: StepControl(step_growth=0.9), "StepControl: step_growth must be >= 1, got 0.9"),
+        (lambda: StepControl(min_tangent_cos=1.0), r"StepControl: min_tangent_cos must lie in \[-1, 1\)"),
+        (lambda: Detection(null_rtol=0.0), "Detection: null_rtol must be a finite number > 0"),
+        (lambda: Detection(locate_atol=-1e-9), "Detection: locate_atol must be a finite number > 0"),
+        (lambda: ChordCorrector(max_steps=0), "ChordCorrector: max_steps must be >= 1, got 0"),
+        (lambda: PseudoArclength(max_points=0), "PseudoArclength: max_points must be >= 1, got 0"),
+        (lambda: PseudoArclength(corrector="chord"), "PseudoArclength: corrector must be a AbstractCorrector"),
+        (lambda: PseudoArclength(steps=dict(ds=0.1)), "PseudoArclength: steps must be a StepControl"),
+        (lambda: PseudoArclength(weights=jnp.ones((2, 2))), "PseudoArclength: weights must be a 1-D array"),
+    ],
+)
+def test_settings_are_checked_at_construction(build, match):
+    with pytest.raises(ValueError, match=match):
+        build()
+
+
+def test_continuation_modules_import_without_cycles_and_at_top_level():
+    """The modules of `continuation/` import each other in one order (no cycle), and
+    never from inside a function."""
+    import ast
+    from pathlib import Path
+
+    import bistrip_jax.continuation as pkg
+
+    folder = Path(pkg.__file__).parent
+    graph = {}
+    for path in folder.glob("*.py"):
+        tree = ast.parse(path.read_text())
+        for node in ast.walk(tree):
+            if isinstance(node, (ast.FunctionDef, ast.AsyncFunctionDef)):
+                inner = [n for n in ast.walk(node) if isinstance(n, (ast.Import, ast.ImportFrom))]
+                assert not inner, f"{path.name}: import inside {node.name}"
+        graph[path.stem] = {n.module for n in tree.body
+                            if isinstance(n, ast.ImportFrom) and n.level == 1 and n.module}
+    seen, done = set(), set()
+
+    def visit(m, stack):
+        assert m not in stack, f"import cycle: {' -> '.join(stack + [m])}"
+        if m in done:
+            return
+        for d in graph.get(m, ()):
+            visit(d, stack + [m])
+        done.add(m)
+
+    for m in graph:
+        visit(m, [])
+    assert "special_points" in graph["pseudo_arclength"]  # the drivers locate special points
+
+
 # --- fixed-shape variant ---
 
 
@@ -333,7 +425,7 @@ def test_fixed_variant_vmap_equals_loop_and_fold_matches():
     a = jnp.array([0.8, 1.0, 1.25])
     x0 = 1.5 / jnp.sqrt(a)
     p0 = x0 - a * x0**3
-    alg = PseudoArclength(ds=0.1, ds_max=0.2, max_points=200, **TOL)
+    alg = _alg(200, ds=0.1, ds_max=0.2)
 
     def run(ai, xi, pi):
         problem = ContinuationProblem(s_curve, args=ai)
@@ -353,10 +445,13 @@ def test_fixed_variant_vmap_equals_loop_and_fold_matches():
         assert bool(np.asarray(batched.result == STOP.max_points)[k])
         np.testing.assert_allclose(np.asarray(batched.u[k]), single.u[:30], rtol=0, atol=1e-12)
         np.testing.assert_allclose(np.asarray(batched.p[k]), single.p[:30], rtol=0, atol=1e-12)
-        # same first fold as the adaptive driver (both from the same augmented Newton)
+        # same first fold as the adaptive driver (both the zero of dp/ds in arclength to
+        # 1e-14, by bisection and by Brent's method; p is quadratic in s there)
         assert bool(folds.located[k])
         assert abs(single.folds()[0].p - float(folds.p[k])) < 1e-12
-        # and the closed form x = 1/sqrt(3a), p = 2/(3 sqrt(3a)) (quadratic Newton, 1e-10)
+        # the null vector of F_u = 3 a x**2 - 1 (N = 1): +-1
+        assert abs(abs(float(folds.null_vector[k, 0])) - 1.0) < 1e-12
+        # and the closed form x = 1/sqrt(3a), p = 2/(3 sqrt(3a)) (module docstring: 1e-10)
         assert abs(float(folds.p[k]) - _fold_p(float(a[k]))) < 1e-10
         assert abs(float(folds.u[k, 0]) - 1.0 / math.sqrt(3.0 * float(a[k]))) < 1e-10
 
@@ -374,8 +469,8 @@ def test_step_is_traced_once_per_branch():
 
         return line
 
-    alg = PseudoArclength(ds=0.05, max_points=40, **TOL)
-    short = PseudoArclength(ds=0.05, max_points=5, **TOL)
+    alg = _alg(40, ds=0.05)
+    short = _alg(5, ds=0.05)
     line_a = make()
     b = continue_branch(ContinuationProblem(line_a, args=jnp.array(2.0)), jnp.zeros(1), 0.0, alg)
     n_long = len(traces)

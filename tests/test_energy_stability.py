@@ -227,7 +227,7 @@ def test_ridge_branch_of_the_shooting_solver_changes_stability_at_its_fold(capsy
     sh = Shooting(num_segments=32, steps_per_segment=8)
     p = RingParameters(K, B0, B0)
     bp = next(b for b in ring.circle_bifurcations(p, sh, (0.0, 0.4), ns=(2,)) if b.family == "ridge")
-    br = ring.follow_branch(bp, p, sh, ring.default_algorithm(sh, detect_branch_points=False, max_points=12))
+    br = ring.follow_branch(bp, p, sh, ring.default_algorithm(sh, detection=dict(branch_points=False), max_points=12))
     assert br.folds, br.end_reason
     fold = br.folds[0]
     i_fold = int(np.argmax(br.beta_n))  # last point before the turn

@@ -230,7 +230,7 @@ def test_window_map_default_scene_matches_single_branch(capsys):
     assert abs(thr - float(ridge_threshold(155.0, 0.535, 2))) < TOL
     p = RingParameters(beta_n=0.535, **DEFAULT_SCENE)
     bp = next(b for b in ring.circle_bifurcations(p, sh, (0.0, 0.4), ns=(2,)) if b.family == "ridge")
-    br = ring.follow_branch(bp, p, sh, ring.default_algorithm(sh, detect_branch_points=False,
+    br = ring.follow_branch(bp, p, sh, ring.default_algorithm(sh, detection=dict(branch_points=False),
                                                               max_points=12))
     with capsys.disabled():
         print(f"\nwindow map: threshold {thr:.10f}, fold {fold:.8f}; follow_branch fold "
@@ -379,7 +379,7 @@ def test_window_map_two_devices_equals_one_device(tmp_path, capsys):
         p = RingParameters(Kr_bar=float(kr), beta0=float(WINDOW_B0[0]), beta_n=float(WINDOW_B0[0]))
         bp = next(b for b in ring.circle_bifurcations(p, sh, (0.0, 0.4), ns=(2,))
                   if b.family == "ridge")
-        br = ring.follow_branch(bp, p, sh, ring.default_algorithm(sh, detect_branch_points=False,
+        br = ring.follow_branch(bp, p, sh, ring.default_algorithm(sh, detection=dict(branch_points=False),
                                                                   max_points=16))
         folds.append(br.folds[0])
     with capsys.disabled():

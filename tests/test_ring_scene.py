@@ -20,7 +20,7 @@ from bistrip_jax.solvers.shooting import (
 from .helpers import DEFAULT_SCENE, OTHER_SCENE
 
 SH = Shooting(num_segments=32, steps_per_segment=8)
-ALG = ring.default_algorithm(SH, detect_branch_points=False, max_points=6, ds=0.004, ds_max=0.004)
+ALG = ring.default_algorithm(SH, max_points=6, steps=dict(ds=0.004, ds_max=0.004), detection=dict(branch_points=False))
 
 
 def _bps(scene, ns=(2, 3)):
@@ -115,7 +115,7 @@ def test_refinement_hands_the_branch_over_where_mu_grows():
     coarse = Shooting(num_segments=32, steps_per_segment=4)
     p, bps = _bps(DEFAULT_SCENE, ns=(2,))
     bp = next(b for b in bps if b.family == "ridge")
-    alg = ring.default_algorithm(SH, detect_branch_points=False, max_points=12)
+    alg = ring.default_algorithm(SH, detection=dict(branch_points=False), max_points=12)
     br = ring.follow_branch(bp, p, coarse, alg, amplitude=0.05, refine=SH)
     r = np.asarray(br.refined)
     assert r.shape == br.beta_n.shape and r.any() and not r[0], (r, br.mu)
@@ -148,7 +148,7 @@ def test_ridge_fold_converges_as_the_discretisation_tightens(capsys):
         sh = Shooting(num_segments=segs, steps_per_segment=steps)
         p = RingParameters(beta_n=0.535, **DEFAULT_SCENE)
         bp = next(b for b in ring.circle_bifurcations(p, sh, (0.0, 0.4), ns=(2,)) if b.family == "ridge")
-        br = ring.follow_branch(bp, p, sh, ring.default_algorithm(sh, detect_branch_points=False, max_points=12))
+        br = ring.follow_branch(bp, p, sh, ring.default_algorithm(sh, detection=dict(branch_points=False), max_points=12))
         assert br.folds, br.end_reason
         folds.append(br.folds[0])
     changes = np.abs(np.diff(folds))
@@ -232,7 +232,7 @@ def test_ridge_branch_goes_through_its_fold_to_beta_zero():
     fine = Shooting(num_segments=32, steps_per_segment=8, solver=diffrax.Dopri8(), pieces=4)
     p = RingParameters(beta_n=0.535, **DEFAULT_SCENE)
     bp = next(b for b in ring.circle_bifurcations(p, sh, (0.0, 0.4), ns=(2,)) if b.family == "ridge")
-    br = ring.follow_branch(bp, p, sh, ring.default_algorithm(sh, detect_branch_points=False, max_points=40),
+    br = ring.follow_branch(bp, p, sh, ring.default_algorithm(sh, detection=dict(branch_points=False), max_points=40),
                             refine=fine)
     assert "beta reached 0" in br.end_reason, br.end_reason
     assert len(br.folds) == 1 and abs(br.folds[0] - 0.196) < 5e-4  # the paper's 3 digits
@@ -260,7 +260,7 @@ def test_centerline_branch_turns_at_the_triply_covered_circle_not_at_a_fold():
 
     p = RingParameters(beta_n=0.535, **DEFAULT_SCENE)
     bp = next(b for b in ring.circle_bifurcations(p, SH, (0.4, 0.7), ns=(2,)) if b.family == "centerline")
-    br = ring.follow_branch(bp, p, SH, ring.default_algorithm(SH, detect_branch_points=False, max_points=80))
+    br = ring.follow_branch(bp, p, SH, ring.default_algorithm(SH, detection=dict(branch_points=False), max_points=80))
     assert br.folds == [], br.folds
     assert len(br.covered_circles) == 1, br.covered_circles
     beta_n, m = br.covered_circles[0]

@@ -404,7 +404,7 @@ def run(args) -> int:
     timings = {"circle": time.time() - t0}
     for bp in bps:
         _common.info(f"  {bp.family} n={bp.n} at beta_n = {bp.beta_n:.10f} (null dim {bp.null_dim})")
-    algorithm = ring.default_algorithm(shooting, detect_branch_points=False, max_points=args.max_points)
+    algorithm = ring.default_algorithm(shooting, detection=dict(branch_points=False), max_points=args.max_points)
     grid = None
     if args.stability_grid:
         from ..stability.energy import EnergyGrid
@@ -440,8 +440,8 @@ def run(args) -> int:
                        stability=_stability_summary(b, stability[name]) if name in stability else None)
                   for name, b in branches.items()],
         circle_stable_interval=circle_interval, stability_grid=args.stability_grid or None,
-        settings=settings, workers=workers, newton=dict(rtol=algorithm.newton_rtol, atol=algorithm.newton_atol,
-                                       residual_tol=algorithm.residual_tol),
+        settings=settings, workers=workers, newton=dict(rtol=algorithm.newton.rtol, atol=algorithm.newton.atol,
+                                       residual_tol=algorithm.newton.residual_tol),
         versions=_common.versions(), files=files, wall_time_s=time.time() - t0,
         timings_s=timings,
     )

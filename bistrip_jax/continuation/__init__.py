@@ -1,29 +1,44 @@
 """Generic continuation of `F(u, p, args) = 0` (physics-free).
 
 `continuation/` sees a residual, not strips, and is tested on `x**3 - p*x`.
-Pseudo-arclength with a weighted norm on top of `optimistix.Newton`, adaptive steps,
-clean stops (`STOP`), fold and branch-point detection and location (singular values,
-null vectors, null-space dimension), branch switching, and a fixed-shape `lax.scan`
-variant for `jax.vmap`. Forward-mode autodiff only.
+Pseudo-arclength with a weighted norm on top of `optimistix.Newton` / `optimistix.Chord`
+(correctors as objects), adaptive steps, clean stops (`STOP`), fold and branch-point
+detection and location (singular values, null vectors, null-space dimension), branch
+switching, and a fixed-shape `lax.scan` variant for `jax.vmap`. Forward-mode autodiff only.
+
+Modules, each importing only those before it: `problem` (the residual and the algebra on
+`x = (u, p)`), `correctors`, `algorithm` (`PseudoArclength` and its settings), `branch`
+(results), `step` (the jitted step), `special_points`, `pseudo_arclength` (the drivers),
+`switching`.
 """
 
-from .branch import STOP, Branch, SpecialPoint, count_sign_changes
+from .algorithm import Detection, NewtonSettings, PseudoArclength, StepControl
+from .branch import STOP, Branch, SpecialPoint, count_sign_changes, fold_mask
+from .correctors import AbstractCorrector, ChordCorrector, NewtonCorrector
 from .problem import ContinuationProblem
-from .pseudo_arclength import PseudoArclength, continue_branch, continue_branch_fixed
-from .special_points import FoldPoint, find_special_points, first_fold
+from .pseudo_arclength import continue_branch, continue_branch_fixed
+from .special_points import FoldPoint, find_special_points, first_fold, locate_fold
 from .switching import switch_branch
 
 __all__ = [
     "STOP",
+    "AbstractCorrector",
     "Branch",
+    "ChordCorrector",
     "ContinuationProblem",
+    "Detection",
     "FoldPoint",
+    "NewtonCorrector",
+    "NewtonSettings",
     "PseudoArclength",
     "SpecialPoint",
+    "StepControl",
     "continue_branch",
     "continue_branch_fixed",
     "count_sign_changes",
     "find_special_points",
     "first_fold",
+    "fold_mask",
+    "locate_fold",
     "switch_branch",
 ]

@@ -138,6 +138,31 @@ class Branch(eqx.Module):
         return tuple(s for s in self.special_points if s.kind == "branch_point")
 
 
+def branch_from_rows(x, tangents, ds, newton_steps, residual_norm, sigma_min, det_sign, valid,
+                     status, result) -> Branch:
+    """The `Branch` of stacked step rows (`x = (u, p)` per row, shape `(points, N + 1)`):
+    the one construction of both drivers (NumPy or JAX arrays alike)."""
+    return Branch(
+        u=x[:, :-1],
+        p=x[:, -1],
+        tangents=tangents,
+        ds=ds,
+        newton_steps=newton_steps,
+        residual_norm=residual_norm,
+        sigma_min=sigma_min,
+        det_sign=det_sign,
+        valid=valid,
+        status=status,
+        result=result,
+    )
+
+
+def fold_mask(tangent_p, valid):
+    """Where a fold lies between rows `i` and `i + 1`: both valid and `dp/ds` changes
+    sign (NumPy or JAX arrays; shape `(points - 1,)`)."""
+    return valid[:-1] & valid[1:] & (tangent_p[:-1] * tangent_p[1:] < 0)
+
+
 def count_sign_changes(values, valid=None) -> int:
     """Count strict sign changes along a sequence (zeros are skipped, not counted).
 

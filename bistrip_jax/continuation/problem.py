@@ -12,8 +12,6 @@ import jax
 import jax.numpy as jnp
 from jaxtyping import Array, Float, PyTree
 
-import lineax as lx
-import optimistix as optx
 
 
 class ContinuationProblem(eqx.Module):
@@ -84,103 +82,14 @@ def all_finite(*xs):
     return out
 
 
-def root_find(fn, y0, alg, chord: bool = False):
-    """`optimistix.Newton` (or, `chord=True`, `optimistix.Chord`: one Jacobian, at `y0`)
-    root find of `fn(y) = 0` from `y0`, without a check of its own.
-
-    **Returns:** `(y, num_steps, converged)`: `converged` is optimistix's verdict (a small
-    step and a small residual at the *previous* iterate) and a finite `y`.
-    """
-    method = optx.Chord if chord else optx.Newton
-    solver = method(rtol=alg.newton_rtol, atol=alg.newton_atol, linear_solver=lx.LU())
-    sol = optx.root_find(
-        lambda y, _: fn(y),
-        solver,
-        y0,
-        None,
-        max_steps=alg.chord_max_steps if chord else alg.newton_max_steps,
-        throw=False,
-    )
-    y = sol.value
-    return y, sol.stats["num_steps"], (sol.result == optx.RESULTS.successful) & all_finite(y)
-
-
-def _tolerance(alg):
-    return alg.newton_atol if alg.residual_tol is None else alg.residual_tol
-
-
-def newton_solve(fn, y0, alg, chord: bool = False):
-    """:func:`root_find`, then our own final check: optimistix terminates on a small step
-    and a small residual at the *previous* iterate, so `fn` is evaluated again at the
-    returned value, which is accepted only if its max-norm is below `alg.residual_tol`
-    (default `alg.newton_atol`) and everything is finite.
-
-    **Returns:** `(y, residual_max_norm, num_steps, ok)`.
-    """
-    y, steps, converged = root_find(fn, y0, alg, chord)
-    res = jnp.max(jnp.abs(fn(y)))
-    ok = converged & jnp.isfinite(res) & (res <= _tolerance(alg))
-    return y, res, steps, ok
-
-
-def with_fixed_jacobian(F, J):
-    """`F` whose derivative is replaced by the fixed matrix `J` (`F` itself is unchanged):
-    optimistix's Chord then iterates with `J` instead of forming a Jacobian of its own.
-
-    `F: R^{N+1} -> R^N`, `J` `(N, N + 1)`. Used by the chord corrector with `J` the
-    Jacobian at the last point of the branch, which the tangent already computed."""
-
-    @jax.custom_jvp
-    def G(x, J):
-        return F(x)
-
-    @G.defjvp
-    def _jvp(primals, tangents):
-        x, J = primals
-        dx, _ = tangents
-        return F(x), J @ dx
-
-    return lambda x: G(x, J)
-
-
-def corrector(problem, alg, x0, normal, anchor, J=None):
-    """Newton on the bordered system `[F(x); normal . (x - anchor)] = 0` from `x0`; with
-    `J` (`(N, N + 1)`, a Jacobian `[F_u F_p]` near `x0`), the chord method with the fixed
-    bordered matrix `[J; normal]` instead (one LU, no new Jacobian).
-
-    With `normal = W t` and `anchor = x_prev + ds t` this is the pseudo-arclength
-    corrector; with `normal = e_p` it solves at fixed `p`.  No final check
-    (:func:`accepted`): the continuation step takes `F` at the result from the tangent's
-    Jacobian, one residual evaluation fewer to compile.
-
-    **Returns:** `(x, num_steps, converged)` (:func:`root_find`).
-    """
-    F = problem.F if J is None else with_fixed_jacobian(problem.F, J)
-
-    def G(x):
-        return jnp.concatenate([F(x), jnp.dot(normal, x - anchor)[None]])
-
-    return root_find(G, x0, alg, chord=J is not None)
-
-
-def accepted(alg, x, Fx, normal, anchor, converged):
+def accepted(newton, x, Fx, normal, anchor, converged):
     """`(max|F(x)|, ok)`: `ok` when the corrector converged, everything is finite and both
-    `F(x)` and the hyperplane condition are below `alg.residual_tol` (default
-    `alg.newton_atol`)."""
+    `F(x)` and the hyperplane condition are below `newton.tolerance` (a
+    `NewtonSettings`: `residual_tol`, default `atol`)."""
     res = jnp.max(jnp.abs(Fx))
-    tol = _tolerance(alg)
+    tol = newton.tolerance
     plane = jnp.abs(jnp.dot(normal, x - anchor))
     return res, converged & jnp.isfinite(res) & (res <= tol) & (plane <= tol)
-
-
-def correct(problem, alg, x0, normal, anchor, J=None):
-    """:func:`corrector`, then :func:`accepted` on `F` at the result.
-
-    **Returns:** `(x, max|F(x)|, num_steps, ok)`.
-    """
-    x, steps, converged = corrector(problem, alg, x0, normal, anchor, J)
-    res, ok = accepted(alg, x, problem.F(x), normal, anchor, converged)
-    return x, res, steps, ok
 
 
 def tangent(problem, x, t_ref, w):

@@ -1,18 +1,19 @@
 r"""Folds and branch points along a branch: detection, location, null vectors.
 
 **Folds** (limit points, `dp/ds = 0`). Detected by a sign change of the `p`-component of
-the oriented tangent between consecutive points; located (in :func:`find_special_points`)
-as the zero of that component along the branch: each probe solves the bordered
-pseudo-arclength system on a hyperplane between the two bracketing points with the
-continuation's own compiled step, which also returns the tangent from the bordered
-solve, and Brent's method finds where its `p` component vanishes (accurate in `p` to the
-square of the error in arclength).  The standard augmented system in `(u, p, v)`,
+the oriented tangent between consecutive points (:func:`branch.fold_mask`); located as
+the zero of that component along the branch: each probe solves the bordered
+pseudo-arclength system on a hyperplane between the two bracketing points, with its
+tangent from the bordered solve (accurate in `p` to the square of the error in
+arclength).  No second derivatives of `F` are needed (on the ring, 1000+ unknowns through
+diffrax, the augmented system `F = 0, F_u v = 0` costs minutes of compilation and run
+time, against a few probes).  The search has two drivers over the same probe:
 
-    F(u, p) = 0,    F_u(u, p) v = 0,    <v, v0> = 1,
-
-is kept for the fixed-shape, vmappable :func:`first_fold` (small problems): it needs
-second derivatives of `F`, which on the ring (1000+ unknowns through diffrax) cost
-minutes of compilation and run time, against a few probes for the route above.
+- :func:`locate_fold` (traced, vmappable: :func:`first_fold` and the window map), by
+  `optimistix.Bisection`;
+- a host loop of the continuation's own exported step in hyperplane mode
+  (:func:`find_special_points`, called by `continue_branch`), by Brent's method:
+  nothing new to compile on a large problem.
 
 **Branch points** (`J = [F_u F_p]` loses rank). Test function: `sigma_min`, the smallest
 singular value of `J W^{-1/2}`, which vanishes at branch points but not at folds (where
@@ -48,22 +49,26 @@ from typing import NamedTuple
 import equinox as eqx
 import jax.numpy as jnp
 import numpy as np
+import optimistix as optx
 from scipy.optimize import brentq
 from jaxtyping import Array, Bool, Float, Int
 
 from .._export_cache import export_jit
-from .branch import Branch, SpecialPoint
-from .problem import ContinuationProblem, newton_solve, wnorm
-from .pseudo_arclength import PseudoArclength, _step_jit, _weights
+from .algorithm import PseudoArclength
+from .branch import Branch, SpecialPoint, fold_mask
+from .correctors import newton_correct
+from .problem import ContinuationProblem, accepted, tangent, wdot, wnorm
+from .step import hyperplane_solve
 
 
 class FoldPoint(eqx.Module):
     """A fold located by `first_fold` (JAX arrays; vmappable).
 
-    **Fields:** `u` `(N,)`, `p`, `null_vector` `(N,)` (the `v` of the augmented system,
-    `<v, v0> = 1`), `found` (a sign change of `dp/ds` exists among valid points),
-    `located` (found and the augmented Newton converged with a small residual),
-    `index` (the fold lies between points `index` and `index + 1`).
+    **Fields:** `u` `(N,)`, `p`, `null_vector` `(N,)` (the `u` part of the unit tangent
+    at the fold, where `dp/ds = 0`: a null vector of `F_u`, `|v| = 1`), `found` (a sign
+    change of `dp/ds` exists among valid points), `located` (found and
+    :func:`locate_fold` converged), `index` (the fold lies between points `index` and
+    `index + 1`).
     """
 
     u: Float[Array, " N"]
@@ -74,31 +79,55 @@ class FoldPoint(eqx.Module):
     index: Int[Array, ""]
 
 
-def _locate_fold(problem, alg, xa, ta, xb, tb):
-    """Newton on the fold system from the interpolated guess between `xa` and `xb`."""
-    n1 = xa.shape[0]
-    w = _weights(alg, n1, xa.dtype)
+def _bordered_tangent_p(problem, x, t_ref, w):
+    """`dp/ds` (unnormalised) at `x` from `[[F_x], [(W t_ref)^T]] t = e_{N+1}`."""
+    J = problem.jacobian(x)
+    A = jnp.concatenate([J, (w * t_ref)[None, :]], axis=0)
+    rhs = jnp.zeros(x.shape[0], dtype=x.dtype).at[-1].set(1.0)
+    t = jnp.linalg.solve(A, rhs)
+    return t[-1] / wnorm(w, t)
+
+
+def locate_fold(problem, algorithm, xa, ta, xb, tb, *, atol, max_steps):
+    """The fold between branch points `xa` and `xb` as the zero of `dp/ds` along the
+    branch (traced; vmappable).
+
+    Each probe at arclength `s` solves the bordered pseudo-arclength system
+    `[F(x); (W t_a)^T (x - x_a - s t_a)] = 0` by Newton (`algorithm.newton`) and takes
+    `dp/ds` from the bordered system `[[F_x], [(W t_a)^T]] t = e`; `optimistix.Bisection`
+    finds the root in `s` in `[0, t_a^T W (x_b - x_a)]`, to `atol` (`p` near a fold is
+    `p* - c (s - s*)^2`: an error `e` in `s` costs `c e^2` in `p`).
+
+    **Arguments:** `xa`, `xb`: consecutive branch points `(u, p)` that bracket the fold;
+    `ta`, `tb`: their tangents; `atol`: bisection tolerance in `s`; `max_steps`:
+    bisection steps (static).
+
+    **Returns:** `(x, ok)`: the located point and whether every solve succeeded.
+    """
+    w = algorithm.weights_for(xa.shape[0], xa.dtype)
     tpa, tpb = ta[-1], tb[-1]
-    denom = tpa - tpb
-    theta = jnp.where(denom != 0, tpa / jnp.where(denom != 0, denom, 1.0), 0.5)
-    theta = jnp.clip(theta, 0.0, 1.0)
-    xg = xa + theta * (xb - xa)
-    v0 = (1 - theta) * ta[:-1] + theta * tb[:-1]
-    v0 = v0 / jnp.linalg.norm(v0)
+    S_len = wdot(w, ta, xb - xa)
+    S_safe = jnp.where(S_len > 0, S_len, 1.0)
+    slope = (tpa - tpb) / S_safe
+    slope = jnp.where(slope != 0, slope, 1.0)
 
-    def G(y):
-        x, v = y[:n1], y[n1:]
-        return jnp.concatenate(
-            [problem.F(x), problem.F_u_times(x, v), (jnp.dot(v0, v) - 1.0)[None]]
-        )
+    def probe(s):
+        x0 = xa + s * ta
+        x, _, converged = newton_correct(problem, algorithm.newton, x0, w * ta, x0)
+        _, ok = accepted(algorithm.newton, x, problem.F(x), w * ta, x0, converged)
+        return x, ok
 
-    y, res, _, ok = newton_solve(G, jnp.concatenate([xg, v0]), alg)
-    x, v = y[:n1], y[n1:]
-    ok = ok & (wnorm(w, x - xg) <= 2.0 * wnorm(w, xb - xa) + alg.newton_atol)
-    return x, v, ok
+    def g(s, _):
+        x, ok = probe(s)
+        tp = _bordered_tangent_p(problem, x, ta, w)
+        return jnp.where(ok, -tp / slope, jnp.nan)
 
-
-_locate_fold_jit = eqx.filter_jit(_locate_fold)
+    solver = optx.Bisection(rtol=0.0, atol=atol, flip=False)
+    sol = optx.root_find(g, solver, 0.5 * S_safe, options=dict(lower=0.0, upper=S_safe),
+                         max_steps=max_steps, throw=False)
+    x, ok = probe(sol.value)
+    ok = ok & (sol.result == optx.RESULTS.successful) & (S_len > 0) & jnp.all(jnp.isfinite(x))
+    return x, ok
 
 
 @export_jit
@@ -165,13 +194,9 @@ def _locate_branch_point(problem, alg, xa, ta, xb, w):
     S_len = float(np.sum(w * ta * (xb - xa)))
     wt = jnp.asarray(w * ta)
     tj = jnp.asarray(ta)
-    ds0 = jnp.asarray(alg.ds, dtype=jnp.float64)
-    free = jnp.asarray([-np.inf, np.inf])
 
     def probe(s):
-        return _step_jit(
-            problem, alg, jnp.asarray(xa + s * ta), tj, ds0, free, jnp.array(True), wt
-        )
+        return hyperplane_solve(problem, alg, jnp.asarray(xa + s * ta), tj, wt)
 
     def f(s):
         pt = probe(s)
@@ -179,7 +204,8 @@ def _locate_branch_point(problem, alg, xa, ta, xb, w):
         return sig if (bool(pt.record) and math.isfinite(sig)) else math.inf
 
     lo, hi = min(0.0, S_len), max(0.0, S_len)
-    s = _golden(f, lo, hi, alg.locate_rtol, alg.locate_atol, alg.locate_max_steps)
+    d = alg.detection
+    s = _golden(f, lo, hi, d.locate_rtol, d.locate_atol, d.locate_max_steps)
     pt = probe(s)
     return np.asarray(pt.x), bool(pt.record), float(pt.sigma_min)
 
@@ -192,9 +218,7 @@ def _locate_fold_along_branch(problem, alg, xa, ta, xb, w, tb=None):
     and its tangent from the bordered solve; Brent's method finds the `s` where the
     tangent's `p` component vanishes.  Near a fold `p(s) = p* - c (s - s*)^2`, so an
     error `e` in `s` moves `p` by only `c e^2`.  This reuses the compiled step (no second
-    derivatives, no new compilation): on the application (1000+ unknowns through
-    diffrax) the augmented fold system `F = 0, F_u v = 0` of :func:`_locate_fold` costs
-    minutes to compile and run, this a few probes.
+    derivatives, no new compilation): the host driver of :func:`locate_fold`'s search.
 
     The ends of the bracket are the branch points themselves: `xa` (tangent `ta`) at
     `s = 0`, and `xb`, which lies on the hyperplane of `s = t_a^T W (x_b - x_a)`, with its
@@ -207,8 +231,6 @@ def _locate_fold_along_branch(problem, alg, xa, ta, xb, w, tb=None):
     S_len = float(np.sum(w * ta * (xb - xa)))
     wt = jnp.asarray(w * ta)
     tj = jnp.asarray(ta)
-    ds0 = jnp.asarray(alg.ds, dtype=jnp.float64)
-    free = jnp.asarray([-np.inf, np.inf])
     cache = {0.0: _Known(np.asarray(xa), np.asarray(ta))}
     if tb is not None:
         cache[S_len] = _Known(np.asarray(xb), np.asarray(tb))
@@ -219,7 +241,7 @@ def _locate_fold_along_branch(problem, alg, xa, ta, xb, w, tb=None):
     # point at beta_n = 1.269431, past the branch's own largest beta_n 1.269180
     def probe(s):
         if s not in cache:
-            cache[s] = _step_jit(problem, alg, jnp.asarray(xa + s * ta), tj, ds0, free, jnp.array(True), wt)
+            cache[s] = hyperplane_solve(problem, alg, jnp.asarray(xa + s * ta), tj, wt)
         return cache[s]
 
     def tp(s):
@@ -233,8 +255,9 @@ def _locate_fold_along_branch(problem, alg, xa, ta, xb, w, tb=None):
         fa, fb = tp(a), tp(b)
         if fa * fb > 0:
             return np.asarray(xb), False, None
-        root = brentq(tp, a, b, xtol=alg.locate_atol, rtol=max(alg.locate_rtol, 4 * np.finfo(float).eps),
-                      maxiter=alg.locate_max_steps)
+        d = alg.detection
+        root = brentq(tp, a, b, xtol=d.locate_atol, rtol=max(d.locate_rtol, 4 * np.finfo(float).eps),
+                      maxiter=d.locate_max_steps)
         pt = probe(root)
         return np.asarray(pt.x), True, getattr(pt, "J", None)
     except (_ProbeFailed, RuntimeError, ValueError):
@@ -305,16 +328,17 @@ def find_special_points(
     if m < 2:
         return ()
     out = []
-    w = np.asarray(_weights(algorithm, X.shape[1], jnp.float64))
-    if algorithm.detect_folds:
+    w = np.asarray(algorithm.weights_for(X.shape[1], jnp.float64))
+    det = algorithm.detection
+    if det.folds:
         tp = T[:, -1]
-        for i in np.nonzero(tp[:-1] * tp[1:] < 0)[0]:
+        for i in np.nonzero(fold_mask(tp, np.ones(m, dtype=bool)))[0]:
             x, ok, J = _locate_fold_along_branch(problem, algorithm, X[i], T[i], X[i + 1], w, T[i + 1])
             # the located probe's own Jacobian (no program of its own to compile, no
             # Jacobians of the neighbours: the scale of F_u then comes from J at the fold)
             neighbours = () if J is not None else (X[i], X[i + 1])
             t, U, S, Vt, scale, _, _ = _host_info(problem, x, T[i], w, neighbours, J)
-            null_dim, right, left = _null_info(U, S, Vt, scale, algorithm.null_rtol)
+            null_dim, right, left = _null_info(U, S, Vt, scale, det.null_rtol)
             out.append(
                 SpecialPoint(
                     kind="fold",
@@ -331,13 +355,13 @@ def find_special_points(
                     tangent=np.asarray(t),
                 )
             )
-    if algorithm.detect_branch_points:
+    if det.branch_points:
         sig = np.asarray(branch.sigma_min)[valid]
         sgn = np.asarray(branch.det_sign)[valid]
         cands = [(int(i), int(i) + 1, "det_sign") for i in np.nonzero(sgn[:-1] * sgn[1:] < 0)[0]]
         for i in range(1, m - 1):
             nb = max(sig[i - 1], sig[i + 1])
-            if sig[i] < sig[i - 1] and sig[i] <= sig[i + 1] and sig[i] < algorithm.dip_ratio * nb:
+            if sig[i] < sig[i - 1] and sig[i] <= sig[i + 1] and sig[i] < det.dip_ratio * nb:
                 cands.append((i - 1, i + 1, "sigma_min"))
         found, bps = [], []
         for i0, i1, how in sorted(cands):
@@ -345,7 +369,7 @@ def find_special_points(
             if not ok:
                 continue
             t, U, S, Vt, fu_scale, _, s_scale = _host_info(problem, x, T[i0], w, (X[i0], X[i1]))
-            if not s_loc <= algorithm.null_rtol * s_scale:
+            if not s_loc <= det.null_rtol * s_scale:
                 continue
             dup = [k for k, y in enumerate(found) if np.sqrt(np.sum(w * (x - y) ** 2)) <= 1e-6]
             if dup:
@@ -354,7 +378,7 @@ def find_special_points(
                     bps[k] = eqx.tree_at(lambda q: q.detected_by, bps[k], bps[k].detected_by + "+" + how)
                 continue
             found.append(x)
-            null_dim, right, left = _null_info(U, S, Vt, fu_scale, algorithm.null_rtol)
+            null_dim, right, left = _null_info(U, S, Vt, fu_scale, det.null_rtol)
             bps.append(
                 SpecialPoint(
                     kind="branch_point",
@@ -381,8 +405,8 @@ def first_fold(
 ) -> FoldPoint:
     """Locate the first fold of a fixed-shape branch (vmappable, `throw=False`).
 
-    The first sign change of `dp/ds` between consecutive valid points, then Newton on
-    the augmented fold system (see the module docstring).
+    The first sign change of `dp/ds` between consecutive valid points (:func:`fold_mask`),
+    then :func:`locate_fold` to `algorithm.detection.locate_atol` in arclength.
 
     **Arguments:** a problem, a `Branch` from `continue_branch_fixed` (or
     `continue_branch`), and the algorithm it was computed with.
@@ -391,12 +415,14 @@ def first_fold(
     """
     X = jnp.concatenate([branch.u, branch.p[:, None]], axis=1)
     T = branch.tangents
-    tp = T[:, -1]
-    valid = branch.valid
-    mask = valid[:-1] & valid[1:] & (tp[:-1] * tp[1:] < 0)
+    mask = fold_mask(T[:, -1], branch.valid)
     found = jnp.any(mask)
     i = jnp.argmax(mask)
-    x, v, ok = _locate_fold(problem, algorithm, X[i], T[i], X[i + 1], T[i + 1])
+    d = algorithm.detection
+    x, ok = locate_fold(problem, algorithm, X[i], T[i], X[i + 1], T[i + 1],
+                        atol=d.locate_atol, max_steps=d.locate_max_steps)
+    t, _, _ = tangent(problem, x, T[i], algorithm.weights_for(x.shape[0], x.dtype))
+    v = t[:-1] / jnp.linalg.norm(t[:-1])
     return FoldPoint(
         u=x[:-1], p=x[-1], null_vector=v, found=found, located=found & ok, index=i
     )

@@ -20,7 +20,8 @@ import numpy as np
 
 from .branch import Branch
 from .problem import ContinuationProblem, wdot, wnorm
-from .pseudo_arclength import PseudoArclength, _weights, continue_branch
+from .algorithm import PseudoArclength
+from .pseudo_arclength import continue_branch
 
 
 def switch_branch(
@@ -69,7 +70,7 @@ def switch_branch(
         raise ValueError(
             f"null_vector must have shape (N,) = ({n},) or (N + 1,) = ({n + 1},), got {v.shape}."
         )
-    w = _weights(algorithm, n + 1, jnp.float64)
+    w = algorithm.weights_for(n + 1, jnp.float64)
     if tangent_old is not None:
         to = jnp.asarray(tangent_old, dtype=jnp.float64)
         if to.shape != (n + 1,):

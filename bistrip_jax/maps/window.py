@@ -16,7 +16,8 @@ Per grid point, all under `jax.vmap` with fixed shapes:
    number `num_points` of rows, adaptive steps, `throw=False`), on the ridge
    formulation of `scenes.ring.ring_problem` (its stop condition: `beta` at the
    model's edge or `|mu| > MU_STOP`);
-4. **fold**: the first sign change of `dp/ds` between valid points, located as the zero
+4. **fold**: the first sign change of `dp/ds` between valid points
+   (`continuation.fold_mask`), located by `continuation.locate_fold` as the zero
    of `dp/ds` along the branch: each probe solves the bordered pseudo-arclength system
    `[F(x); (W t_a)^T (x - x_a - s t_a)] = 0` by Newton and its tangent from the bordered
    system `[[F_x], [(W t_a)^T]] t = e`; `optimistix.Bisection` finds the root in `s`
@@ -41,12 +42,11 @@ import equinox as eqx
 import jax
 import jax.numpy as jnp
 import numpy as np
-import optimistix as optx
 
 from .._config import batched_lapack_safe
 from ..base_state.params import RingParameters
-from ..continuation import STOP, PseudoArclength, continue_branch_fixed
-from ..continuation.problem import correct, wdot, wnorm
+from ..continuation import STOP, NewtonCorrector, PseudoArclength, continue_branch_fixed, fold_mask, locate_fold
+from ..continuation.problem import wdot, wnorm
 from ..model import state as st
 from ..scenes.ring import default_algorithm, ring_problem
 from ..solvers.shooting import (
@@ -104,16 +104,18 @@ class WindowSettings(eqx.Module):
         # Newton and its step control (the settings the window map was measured with), not
         # the ring's default chord corrector: under vmap the chord's fallback (a lax.cond)
         # runs both correctors on every step
-        return default_algorithm(self.shooting, detect_branch_points=False, max_points=self.num_points,
-                                 corrector="newton", ds_max=0.1, easy_newton_steps=4)
+        return default_algorithm(self.shooting, max_points=self.num_points, corrector=NewtonCorrector(),
+                                 steps=dict(ds_max=0.1, easy_newton_steps=4),
+                                 detection=dict(branch_points=False))
 
     def settings(self) -> dict:
         alg = self.algorithm()
-        fields = {k: getattr(alg, k) for k in ("ds", "ds_min", "ds_max", "newton_rtol",
-                                               "newton_atol", "newton_max_steps",
-                                               "residual_tol", "step_growth",
-                                               "easy_newton_steps", "min_tangent_cos",
-                                               "max_corrector_distance")}
+        n, sc = alg.newton, alg.steps
+        fields = {"ds": sc.ds, "ds_min": sc.ds_min, "ds_max": sc.ds_max, "newton_rtol": n.rtol,
+                  "newton_atol": n.atol, "newton_max_steps": n.max_steps,
+                  "residual_tol": n.residual_tol, "step_growth": sc.step_growth,
+                  "easy_newton_steps": sc.easy_newton_steps, "min_tangent_cos": sc.min_tangent_cos,
+                  "max_corrector_distance": sc.max_corrector_distance}
         fields["weights"] = None if alg.weights is None else np.asarray(alg.weights).tolist()
         sh = self.shooting
         return {"shooting": {"num_segments": sh.num_segments,
@@ -145,42 +147,6 @@ def _switch_start(params: RingParameters, sh: Shooting, w, amplitude):
     return x_bp + amplitude * d, d
 
 
-def _bordered_tangent_p(problem, x, t_ref, w):
-    """`dp/ds` (unnormalised) at `x` from `[[F_x], [(W t_ref)^T]] t = e_{N+1}`."""
-    J = problem.jacobian(x)
-    A = jnp.concatenate([J, (w * t_ref)[None, :]], axis=0)
-    rhs = jnp.zeros(x.shape[0], dtype=x.dtype).at[-1].set(1.0)
-    t = jnp.linalg.solve(A, rhs)
-    return t[-1] / wnorm(w, t)
-
-
-def _locate_fold(problem, alg, win: WindowSettings, xa, ta, xb, tpa, tpb, w):
-    """The zero of `dp/ds` between `xa` and `xb` along the branch (module docstring).
-
-    **Returns:** `(x, ok)`."""
-    S_len = wdot(w, ta, xb - xa)
-    S_safe = jnp.where(S_len > 0, S_len, 1.0)
-    slope = (tpa - tpb) / S_safe
-    slope = jnp.where(slope != 0, slope, 1.0)
-
-    def probe(s):
-        x0 = xa + s * ta
-        x, _, _, ok = correct(problem, alg, x0, w * ta, x0)
-        return x, ok
-
-    def g(s, _):
-        x, ok = probe(s)
-        tp = _bordered_tangent_p(problem, x, ta, w)
-        return jnp.where(ok, -tp / slope, jnp.nan)
-
-    solver = optx.Bisection(rtol=0.0, atol=win.fold_atol, flip=False)
-    sol = optx.root_find(g, solver, 0.5 * S_safe, options=dict(lower=0.0, upper=S_safe),
-                         max_steps=win.fold_max_steps, throw=False)
-    x, ok = probe(sol.value)
-    ok = ok & (sol.result == optx.RESULTS.successful) & (S_len > 0) & jnp.all(jnp.isfinite(x))
-    return x, ok
-
-
 def window_point(Kr_bar, beta0, threshold, threshold_status, win: WindowSettings):
     """The window at one grid point, from its ridge threshold `n = 2` (traced;
     vmappable).  The kernel of :func:`window_map`.
@@ -206,11 +172,11 @@ def window_point(Kr_bar, beta0, threshold, threshold_status, win: WindowSettings
     valid = br.valid
     nodes0, _ = nodes_from_unknowns(br.u[0], sh.num_segments, state_scale(params))
     moved = jnp.ptp(nodes0[:, st.BETA]) >= win.min_amplitude
-    mask = valid[:-1] & valid[1:] & (tp[:-1] * tp[1:] < 0)
+    mask = fold_mask(tp, valid)
     found = jnp.any(mask)
     i = jnp.argmax(mask)
-    xf, located = _locate_fold(problem, alg, win, X[i], br.tangents[i], X[i + 1], tp[i],
-                               tp[i + 1], w)
+    xf, located = locate_fold(problem, alg, X[i], br.tangents[i], X[i + 1], br.tangents[i + 1],
+                              atol=win.fold_atol, max_steps=win.fold_max_steps)
 
     stop = br.result
     code = jnp.where(found, jnp.where(located, S.SOLVED, S.FOLD_NOT_LOCATED),

@@ -19,6 +19,7 @@ moves $\beta$ and leaves $\Omega_{III} = 0$, a centerline mode the reverse (sec.
 `n` is the dominant Fourier index of that field along the ring.
 """
 
+import dataclasses
 import math
 from typing import NamedTuple
 
@@ -31,9 +32,14 @@ from .._export_cache import export_jit
 from ..base_state.params import RingParameters
 from ..continuation import (
     STOP,
+    AbstractCorrector,
     Branch,
+    ChordCorrector,
     ContinuationProblem,
+    Detection,
+    NewtonSettings,
     PseudoArclength,
+    StepControl,
     continue_branch,
     switch_branch,
 )
@@ -133,10 +139,21 @@ def ring_problem(params: RingParameters, shooting: Shooting, family: str, parame
                                stop_at_turn=near_covered_circle)
 
 
-def default_algorithm(shooting: Shooting, **overrides) -> PseudoArclength:
+def default_algorithm(shooting: Shooting, *, max_points: int = 400,
+                      corrector: AbstractCorrector | None = None, newton: dict | None = None,
+                      steps: dict | None = None, detection: dict | None = None) -> PseudoArclength:
     """Pseudo-arclength settings measured to work on the ring: the weighted norm averages
     the (scaled) unknowns over the segments, so that the parameter is not swamped by the
-    `17 M` node values."""
+    `17 M` node values.
+
+    **Arguments:** `shooting`: the discretisation (it sets the weights' shape);
+    `max_points`; `corrector`: replaces the default `ChordCorrector(max_steps=15)`;
+    `newton`, `steps`, `detection`: fields that replace those of the ring's
+    `NewtonSettings`, `StepControl` and `Detection`, e.g.
+    `default_algorithm(sh, max_points=12, detection=dict(branch_points=False))`.
+
+    **Raises:** `ValueError` from the settings' checks (an unknown field: `TypeError`).
+    """
     n = 8 + 17 * (shooting.num_segments - 1) + 1
     w = np.full(n + 1, 1.0 / shooting.num_segments)
     w[-1] = 1.0
@@ -149,12 +166,17 @@ def default_algorithm(shooting: Shooting, **overrides) -> PseudoArclength:
     # up to ds ~ 0.1-0.15 and fails beyond (then Newton redoes the step and ds shrinks).
     # Turning points are located to 1e-6 in arclength: p(s) is quadratic there, so p is
     # then known to ~1e-12 (docs/numerics.md).
-    kw = dict(ds=0.02, ds_min=1e-5, ds_max=0.3, max_points=400, weights=jnp.asarray(w),
-              newton_rtol=1e-8, newton_atol=1e-8, newton_max_steps=12, residual_tol=1e-8,
-              null_rtol=1e-4, corrector="chord", chord_max_steps=15, easy_newton_steps=12,
-              locate_atol=1e-6)
-    kw.update(overrides)
-    return PseudoArclength(**kw)
+    ring_newton = NewtonSettings(rtol=1e-8, atol=1e-8, max_steps=12, residual_tol=1e-8)
+    ring_steps = StepControl(ds=0.02, ds_min=1e-5, ds_max=0.3, easy_newton_steps=12)
+    ring_detection = Detection(null_rtol=1e-4, locate_atol=1e-6)
+    return PseudoArclength(
+        corrector=ChordCorrector(max_steps=15) if corrector is None else corrector,
+        newton=dataclasses.replace(ring_newton, **(newton or {})),
+        steps=dataclasses.replace(ring_steps, **(steps or {})),
+        detection=dataclasses.replace(ring_detection, **(detection or {})),
+        weights=jnp.asarray(w),
+        max_points=max_points,
+    )
 
 
 class BranchPointInfo(NamedTuple):
@@ -395,7 +417,7 @@ def follow_branch(bp: BranchPointInfo, params: RingParameters, shooting: Shootin
     if refine is not None and refine.num_segments != shooting.num_segments:
         raise ValueError(f"refine must have the same num_segments as shooting ({shooting.num_segments}), "
                          f"got {refine.num_segments}.")
-    algorithm = algorithm or default_algorithm(shooting, detect_branch_points=False)
+    algorithm = algorithm or default_algorithm(shooting, detection=dict(branch_points=False))
     v, _ = augmented_null_vector(bp, params, shooting, bp.family)
     amplitude = switch_amplitude(v, bp, params, shooting, amplitude)
     problem = ring_problem(params, shooting, bp.family, mu_stop=MU_STOP if refine is None else MU_REFINE)

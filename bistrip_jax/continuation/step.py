@@ -1,0 +1,256 @@
+r"""One step of pseudo-arclength continuation: the single jitted function of a branch.
+
+With `x = (u, p)` in `R^{N+1}` and `W = diag(weights)`:
+
+- predictor: `x_pred = x_k + ds t_k`, `t_k` the unit (`t^T W t = 1`) null vector of
+  `J = [F_u F_p]`, oriented so that `t_k^T W t_{k-1} > 0`;
+- corrector: the algorithm's `AbstractCorrector` on `[F(x); t_k^T W (x - x_pred)] = 0`:
+  `NewtonCorrector`, or `ChordCorrector` with the fixed matrix `[J_k; t_k^T W]`, where
+  `J_k` is the Jacobian at `x_k` that the tangent already needed: each corrector step is
+  then one residual evaluation and one triangular solve instead of one Jacobian;
+- acceptance: the corrector converged, `max|F| <= residual_tol` (checked by us),
+  finite, `|x - x_pred|_W <= max_corrector_distance * ds`, and the new tangent turned by
+  less than `arccos(min_tangent_cos)`; otherwise `ds` is halved and the step retried, and
+  the branch stops when `ds < ds_min`;
+- step growth: `ds *= step_growth` (up to `ds_max`) after a corrector of at most
+  `easy_newton_steps` steps.
+
+The weighted norm is the fix for unknowns of very different scales (`DESIGN.md`:
+`dLambda_+/dbeta_n ~ -600`): with weights `w_i ~ 1/scale_i^2` a step of length `ds`
+moves every scaled unknown by `O(ds)`.
+
+Only forward-mode AD is used (`jax.jacfwd`, and `jax.linearize` inside
+`optimistix.Newton`).
+"""
+
+import equinox as eqx
+import jax
+import jax.numpy as jnp
+from jaxtyping import Array, Bool, Float, Int
+
+from .._export_cache import export_jit
+from .branch import STOP
+from .problem import accepted, all_finite, branch_test_functions, tangent, wnorm
+
+
+class StepMode(eqx.Enumeration):
+    """What the corrector of one attempt solves."""
+
+    arc = "pseudo-arclength step: on the hyperplane normal to W t through x + ds t"
+    landing = "landing on a bound of p: at fixed p, from the interpolated crossing"
+    start = "start solve: on the hyperplane normal0 . (y - x) = 0 through x"
+
+
+class _Attempt(eqx.Module):
+    """One corrector attempt's outcome."""
+
+    x: Float[Array, " N1"]
+    t: Float[Array, " N1"]
+    J: Float[Array, "N N1"]  # [F_u F_p] at x, from the tangent's jacfwd
+    residual_norm: Float[Array, ""]
+    steps: Int[Array, ""]
+    ok: Bool[Array, ""]
+
+    @classmethod
+    def placeholder(cls, n1, dtype):
+        """Zeros of an attempt's shapes, built directly: `jax.eval_shape` of the attempt
+        would trace the whole corrector and tangent a second time (measured: about half of
+        the step's trace time, which a warm run pays too)."""
+        return cls(x=jnp.zeros(n1, dtype), t=jnp.zeros(n1, dtype), J=jnp.zeros((n1 - 1, n1), dtype),
+                   residual_norm=jnp.zeros((), dtype), steps=jnp.zeros((), jnp.asarray(0).dtype),
+                   ok=jnp.array(False))
+
+
+class _StepState(eqx.Module):
+    """The carry of the step's `while_loop`.
+
+    `mode`: the next attempt's `StepMode`; `ds`: its step; `x_land`: the landing guess
+    (mode `landing`); `past`: a step went past a bound; `done`: stop the loop;
+    `use_jacobian`: the next attempt iterates with the previous point's Jacobian (a
+    corrector with `reuses_jacobian`); `by_jacobian`: the last attempt did; `last`: the
+    last attempt.
+    """
+
+    mode: StepMode
+    ds: Float[Array, ""]
+    x_land: Float[Array, " N1"]
+    past: Bool[Array, ""]
+    done: Bool[Array, ""]
+    use_jacobian: Bool[Array, ""]
+    by_jacobian: Bool[Array, ""]
+    last: _Attempt
+
+
+class Point(eqx.Module):
+    """One step's outcome (the jitted step returns it).
+
+    `x`, `t`, `J`: the point, its tangent and its Jacobian `[F_u F_p]` (the chord
+    corrector's matrix for the next step); `record`: whether `x` is a new point of the
+    branch; `stop`: a `STOP`.
+    """
+
+    x: Float[Array, " N1"]
+    t: Float[Array, " N1"]
+    J: Float[Array, "N N1"]
+    ds_next: Float[Array, ""]
+    ds_used: Float[Array, ""]
+    newton_steps: Int[Array, ""]
+    residual_norm: Float[Array, ""]
+    sigma_min: Float[Array, ""]
+    det_sign: Float[Array, ""]
+    record: Bool[Array, ""]
+    stop: STOP
+
+
+def _step(problem, alg, x, t, ds, bounds, start, normal0, J):
+    """One point of a branch: the single jitted function of a continuation.
+
+    - `start = False`: one accepted pseudo-arclength step from `(x, t)` with step
+      halving from `ds`; a step past a bound of `bounds` is followed by a landing solve
+      at fixed `p` on the bound (same corrector, other hyperplane).
+    - `start = True`: solve on the hyperplane `normal0 . (y - x) = 0` from `x`, tangent
+      oriented along `t` (start point, switched point, or a probe when locating special
+      points).
+
+    Every mode is one `while_loop` around one corrector, so a whole branch compiles a
+    single Newton solve. `start` is traced: starting does not retrace.
+
+    A corrector that reuses the Jacobian (`ChordCorrector`): a pseudo-arclength step
+    first tries the chord method with `J`, the Jacobian at `x` (the previous step's
+    tangent computed it); if that fails, half the step (chord again) while the half is at
+    least `steps.ds`, else the same step with Newton, and if that fails too, half the step
+    (chord first again).  A start solve uses Newton (`J` is then unused): a start guess
+    can be far from the branch, where the chord method diverges (measured on the ring's
+    branch switch: NaN after 6 chord steps where Newton converges in 5).
+
+    **Returns:** a `Point`.
+    """
+    n1 = x.shape[0]
+    w = alg.weights_for(n1, x.dtype)
+    e_p = jnp.zeros(n1, dtype=x.dtype).at[-1].set(1.0)
+    p_lo, p_hi = bounds[0], bounds[1]
+    start = jnp.asarray(start, dtype=bool)
+    sc = alg.steps
+    reuse = alg.corrector.reuses_jacobian
+    J_x = J
+
+    def attempt(mode, ds, x_land, use_jacobian):
+        is_arc = mode == StepMode.arc
+        x_pred = jnp.where(is_arc, x + ds * t, jnp.where(mode == StepMode.landing, x_land, x))
+        normal = jnp.where(is_arc, w * t, jnp.where(mode == StepMode.landing, e_p, normal0))
+        xn, steps, converged = alg.corrector.correct(problem, alg.newton, x_pred, normal, x_pred, J,
+                                                     use_jacobian)
+        # the residual at xn comes with the tangent's Jacobian (one forward pass)
+        tn, Jn, Fn = tangent(problem, xn, t, w)
+        res, ok = accepted(alg.newton, xn, Fn, normal, x_pred, converged)
+        ok = ok & all_finite(tn)
+        arc_ok = (jnp.sum(w * tn * t) >= sc.min_tangent_cos) & (
+            wnorm(w, xn - x_pred) <= sc.max_corrector_distance * ds
+        )
+        ok = ok & (arc_ok | ~is_arc)
+        return _Attempt(x=xn, t=tn, J=Jn, residual_norm=res, steps=jnp.asarray(steps), ok=ok)
+
+    def cond(c: _StepState):
+        return ~c.done
+
+    def body(c: _StepState):
+        mode, ds = c.mode, c.ds
+        a = attempt(mode, ds, c.x_land, c.use_jacobian)
+        xn, ok = a.x, a.ok
+        is_arc = mode == StepMode.arc
+        # the chord failed: a shorter step with the chord again while it is at least the
+        # initial step `steps.ds`, else the same step with Newton (measured on the ridge
+        # branch as beta localises, Tsit5 32 x 64: a Newton step 1.2-2.3 s, a failed chord
+        # 0.15 s and a chord step 0.2-0.3 s, so two half steps cost a third of one Newton step)
+        fallback = ~ok & c.use_jacobian & (~is_arc | (0.5 * ds < sc.ds))
+        past = is_arc & ok & ((xn[-1] > p_hi) | (xn[-1] < p_lo))
+        pb = jnp.where(xn[-1] > p_hi, p_hi, p_lo)
+        theta = (pb - x[-1]) / jnp.where(past, xn[-1] - x[-1], 1.0)
+        x_land = (x + theta * (xn - x)).at[-1].set(pb)
+        retry = is_arc & ~ok & (0.5 * ds >= sc.ds_min) & ~fallback
+        return _StepState(
+            mode=StepMode.where(past, StepMode.landing, mode),
+            ds=jnp.where(retry, 0.5 * ds, ds),
+            x_land=jnp.where(past, x_land, c.x_land),
+            past=c.past | past,
+            done=~(retry | past | fallback),
+            use_jacobian=jnp.asarray(reuse) & ~fallback,
+            by_jacobian=c.use_jacobian,
+            last=a,
+        )
+
+    init = _StepState(
+        mode=StepMode.where(start, StepMode.start, StepMode.arc),
+        ds=jnp.asarray(ds, dtype=x.dtype),
+        x_land=x,
+        past=jnp.array(False),
+        done=jnp.array(False),
+        use_jacobian=jnp.asarray(reuse) & ~start,
+        by_jacobian=jnp.array(False),
+        last=_Attempt.placeholder(n1, x.dtype),
+    )
+    c = jax.lax.while_loop(cond, body, init)
+    a = c.last
+    xn, tn, ok, past = a.x, a.t, a.ok, c.past
+    sig, sgn = branch_test_functions(a.J, tn, w, alg.detection.branch_points)
+
+    outside = (xn[-1] < p_lo) | (xn[-1] > p_hi)
+    finite0 = all_finite(problem.F(x))
+    stop_start = STOP.where(ok, STOP.running, STOP.initial_point_failed)
+    stop_start = STOP.where(~finite0, STOP.nonfinite, stop_start)
+    stop_start = STOP.where(ok & outside, STOP.p_bound, stop_start)
+    stop_arc = STOP.where(ok | past, STOP.running, STOP.step_too_small)
+    stop_arc = STOP.where(past, STOP.p_bound, stop_arc)
+    stop = STOP.where(start, stop_start, stop_arc)
+    record = ok & jnp.where(start, ~outside, True)
+    stop = STOP.where(record & (stop == STOP.running) & problem.stop(xn), STOP.stop_condition, stop)
+    if problem.stop_at_turn is not None:
+        turned = record & ~start & (tn[-1] * t[-1] < 0)
+        stop = STOP.where(turned & (stop == STOP.running) & problem.stop_turn(xn), STOP.stop_condition, stop)
+
+    ds_ok = c.ds
+    easy = a.steps <= sc.easy_newton_steps
+    ds_next = jnp.where(easy, jnp.minimum(ds_ok * sc.step_growth, sc.ds_max), ds_ok)
+    if reuse:
+        # accepted by the Newton fallback: the step was past the chord's basin, so the next
+        # one is shorter (a failed chord costs its max_steps residuals for nothing)
+        ds_next = jnp.where(c.by_jacobian, ds_next, jnp.maximum(ds_ok / sc.step_growth, sc.ds_min))
+    ds_next = jnp.where(start, jnp.asarray(sc.ds, dtype=x.dtype), ds_next)
+    return Point(
+        x=jnp.where(record, xn, x),
+        t=jnp.where(record, tn, t),
+        J=jnp.where(record, a.J, J_x),
+        ds_next=ds_next,
+        ds_used=jnp.where(start, 0.0, ds_ok),
+        newton_steps=a.steps,
+        residual_norm=a.residual_norm,
+        sigma_min=sig,
+        det_sign=sgn,
+        record=record,
+        stop=stop,
+    )
+
+
+_step_compiled = export_jit(_step)
+
+
+def no_jacobian(x):
+    """The placeholder `J` of a step that has no Jacobian at `x` yet, `(N, N + 1)` zeros."""
+    return jnp.zeros((x.shape[0] - 1, x.shape[0]), dtype=x.dtype)
+
+
+def step(problem, alg, x, t, ds, bounds, start, normal0, J=None) -> Point:
+    """The jitted :func:`_step` (exported and cached); `J`: the Jacobian at `x` for a
+    corrector that reuses it, or `None` (zeros; a start solve; same compiled code
+    either way)."""
+    J = no_jacobian(x) if J is None else J
+    return _step_compiled(problem, alg, x, t, ds, bounds, start, normal0, J)
+
+
+def hyperplane_solve(problem, alg, x0, t_ref, normal) -> Point:
+    """The jitted step in start mode: the point on `normal . (y - x0) = 0` from `x0`, its
+    tangent oriented along `t_ref`, unbounded in `p` (the probes of special-point
+    searches)."""
+    ds0 = jnp.asarray(alg.steps.ds, dtype=jnp.float64)
+    free = jnp.asarray([-jnp.inf, jnp.inf])
+    return step(problem, alg, x0, t_ref, ds0, free, jnp.array(True), normal)
