@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 
 from bistrip_jax import _export_cache as ec
-from bistrip_jax.continuation import ContinuationProblem, PseudoArclength, continue_branch
+from bistrip_jax.continuation import ContinuationProblem, NewtonSettings, PseudoArclength, StepControl, continue_branch
 
 TRACES = []  # appended to at trace time only: a load from disk must not add to it
 
@@ -109,7 +109,8 @@ def test_continuation_on_exported_steps_is_the_plain_one_bit_for_bit(folder):
     """The continuation step (`_step`, the biggest exported program) through the cache,
     then reloaded, gives the branch of the plain route exactly."""
     problem = ContinuationProblem(_s_curve, args=jnp.array(1.0))
-    alg = PseudoArclength(ds=0.1, ds_max=0.2, max_points=30, newton_rtol=1e-10, newton_atol=1e-10)
+    alg = PseudoArclength(newton=NewtonSettings(rtol=1e-10, atol=1e-10), steps=StepControl(ds=0.1, ds_max=0.2),
+                          max_points=30)
     run = lambda: continue_branch(problem, jnp.array([1.5]), -1.875, alg, p_bounds=(-2.0, 2.0))
     branches = [run()]
     _new_process()
