@@ -5,6 +5,7 @@ import pytest
 
 from bistrip_jax import analysis
 from bistrip_jax.base_state import RingParameters
+from bistrip_jax.continuation import ChordCorrector
 from bistrip_jax.model import state as st
 from bistrip_jax.scenes import ring
 from bistrip_jax.solvers import Shooting
@@ -26,6 +27,19 @@ ALG = ring.default_algorithm(SH, max_points=6, steps=dict(ds=0.004, ds_max=0.004
 def _bps(scene, ns=(2, 3)):
     p = RingParameters(beta_n=scene["beta0"], **scene)
     return p, ring.circle_bifurcations(p, SH, (-0.5, 1.5), ns=ns)
+
+
+def test_default_algorithm_overrides_fields_of_the_ring_settings():
+    """Grouped overrides replace single fields and keep the ring's others; bad values are
+    refused by the settings' own checks."""
+    alg = ring.default_algorithm(SH, max_points=12, steps=dict(ds_max=0.1),
+                                 detection=dict(branch_points=False))
+    assert alg.max_points == 12 and alg.steps.ds_max == 0.1 and alg.steps.ds == 0.02
+    assert not alg.detection.branch_points and alg.detection.null_rtol == 1e-4
+    assert isinstance(alg.corrector, ChordCorrector) and alg.corrector.max_steps == 15
+    assert alg.newton.residual_tol == 1e-8 and alg.weights.shape == (SH.num_unknowns + 1,)
+    with pytest.raises(ValueError, match="StepControl: need ds_min <= ds <= ds_max"):
+        ring.default_algorithm(SH, steps=dict(ds=1.0))
 
 
 @pytest.mark.parametrize("scene", [DEFAULT_SCENE, OTHER_SCENE])
