@@ -11,6 +11,7 @@ from bistrip_jax import analysis
 from bistrip_jax.base_state import RingParameters
 from bistrip_jax.stability import energy as en
 from bistrip_jax.stability import equilibrium as eq
+from bistrip_jax.stability import kkt
 
 from .helpers import DEFAULT_SCENE
 
@@ -30,7 +31,7 @@ def test_discrete_circle_is_a_closed_equilibrium_and_energy_matches_postprocess(
     g = en.EnergyGrid(32)
     x = en.circle_unknowns(p, g)
     assert float(jnp.max(jnp.abs(en.closure(x, p, g)))) < 1e-13
-    stat, clo = eqx.filter_jit(en.kkt_residual)(x, p, g)
+    stat, clo = eqx.filter_jit(kkt.kkt_residual)(x, p, g)
     assert float(stat) < 1e-10 and float(clo) < 1e-13
     X = circular_state(jnp.asarray(g.nodes), K, B0, 0.3)
     e_ref = float(postprocess.total_energy(X, p))
@@ -272,7 +273,7 @@ def _assert_same_as_loop(batched, loop):
     pairs: measured 1e-10 relative on a pair split by 1e-6, 4e-15 of the scale)."""
     for f in ("num_unstable", "polished", "fixed_amplitude", "shift_removed"):
         np.testing.assert_array_equal(getattr(batched, f), getattr(loop, f), err_msg=f)
-    scale = np.abs(loop.threshold) / en.UNSTABLE_RTOL
+    scale = np.abs(loop.threshold) / kkt.UNSTABLE_RTOL
     # a failed polish (e.g. the exact circle at fixed amplitude: a = 0 is degenerate) gives
     # NaN in both routes alike
     np.testing.assert_array_equal(np.isnan(batched.eigenvalues), np.isnan(loop.eigenvalues))

@@ -16,7 +16,7 @@ Route, per point of a branch:
    `mu` of the shooting) and is reported.  A point closer to a fold than the grid's own
    fold shift (O(h^2)) has no discrete equilibrium at its `beta_n`: it is then polished
    at fixed amplitude with `beta_n` free (:func:`point_stability`, mode `"auto"`);
-4. the projected Hessian of the Lagrangian (:func:`stability.energy.second_variation`)
+4. the projected Hessian of the Lagrangian (:func:`stability.kkt.second_variation`)
    gives the number of unstable directions and the lowest eigenvalues.
 
 **What counts as unstable**: an eigenvalue below `-UNSTABLE_RTOL * max|eigenvalue|`
@@ -43,6 +43,7 @@ from ..model import state as st
 from ..solvers import postprocess
 from ..solvers.shooting import Shooting, nodes_from_unknowns, state_scale
 from . import energy as en
+from .kkt import SHIFT_ATOL, kkt_residual, multipliers, second_variation, shift_direction
 from .lagrangian_derivatives import lagrangian_gradient_and_closure
 
 #: Newton's polish: accepted when max|KKT residual| (stationarity / h, and closure) is below
@@ -119,7 +120,7 @@ class PointStability(NamedTuple):
     polish: the consistency of the two discretisations); `kkt` (after polish);
     `closure_sampled`, `closure` (max|g|); `phase_force` (`c`, ~0 on a discrete
     equilibrium); `polished` (bool: Newton converged below :data:`POLISH_TOL`);
-    `shift_removed`, `shift_rayleigh` (see `energy.SecondVariation`); `threshold`;
+    `shift_removed`, `shift_rayleigh` (see `kkt.SecondVariation`); `threshold`;
     `x` (the polished unknowns).
     """
 
@@ -144,11 +145,11 @@ class PointStability(NamedTuple):
 
 def _polish_core(x0, params, grid, k, free_beta_n, a_target):
     n = 2 * grid.num_cells
-    kkt0, clo0 = en.kkt_residual(x0, params, grid)
-    t = en.shift_direction(x0, grid)
-    has_shift = jnp.sqrt(grid.h * (t @ t)) > en.SHIFT_ATOL
+    kkt0, clo0 = kkt_residual(x0, params, grid)
+    t = shift_direction(x0, grid)
+    has_shift = jnp.sqrt(grid.h * (t @ t)) > SHIFT_ATOL
     t_hat = jnp.where(has_shift, t / jnp.where(has_shift, jnp.linalg.norm(t), 1.0), 0.0)
-    lam0 = en.multipliers(x0, params, grid)
+    lam0 = multipliers(x0, params, grid)
     y0 = jnp.concatenate([x0, lam0, jnp.zeros((1,), x0.dtype), params.beta_n[None]])
     args = (x0, t_hat, has_shift, params, grid, free_beta_n, a_target)
 
@@ -172,7 +173,7 @@ def _polish_core(x0, params, grid, k, free_beta_n, a_target):
     p = RingParameters(params.Kr_bar, params.beta0, bn)
     # F_y holds the Hessian of the Lagrangian / h (its x-block: the phase term c t_hat is
     # constant in x) and the closure Jacobian (the rows of g): no second Hessian is built
-    sv = en.second_variation(x, p, grid, lam, hessian=Fy[:n, :n], jacobian=Fy[n:n + 6, :n])
+    sv = second_variation(x, p, grid, lam, hessian=Fy[:n, :n], jacobian=Fy[n:n + 6, :n])
     return PointStability(sv.num_unstable, sv.eigenvalues[:k], kkt0, kkt, clo0, clo, c, ok,
                           sv.shift_removed, sv.shift_rayleigh, sv.threshold, bn - params.beta_n,
                           jnp.asarray(free_beta_n), dbn_da, _amplitude(x, grid),
@@ -358,7 +359,7 @@ def branch_stability(u, beta_n, params: RingParameters, shooting: Shooting,
 @export_jit
 def _circle_spectrum(params, grid, k, covering):
     x = en.circle_unknowns(params, grid, covering)
-    sv = en.second_variation(x, params, grid)
+    sv = second_variation(x, params, grid)
     return sv.num_unstable, sv.eigenvalues[:k]
 
 
