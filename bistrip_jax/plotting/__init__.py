@@ -3,36 +3,11 @@
 Functions return a :class:`matplotlib.figure.Figure`; saving it is the caller's job (the
 CLI saves, a notebook displays).  Without a display and without a backend chosen by the
 user (``MPLBACKEND``, ``matplotlib.use``, an rc file), the Agg backend is selected.
+Not imported by ``import bistrip_jax``: ``from bistrip_jax.plotting import ...``.
 """
 
-import os
-import sys
-
-import matplotlib
-
-
-def _has_display() -> bool:
-    if sys.platform in ("darwin", "win32"):
-        return True
-    return bool(os.environ.get("DISPLAY") or os.environ.get("WAYLAND_DISPLAY"))
-
-
-def ensure_backend() -> str:
-    """Select Agg unless a backend was forced or a display is available.
-
-    **Returns:** the name of the backend in use.
-    """
-    forced = os.environ.get("MPLBACKEND") or matplotlib.rcParams._get_backend_or_none()
-    if not forced and not _has_display():
-        matplotlib.use("Agg")
-    return matplotlib.get_backend()
-
-
-def close_figure(fig) -> None:
-    """Release a figure made here (pyplot keeps a reference until it is closed)."""
-    import matplotlib.pyplot as plt
-
-    plt.close(fig)
-
-
-from .threshold_map import plot_threshold_map  # noqa: E402
+from ._backend import close_figure, ensure_backend
+from .diagram import plot_beta_profiles, plot_diagram
+from .pinch import plot_pinch_curves, plot_pinch_fit
+from .surfaces import plot_solution_3d, solution_arrays
+from .threshold_map import plot_numeric_map, plot_threshold_map, plot_window_map

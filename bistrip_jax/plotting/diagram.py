@@ -2,7 +2,7 @@ r"""Pictures of the bifurcation diagram (fig. `PhaseDiagram` of sec. 7)."""
 
 import numpy as np
 
-from . import ensure_backend
+from ._backend import ensure_backend
 
 COLORS = {"ridge": "tab:orange", "centerline": "navy"}
 

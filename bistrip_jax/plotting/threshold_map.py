@@ -17,7 +17,7 @@ import math
 
 import numpy as np
 
-from . import ensure_backend
+from ._backend import ensure_backend
 
 BETA_N_MAX = math.pi / 2
 DEFAULT_SCENE = (155.0, 0.535)  # sec. 7
