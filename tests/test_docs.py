@@ -227,7 +227,7 @@ def _api_signatures():
 
 def test_api_md_names_exist():
     entries = _api_entries()
-    assert len(entries) > 15 and sum(map(len, entries.values())) > 150, entries
+    assert len(entries) > 10 and sum(map(len, entries.values())) > 150, entries
     missing = []
     for module_name, names in entries.items():
         module = importlib.import_module(module_name)
@@ -259,8 +259,9 @@ def _init_exports(init: Path):
 
 
 def test_api_md_lists_every_package_export():
+    """Each layer's exports under its heading (the top level's: test_api_md_documents_the_flat_api)."""
     entries = _api_entries()
-    inits = [PACKAGE / "__init__.py", *sorted(PACKAGE.glob("*/__init__.py"))]
+    inits = sorted(PACKAGE.glob("*/__init__.py"))
     unlisted = []
     for init in inits:
         rel = init.parent.relative_to(ROOT).as_posix().replace("/", ".")
@@ -270,6 +271,42 @@ def test_api_md_lists_every_package_export():
         listed = entries.get(rel, set())
         unlisted += [f"{rel}.{n}" for n in exports if n not in listed]
     assert not unlisted, f"exported but not listed in docs/api.md (under the package's heading): {unlisted}"
+
+
+#: the layers whose public names the top level re-exports (plotting and cli are imported apart)
+FLAT_LAYERS = ("model", "base_state", "analysis", "solvers", "continuation", "stability", "scenes",
+               "fitting", "maps")
+
+
+def test_api_md_documents_the_flat_api():
+    """Every name of `bistrip_jax.__all__` is listed, at the top level or under its layer's
+    heading (and is that layer's object); every name listed under a layer's heading is in
+    `bistrip_jax.__all__` (submodules aside), the same object."""
+    import bistrip_jax
+
+    entries = _api_entries()
+    top = entries.get("bistrip_jax", set())
+    public = set(bistrip_jax.__all__)
+    assert len(public) > 120 and {"solve_ring", "RingParameters", "Shooting", "continue_branch",
+                                  "branch_stability", "window_map", "fit_pinch"} <= public, sorted(public)
+    assert "plotting" not in public and "cli" not in public
+    layers = {name: importlib.import_module(f"bistrip_jax.{name}") for name in FLAT_LAYERS}
+    # a name listed under a layer: in __all__, the same object at the top level
+    not_flat = []
+    for name, module in layers.items():
+        for n in sorted(entries.get(module.__name__, ())):
+            if inspect.ismodule(getattr(module, n, None)):
+                continue  # a submodule: reached through its layer
+            if n not in public or getattr(bistrip_jax, n) is not getattr(module, n):
+                not_flat.append(f"{module.__name__}.{n}")
+    assert not not_flat, f"listed under a layer in docs/api.md but not `from bistrip_jax import` it: {not_flat}"
+    # a name of __all__: listed at the top level or under the layer that holds it
+    undocumented = [n for n in sorted(public - top)
+                    if not any(n in entries.get(m.__name__, ()) and getattr(m, n, None) is getattr(bistrip_jax, n)
+                               for m in layers.values())]
+    assert not undocumented, f"in bistrip_jax.__all__ but not listed in docs/api.md: {undocumented}"
+    missing = [n for n in sorted(top) if n not in public]
+    assert not missing, f"listed under the top level of docs/api.md but not in bistrip_jax.__all__: {missing}"
 
 
 def _api_snippets():

@@ -2,6 +2,10 @@
 
 - :mod:`bistrip_jax.scenes.pinch`: the pinch test of sec. 6.2 (two planar elastica flaps
   joined by the elastic ridge hinge).
+- :mod:`bistrip_jax.scenes.ring`: the closed ring of sec. 7 as a continuation problem in
+  `beta_n`: the circle's bifurcations, its buckled branches and their folds.
+- :mod:`bistrip_jax.scenes.ring_geometry`: the ridge and both flaps of a ring state as
+  surfaces in 3-D (for pictures).
 """
 
 from .pinch import (
@@ -13,13 +17,22 @@ from .pinch import (
     pinch_shape,
     solve_pinch,
 )
+from .ring import (
+    MU_REFINE,
+    MU_STOP,
+    BranchPointInfo,
+    RingArgs,
+    RingBranch,
+    branch_observables,
+    circle_bifurcations,
+    circle_tangent,
+    covered_circle_multiplicity,
+    default_algorithm,
+    follow_branch,
+    identify_mode,
+    ring_problem,
+    ring_residual,
+    solution_states,
+)
+from .ring_geometry import bisecting_frame, curvature_form, flap_rulings, flap_surfaces
 
-__all__ = [
-    "PinchShooting",
-    "PinchSolution",
-    "pinch_curve",
-    "pinch_linear_response",
-    "pinch_outputs",
-    "pinch_shape",
-    "solve_pinch",
-]

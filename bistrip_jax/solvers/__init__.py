@@ -11,3 +11,4 @@ from .solve import (
     solution_derivatives,
     solve_ring,
 )
+from .postprocess import dense_states, energy_density, indicators, total_energy

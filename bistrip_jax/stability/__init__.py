@@ -1,4 +1,5 @@
-"""Stability of equilibria: the circle's Fourier modes from the exact Jacobian."""
+"""Stability of equilibria: the circle's Fourier modes from the exact Jacobian, and the
+second variation of the discrete energy at equilibria of the ring."""
 
 from .circle_modes import (
     corotating_jacobian,
@@ -7,4 +8,16 @@ from .circle_modes import (
     numeric_threshold,
     numeric_thresholds,
 )
-from .equilibrium import branch_stability, circle_spectrum, circle_stable_interval, point_stability, sample_state
+from .energy import EnergyGrid, circle_unknowns, closure, discrete_energy
+from .equilibrium import (
+    BranchStability,
+    PointStability,
+    branch_points_stability,
+    branch_stability,
+    circle_spectrum,
+    circle_stable_interval,
+    discrete_ridge_branch,
+    point_stability,
+    sample_state,
+)
+from .kkt import SecondVariation, kkt_residual, second_variation
