@@ -25,6 +25,7 @@ from pathlib import Path
 
 import numpy as np
 
+from .. import fit_onset, fit_pinch, kr_bar_from_kr_hat
 from . import _common
 
 CSV_HELP = (
@@ -194,8 +195,6 @@ def run_onset(args) -> int:
     a fit that did not converge (the JSON is still written, flagged).
     """
     data = read_onset_csv(args.data)
-    from ..fitting.ring_fit import fit_onset
-
     fit = fit_onset(data["beta_n"], beta0=data.get("beta0"), gamma=data.get("gamma"), n=args.n)
     summary = _onset_summary(fit, args)
     out = _common.ensure_out_dir(args.out)
@@ -245,8 +244,6 @@ def _summary(fit, args) -> dict:
         **_fit_status(fit, args),
     }
     if args.r0 is not None and args.w is not None:
-        from ..fitting.pinch_fit import kr_bar_from_kr_hat
-
         scale = (args.r0 / args.w) ** 2
         d["r0"], d["w"] = args.r0, args.w
         d["Kr_bar"] = float(kr_bar_from_kr_hat(fit.Kr_hat, args.r0, args.w))
@@ -271,9 +268,7 @@ def run(args) -> int:
         raise ValueError("beta_n is unknown: give --beta-n X (radians) or --fit-beta-n.")
     data = read_pinch_csv(args.data)
 
-    from ..fitting.pinch_fit import fit_pinch, kr_bar_from_kr_hat  # noqa: F401 (validates)
-    from ..plotting import close_figure, ensure_backend
-    from ..plotting.pinch import plot_pinch_fit
+    from ..plotting import close_figure, ensure_backend, plot_pinch_fit
 
     if args.r0 is not None:
         kr_bar_from_kr_hat(1.0, args.r0, args.w)  # checks r0, w > 0 before the fit

@@ -37,8 +37,18 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from .._validation import check_beta0, check_Kr_bar, check_n
-from ..analysis import BETA_N_MAX, threshold_map
+from .. import (
+    BETA_N_MAX,
+    Shooting,
+    WindowSettings,
+    check_beta0,
+    check_Kr_bar,
+    check_n,
+    map_status as status,
+    numeric_threshold_map,
+    threshold_map,
+    window_map,
+)
 from . import _common
 
 STEM = "threshold_map"
@@ -241,14 +251,11 @@ def _tile_progress(desc):
 
 
 def _status_meta():
-    from ..maps import status
-
     return {str(code): {"name": name, "message": msg} for code, (name, msg) in enumerate(status.STATUS)}
 
 
 def run_numeric(args, out_dir, Kr_range, b0_range, n, dpi, store):
-    from ..maps import numeric_threshold_map, status
-    from ..plotting.threshold_map import plot_numeric_map
+    from ..plotting import plot_numeric_map
 
     Kr, b0, _ = make_grid(*Kr_range, args.numeric_num_Kr, *b0_range, args.numeric_num_beta0,
                           int(n[-1]))
@@ -285,9 +292,7 @@ def run_numeric(args, out_dir, Kr_range, b0_range, n, dpi, store):
 
 
 def run_window(args, out_dir, dpi, store):
-    from ..maps import WindowSettings, status, window_map
-    from ..plotting.threshold_map import plot_window_map
-    from ..solvers import Shooting
+    from ..plotting import plot_window_map
 
     nK = _count("--window-num K", args.window_num[0], 1)
     nB = _count("--window-num B", args.window_num[1], 1)

@@ -24,7 +24,15 @@ options), printed as ``bistrip: error: <message>`` before anything is compiled. 
 import math
 import time
 
-from .._validation import check_finite, check_n
+from .. import (
+    NewtonOptions,
+    RingParameters,
+    Shooting,
+    check_finite,
+    check_n,
+    default_num_segments,
+    solve_ring,
+)
 from . import _common
 
 #: exit status of a solve that ran but did not converge
@@ -93,9 +101,6 @@ def build_problem(args):
 
     **Raises:** `ValueError` (the library's messages) for bad input, before any compile.
     """
-    from ..base_state import RingParameters
-    from ..solvers import NewtonOptions, Shooting, default_num_segments
-
     params = RingParameters(args.Kr_bar, args.beta0, args.beta_n)  # checks all three
     check_n(args.n)
     check_finite("amplitude", args.amplitude)
@@ -114,8 +119,6 @@ def build_problem(args):
 def solve_report(args):
     """Run the solve; return `(report dict, solution)`."""
     import jax
-
-    from ..solvers import solve_ring
 
     params, shooting, newton, seed = build_problem(args)  # ValueError before any compile
     t0 = time.perf_counter()
@@ -162,8 +165,7 @@ def write_outputs(out_dir, report, sol, width, dpi):
              beta_n=report["params"]["beta_n"], kappa_g=report["params"]["kappa_g"],
              reason=report["reason"], **scalars)
     if np.all(np.isfinite(X)):
-        from ..plotting import close_figure, ensure_backend
-        from ..plotting.surfaces import plot_solution_3d
+        from ..plotting import close_figure, ensure_backend, plot_solution_3d
 
         ensure_backend()
         fig = plot_solution_3d(sol, width=width)

@@ -18,8 +18,16 @@ import math
 
 import numpy as np
 
-from ..analysis import is_admissible, ridge_threshold, centerline_threshold, threshold_table
-from ..base_state import curvature_class, prestress_moment, transition_beta_n
+from .. import (
+    centerline_threshold,
+    curvature_class,
+    is_admissible,
+    numeric_threshold,
+    prestress_moment,
+    ridge_threshold,
+    threshold_table,
+    transition_beta_n,
+)
 from . import _common
 
 DEFAULT_N_MAX = 6
@@ -144,8 +152,6 @@ def numeric_report(Kr_bar, beta0, n) -> dict:
     """Thresholds of wavenumber `n` from the co-rotating Jacobian of the full ODE
     (:func:`bistrip_jax.stability.numeric_thresholds`), scanned over the admissible
     range `|beta_n| <= pi/2`; `None` where a family has no threshold there."""
-    from ..stability import numeric_threshold
-
     out = {}
     for fam in ("ridge", "centerline"):
         v = numeric_threshold(Kr_bar, beta0, int(n), fam)
