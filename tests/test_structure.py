@@ -3,6 +3,8 @@
 - no import cycles among `bistrip_jax` modules, imports inside functions included;
 - the CLI modules import only the public API (`from .. import X`), `bistrip_jax.plotting`
   and other CLI modules (plus the standard library and third parties).
+- `import bistrip_jax` reaches every layer, not `plotting` nor the CLI; only `plotting`
+  imports matplotlib.
 
 Cheap: parses the source, imports nothing of the package.
 """
@@ -231,3 +233,29 @@ def test_cli_check_sees_a_violation():
     finally:
         del MODULES["bistrip_jax.cli._probe"]
     assert [v.split(": ", 1)[1] for v in found] == ["imports bistrip_jax.solvers", "imports matplotlib.pyplot"]
+
+
+def _closure(graph: dict, root: str) -> set:
+    seen, todo = {root}, [root]
+    while todo:
+        for child in graph[todo.pop()]:
+            if child not in seen:
+                seen.add(child)
+                todo.append(child)
+    return seen
+
+
+def test_the_package_import_leaves_out_plotting_and_the_cli():
+    """`import bistrip_jax` reaches every layer but neither `plotting` (matplotlib) nor the
+    CLI, and only `plotting` imports matplotlib."""
+    graph = _graph()
+    reached = _closure(graph, TOP)
+    layers = ("model", "base_state", "analysis", "solvers", "continuation", "stability", "scenes",
+              "fitting", "maps")
+    assert {f"{TOP}.{layer}" for layer in layers} <= reached, sorted(reached)
+    assert not [m for m in reached if m.startswith((f"{TOP}.plotting", f"{TOP}.cli"))], sorted(reached)
+    matplotlib_users = sorted(
+        name for name, (_, tree) in MODULES.items() for node in ast.walk(tree)
+        if (isinstance(node, ast.Import) and any(a.name.split(".")[0] == "matplotlib" for a in node.names))
+        or (isinstance(node, ast.ImportFrom) and not node.level and (node.module or "").split(".")[0] == "matplotlib"))
+    assert matplotlib_users and all(m.startswith(f"{TOP}.plotting") for m in matplotlib_users), matplotlib_users
