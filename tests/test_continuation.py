@@ -385,37 +385,19 @@ def test_settings_are_checked_at_construction(build, match):
         build()
 
 
-def test_continuation_modules_import_without_cycles_and_at_top_level():
-    """The modules of `continuation/` import each other in one order (no cycle), and
-    never from inside a function."""
+def test_continuation_modules_import_at_top_level():
+    """The modules of `continuation/` never import from inside a function (the package's
+    import graph is checked for cycles in tests/test_structure.py)."""
     import ast
     from pathlib import Path
 
     import bistrip_jax.continuation as pkg
 
-    folder = Path(pkg.__file__).parent
-    graph = {}
-    for path in folder.glob("*.py"):
-        tree = ast.parse(path.read_text())
-        for node in ast.walk(tree):
+    for path in Path(pkg.__file__).parent.glob("*.py"):
+        for node in ast.walk(ast.parse(path.read_text())):
             if isinstance(node, (ast.FunctionDef, ast.AsyncFunctionDef)):
                 inner = [n for n in ast.walk(node) if isinstance(n, (ast.Import, ast.ImportFrom))]
                 assert not inner, f"{path.name}: import inside {node.name}"
-        graph[path.stem] = {n.module for n in tree.body
-                            if isinstance(n, ast.ImportFrom) and n.level == 1 and n.module}
-    seen, done = set(), set()
-
-    def visit(m, stack):
-        assert m not in stack, f"import cycle: {' -> '.join(stack + [m])}"
-        if m in done:
-            return
-        for d in graph.get(m, ()):
-            visit(d, stack + [m])
-        done.add(m)
-
-    for m in graph:
-        visit(m, [])
-    assert "special_points" in graph["pseudo_arclength"]  # the drivers locate special points
 
 
 # --- fixed-shape variant ---

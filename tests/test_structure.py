@@ -150,26 +150,11 @@ def test_graph_sees_the_imports():
     assert _find_cycle(toy, within={"a", "d"}) is None
 
 
-#: cycles that other changes remove, each with the reason; the entries go when the
-#: cycle does
-KNOWN_CYCLES = {
-    # the continuation rewrite (issue 16, item 2) removes it
-    frozenset({f"{TOP}.continuation.pseudo_arclength", f"{TOP}.continuation.special_points"}):
-        "the fold locator is called by the step loop and calls its corrector",
-}
-
-
 def test_no_import_cycles():
     graph = _graph()
-    groups = [g for g in _cyclic_groups(graph) if g not in KNOWN_CYCLES]
+    groups = _cyclic_groups(graph)
     assert not groups, "import cycles among bistrip_jax modules:\n" + "\n\n".join(
         _describe(graph, _find_cycle(graph, g)) for g in groups)
-
-
-@pytest.mark.parametrize("group", sorted(KNOWN_CYCLES, key=sorted), ids=lambda g: "+".join(sorted(g)))
-def test_known_cycles_are_still_there(group):
-    """An entry of `KNOWN_CYCLES` that is no longer a cycle is stale: remove it."""
-    assert group in _cyclic_groups(_graph()), f"no longer a cycle: remove {sorted(group)} from KNOWN_CYCLES"
 
 
 #: what a CLI module may import from the package: the public API (the top level), the
