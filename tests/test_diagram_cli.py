@@ -80,13 +80,17 @@ def test_bad_input_exit_2(capsys):
     from bistrip_jax.cli.main import main
 
     assert main(["diagram", "--families", "twist"]) == 2
-    assert "--families" in capsys.readouterr().err
+    assert "families must be a subset of ('ridge', 'centerline'), got ('twist',)" in capsys.readouterr().err
     assert main(["diagram", "--n", "1"]) == 2
     assert "n must be an integer >= 2" in capsys.readouterr().err
     assert main(["diagram", "--beta0", "2"]) == 2
     assert "beta0 must lie in" in capsys.readouterr().err
     assert main(["diagram", "--workers", "-1"]) == 2
-    assert "--workers must be 0" in capsys.readouterr().err
+    assert "workers must be 0 (one per CPU)" in capsys.readouterr().err
+    assert main(["diagram", "--refine-steps", "-1"]) == 2
+    assert "refine_steps must be 0 (off)" in capsys.readouterr().err
+    assert main(["diagram", "--beta-n-min", "1", "--beta-n-max", "0"]) == 2
+    assert "beta_n_bounds must have lo < hi" in capsys.readouterr().err
 
 
 def test_plot_marks_a_covered_circle_crossing_apart_from_folds():

@@ -261,7 +261,7 @@ def test_centerline_branch_turns_at_the_triply_covered_circle_not_at_a_fold():
     p = RingParameters(beta_n=0.535, **DEFAULT_SCENE)
     bp = next(b for b in ring.circle_bifurcations(p, SH, (0.4, 0.7), ns=(2,)) if b.family == "centerline")
     br = ring.follow_branch(bp, p, SH, ring.default_algorithm(SH, detect_branch_points=False, max_points=80))
-    assert br.folds == [], br.folds
+    assert br.folds == (), br.folds
     assert len(br.covered_circles) == 1, br.covered_circles
     beta_n, m = br.covered_circles[0]
     assert m == 3 and abs(beta_n - 1.2692) < 1e-3

@@ -1,10 +1,20 @@
 r"""Pictures of the bifurcation diagram (fig. `PhaseDiagram` of sec. 7)."""
 
+from collections.abc import Mapping
+
 import numpy as np
 
 from . import ensure_backend
 
 COLORS = {"ridge": "tab:orange", "centerline": "navy"}
+
+
+def _get(obj, key, default=None):
+    """`obj.key` of a result (`scenes.ring.RingBranch`, `CoveredCircle`), or `obj[key]` of a
+    mapping with the same keys (a toy branch)."""
+    if isinstance(obj, Mapping):
+        return obj.get(key, default)
+    return getattr(obj, key, default)
 
 
 def _runs(stable):
@@ -45,11 +55,11 @@ def plot_diagram(branches, thresholds, beta_n_range, transition=None, title=None
     r"""$I_r$ and $I_c$ (`eq:auto-buckling-indicators`) against $\beta_n$: circular branch
     (grey, both zero), buckled branches, bifurcation points (circles) and folds (crosses).
 
-    **Arguments:** `branches`: mapping name -> dict with `beta_n`, `I_r`, `I_c`, `family`,
-    `n`, `folds`, `bifurcation` and optionally `covered_circles` (list of `{"beta_n", "m"}`:
-    where the branch passes through the `m`-times covered circle, drawn as a diamond at
-    `I = 0`); `thresholds`: list of `(beta_n, family, n)` on the circle;
-    `beta_n_range`: x-limits; `transition`: over/undercurved transition, dotted;
+    **Arguments:** `branches`: mapping name -> :class:`scenes.ring.RingBranch` (or a
+    mapping with its keys `beta_n`, `I_r`, `I_c`, `family`, `n`, `folds` and optionally
+    `covered_circles`, each with `beta_n` and `m`: where the branch passes through the
+    `m`-times covered circle, drawn as a diamond at `I = 0`); `thresholds`: list of
+    `(beta_n, family, n)` on the circle; `beta_n_range`: x-limits; `transition`: over/undercurved transition, dotted;
     `stability` (optional): mapping branch name -> boolean array `stable`, one per point
     of that branch (e.g. `stability.branch_stability(...).stable`), and optionally
     `"circle"` -> `(lo, hi)`, the circle's stable interval
@@ -63,9 +73,9 @@ def plot_diagram(branches, thresholds, beta_n_range, transition=None, title=None
     """
     stability = dict(stability or {})
     for name, st in stability.items():
-        if name != "circle" and name in branches and len(np.asarray(st)) != len(branches[name]["beta_n"]):
+        if name != "circle" and name in branches and len(np.asarray(st)) != len(_get(branches[name], "beta_n")):
             raise ValueError(f"stability[{name!r}] has {len(np.asarray(st))} values for "
-                             f"{len(branches[name]['beta_n'])} points of that branch.")
+                             f"{len(_get(branches[name], 'beta_n'))} points of that branch.")
     ensure_backend()
     import matplotlib.pyplot as plt
 
@@ -74,22 +84,25 @@ def plot_diagram(branches, thresholds, beta_n_range, transition=None, title=None
                                                     r"$I_c = \langle\Omega_{III}^2\rangle^{1/2}$")):
         _plot_circle(ax, beta_n_range, stability.get("circle"))
         for name, b in branches.items():
-            if len(b["beta_n"]) == 0:
+            bn, y, family, n = (np.asarray(_get(b, "beta_n")), np.asarray(_get(b, key)), _get(b, "family"),
+                                _get(b, "n"))
+            if len(bn) == 0:
                 continue
-            color = COLORS.get(b["family"], "k")
+            color = COLORS.get(family, "k")
             if name in stability:
-                lw = 1.6 if b["n"] == 2 else 1.0
-                _plot_by_stability(ax, b["beta_n"], b[key], stability[name], color=color, lw=lw)
-                ax.plot([], [], "-", color=color, lw=lw, label=f"{b['family']} n={b['n']}")
+                lw = 1.6 if n == 2 else 1.0
+                _plot_by_stability(ax, bn, y, stability[name], color=color, lw=lw)
+                ax.plot([], [], "-", color=color, lw=lw, label=f"{family} n={n}")
             else:
-                style = "-" if b["n"] == 2 else "--"
-                ax.plot(b["beta_n"], b[key], style, color=color, lw=1.6, label=f"{b['family']} n={b['n']}")
-            for f in b["folds"]:
-                i = int(np.argmin(np.abs(np.asarray(b["beta_n"]) - f)))
-                ax.plot([f], [b[key][i]], "kx", ms=8)
-            for c in b.get("covered_circles", []):  # the branch meets an m-covered circle (I = 0)
-                ax.plot([c["beta_n"]], [0.0], "D", mfc="white", mec="k", ms=6)
-                ax.annotate(f"{c['m']}-covered circle", (c["beta_n"], 0.0), fontsize=7,
+                style = "-" if n == 2 else "--"
+                ax.plot(bn, y, style, color=color, lw=1.6, label=f"{family} n={n}")
+            for f in _get(b, "folds"):
+                i = int(np.argmin(np.abs(bn - f)))
+                ax.plot([f], [y[i]], "kx", ms=8)
+            for c in _get(b, "covered_circles", ()):  # the branch meets an m-covered circle (I = 0)
+                c_bn, m = _get(c, "beta_n"), _get(c, "m")
+                ax.plot([c_bn], [0.0], "D", mfc="white", mec="k", ms=6)
+                ax.annotate(f"{m}-covered circle", (c_bn, 0.0), fontsize=7,
                             xytext=(-4, 8), textcoords="offset points", ha="right")
         for bn, fam, n in thresholds:
             ax.plot([bn], [0.0], "o", mfc="white", mec=COLORS.get(fam, "k"), ms=6)
@@ -106,6 +119,29 @@ def plot_diagram(branches, thresholds, beta_n_range, transition=None, title=None
                  "diamond: crossing of a covered circle)")
     fig.tight_layout()
     return fig
+
+
+def plot_ring_diagram(diagram):
+    r""":func:`plot_diagram` of a :class:`scenes.ring_diagram.RingDiagram`: every branch,
+    drawn by stability where it was computed, the circle's bifurcation points and stable
+    interval, the over/undercurved transition; `beta_n` from the lower bound of the
+    continuation to a little past the last point, bifurcation and `beta0`.
+
+    **Returns:** the figure.
+    """
+    lo, hi = diagram.settings.beta_n_bounds
+    ends = [float(np.max(b.beta_n)) for b in diagram.branches if len(b.beta_n)]
+    ends += [float(bp.beta_n) for bp in diagram.bifurcations] + [float(diagram.params.beta0)]
+    stable = {b.name: np.asarray(st.stable, dtype=bool) for b, st in zip(diagram.branches, diagram.stability)
+              if st is not None}
+    if diagram.circle_stable_interval is not None:
+        stable["circle"] = tuple(diagram.circle_stable_interval)
+    p = diagram.params
+    thresholds = [(bp.beta_n, bp.family, bp.n) for bp in diagram.bifurcations]
+    return plot_diagram({b.name: b for b in diagram.branches}, thresholds, (lo, min(hi, max(ends) + 0.05)),
+                        transition=diagram.transition,
+                        title=rf"$\bar K_r = {float(p.Kr_bar):g}$, $\beta_0 = {float(p.beta0):g}$",
+                        stability=stable or None)
 
 
 def plot_beta_profiles(s, beta, beta_n, count=6, title=None):

@@ -284,26 +284,92 @@ def _branch_observables(u, p, args: RingArgs, points_per_segment: int):
     return jax.lax.map(lambda a: one(*a), (u, p))
 
 
-class RingBranch(NamedTuple):
-    """A buckled branch of the ring with its observables (host-side NumPy arrays)."""
+def _frozen(x) -> np.ndarray:
+    """A read-only host copy of `x` (results are immutable)."""
+    a = np.array(x)
+    a.setflags(write=False)
+    return a
+
+
+class CoveredCircle(NamedTuple):
+    """Where a branch passes through the `m`-times covered circle
+    (:func:`covered_circle_multiplicity`): the turning point's `beta_n`."""
+
+    beta_n: float
+    m: int
+
+
+class RingBranch(eqx.Module):
+    """A buckled branch of the ring with its observables (read-only host NumPy arrays,
+    one row per point `P`).
+
+    - `family`, `n`, `bifurcation`: the branch point on the circle it was switched from.
+    - `beta_n` `(P,)`, `u` `(P, num_unknowns)`: the points (shooting unknowns).
+    - `I_r`, `I_c` (`eq:auto-buckling-indicators`), `energy`, `beta_min`, `mu` `(P,)`;
+      `beta` `(P, len(s))`: the profile $\\beta(s)$ on the grid `s`.
+    - `folds`: located folds in `beta_n`; `covered_circles`: located turning points that
+      are crossings of an `m`-covered circle, reported apart from folds.
+    - `end_reason`, `newton_steps` `(P,)`, `refined` `(P,)` bool: computed with
+      `follow_branch`'s `refine`.
+
+    :meth:`to_record` / :meth:`from_record` convert it to and from NumPy arrays and a
+    JSON-able dict (an NPZ + JSON pair in the CLI's folder).
+    """
 
     family: str
-    n: int
-    bifurcation: float
-    beta_n: np.ndarray
-    u: np.ndarray
-    I_r: np.ndarray
-    I_c: np.ndarray
-    energy: np.ndarray
-    beta_min: np.ndarray
-    mu: np.ndarray
-    s: np.ndarray
-    beta: np.ndarray
-    folds: list
+    n: int = eqx.field(converter=int)
+    bifurcation: float = eqx.field(converter=float)
+    beta_n: np.ndarray = eqx.field(converter=_frozen)
+    u: np.ndarray = eqx.field(converter=_frozen)
+    I_r: np.ndarray = eqx.field(converter=_frozen)
+    I_c: np.ndarray = eqx.field(converter=_frozen)
+    energy: np.ndarray = eqx.field(converter=_frozen)
+    beta_min: np.ndarray = eqx.field(converter=_frozen)
+    mu: np.ndarray = eqx.field(converter=_frozen)
+    s: np.ndarray = eqx.field(converter=_frozen)
+    beta: np.ndarray = eqx.field(converter=_frozen)
+    folds: tuple[float, ...] = eqx.field(converter=lambda f: tuple(float(x) for x in f))
     end_reason: str
-    newton_steps: np.ndarray
-    covered_circles: list = []  # [(beta_n, m)]: where the branch crosses an m-covered circle
-    refined: np.ndarray | None = None  # (P,) bool: computed with follow_branch's `refine`
+    newton_steps: np.ndarray = eqx.field(converter=_frozen)
+    covered_circles: tuple[CoveredCircle, ...] = eqx.field(
+        converter=lambda c: tuple(CoveredCircle(float(bn), int(m)) for bn, m in c))
+    refined: np.ndarray = eqx.field(converter=lambda r: _frozen(np.asarray(r, dtype=bool)))
+
+    #: the arrays of :meth:`to_record`, in this order
+    ARRAYS = ("beta_n", "u", "I_r", "I_c", "energy", "beta_min", "mu", "s", "beta", "folds", "newton_steps",
+              "refined")
+
+    @property
+    def name(self) -> str:
+        """`"<family>_n<n>"`, e.g. `"ridge_n2"`."""
+        return f"{self.family}_n{self.n}"
+
+    def to_record(self):
+        """`(arrays, meta)`: a dict of NumPy arrays (:data:`ARRAYS`) and a JSON-able dict
+        (`family, n, bifurcation, folds, covered_circles` as `[{"beta_n", "m"}]`,
+        `end_reason, num_points`)."""
+        arrays = {k: np.asarray(self.folds, dtype=float) if k == "folds" else getattr(self, k)
+                  for k in self.ARRAYS}
+        meta = dict(family=self.family, n=int(self.n), bifurcation=float(self.bifurcation), folds=list(self.folds),
+                    covered_circles=[c._asdict() for c in self.covered_circles], end_reason=self.end_reason,
+                    num_points=len(self.beta_n))
+        return arrays, meta
+
+    @classmethod
+    def from_record(cls, arrays, meta) -> "RingBranch":
+        """The branch of :meth:`to_record`'s `(arrays, meta)`.
+
+        **Raises:** `ValueError` when an array or a key is missing.
+        """
+        missing = [k for k in cls.ARRAYS if k not in arrays] + [
+            k for k in ("family", "n", "bifurcation", "folds", "end_reason") if k not in meta]
+        if missing:
+            raise ValueError(f"a RingBranch record needs {missing}, got arrays {sorted(arrays)} "
+                             f"and meta {sorted(meta)}.")
+        fields = {k: arrays[k] for k in cls.ARRAYS if k != "folds"}
+        return cls(family=meta["family"], n=int(meta["n"]), bifurcation=float(meta["bifurcation"]),
+                   folds=meta["folds"], end_reason=meta["end_reason"],
+                   covered_circles=[(c["beta_n"], c["m"]) for c in meta.get("covered_circles", [])], **fields)
 
 
 #: a located turning point whose beta varies by less than this along the ring, and whose
@@ -403,9 +469,10 @@ def follow_branch(bp: BranchPointInfo, params: RingParameters, shooting: Shootin
                        tangent_old=bp.tangent, p_bounds=beta_n_bounds, callback=callback)
     if br.num_points == 0:
         empty = np.zeros((0,))
-        return RingBranch(bp.family, bp.n, bp.beta_n, empty, np.zeros((0, len(bp.u))), empty, empty,
-                          empty, empty, empty, empty, np.zeros((0, 0)), [], br.message, empty,
-                          refined=np.zeros((0,), bool))
+        return RingBranch(family=bp.family, n=bp.n, bifurcation=bp.beta_n, beta_n=empty, u=np.zeros((0, len(bp.u))),
+                          I_r=empty, I_c=empty, energy=empty, beta_min=empty, mu=empty, s=empty,
+                          beta=np.zeros((0, 0)), folds=(), end_reason=br.message, newton_steps=empty,
+                          covered_circles=(), refined=np.zeros((0,), bool))
     pieces = [(problem, br)]
     mu_last = float(br.u[-1][-1])  # the last unknown is mu (nodes_from_unknowns)
     room = algorithm.max_points - br.num_points + 1  # the hand-over point is computed again

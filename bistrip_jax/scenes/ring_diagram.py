@@ -1,0 +1,603 @@
+r"""The bifurcation diagram of the closed ring as one call (fig. `PhaseDiagram`, sec. 7):
+:func:`ring_diagram`.
+
+1. Bifurcation points of the circular branch from the exact Jacobian (no closed form),
+   checked as double points of the shooting discretisation
+   (:func:`scenes.ring.circle_bifurcations`).
+2. For each requested family and `n`: branch switching and pseudo-arclength continuation
+   in `beta_n`, folds located by a bordered solve (:func:`scenes.ring.follow_branch`); on
+   the coarse discretisation, handed over to the refined one where `|mu|` passes
+   :data:`scenes.ring.MU_REFINE` (``docs/numerics.md``).
+3. The stability of every point: the second variation of the discrete energy
+   (:func:`stability.branch_stability`, ``docs/stability.md``), each point with the
+   discretisation that computed it, and the circle's stable interval
+   (:func:`stability.circle_stable_interval`).
+
+The branches are independent: each one, then its stability, runs on a worker thread
+(`workers`, 0: one per CPU, at most one per branch), the circle's stable interval
+meanwhile on the calling thread.  JAX runs compiled code outside the GIL, so on 2 cores
+two branches take about as long as the longer one, and the results are the same bit for
+bit as with one worker.  A `KeyboardInterrupt` (Ctrl-C) stops every worker at its next
+point.
+
+This module touches no file and prints nothing.  Finished pieces (a branch, a branch's
+stability) go to an optional `store` as soon as they are finished, and a rerun with the
+same settings takes them back instead of computing them again:
+
+- ``store.load(name, settings) -> (arrays, meta) | None``: the piece saved under `name`
+  (``"ridge_n2"``, ``"ridge_n2_stability"``) if its ``meta["settings"]`` equals
+  `settings` (a JSON-able dict), else `None`;
+- ``store.save(name, arrays, meta)``: `arrays` a dict of NumPy arrays, `meta` a JSON-able
+  dict that holds ``"settings"``.
+
+:class:`MemoryStore` keeps them in a dict; the CLI's store writes ``<name>.npz``,
+``.csv`` and ``.json`` (the JSON last: it marks the piece finished).  Progress comes out
+through ``progress(name, total) -> handle`` (``handle.update(done, beta_n)`` after each
+point, ``beta_n`` `None` for stability points, ``handle.close()``) and log lines through
+``log(message)``.
+"""
+
+import copy
+import math
+import os
+import threading
+import time
+from concurrent.futures import ThreadPoolExecutor
+from types import MappingProxyType
+from typing import Protocol
+
+import diffrax
+import equinox as eqx
+import numpy as np
+
+from .._validation import check_n
+from ..base_state import RingParameters, transition_beta_n
+from ..solvers import Shooting
+from ..stability import branch_stability, circle_stable_interval
+from ..stability.energy import EnergyGrid, circle_unknowns
+from ..stability.equilibrium import branch_points_stability
+from .ring import (
+    MU_REFINE,
+    BranchPointInfo,
+    RingBranch,
+    _frozen,
+    circle_bifurcations,
+    default_algorithm,
+    follow_branch,
+    solution_states,
+)
+
+FAMILIES = ("ridge", "centerline")
+
+#: the ODE solvers of the segments, by name
+SOLVERS = {"tsit5": diffrax.Tsit5, "dopri8": diffrax.Dopri8}
+
+#: lowest eigenvalues of the second variation kept per point
+STABILITY_K = 4
+
+
+def diagram_shootings(segments: int = 32, solver: str = "dopri8", steps_per_segment: int = 8,
+                      refine_solver: str | None = None, refine_steps: int = 32):
+    """The diagram's discretisation and its refined one (or `None`).
+
+    With the same solver (`refine_solver` `None` or equal to `solver`) and `refine_steps` a
+    multiple of `steps_per_segment`, the refined one integrates each segment as
+    `refine_steps // steps_per_segment` pieces of `steps_per_segment` steps: `pieces` is
+    traced, so both share their compiled programs (``docs/numerics.md``).
+
+    **Arguments:** `segments`: shooting segments; `solver`, `refine_solver`: names in
+    :data:`SOLVERS`; `steps_per_segment`: fixed steps of the coarse discretisation;
+    `refine_steps`: steps per segment of the refined one (0: no refinement).
+
+    **Returns:** `(shooting, refine)`: a :class:`solvers.Shooting` and one or `None`.
+
+    **Raises:** `ValueError` for an unknown solver or a negative `refine_steps`.
+    """
+    for label, name in (("solver", solver), ("refine_solver", refine_solver)):
+        if name is not None and name not in SOLVERS:
+            raise ValueError(f"{label} must be one of {sorted(SOLVERS)}, got {name!r}.")
+    if not (isinstance(refine_steps, (int, np.integer)) and refine_steps >= 0):
+        raise ValueError(f"refine_steps must be 0 (off) or an integer >= 1, got {refine_steps!r}.")
+    shooting = Shooting(num_segments=segments, steps_per_segment=steps_per_segment, solver=SOLVERS[solver]())
+    if refine_steps == 0:
+        return shooting, None
+    refine_solver = refine_solver or solver
+    if refine_solver == solver and refine_steps % steps_per_segment == 0:
+        return shooting, Shooting(num_segments=segments, steps_per_segment=steps_per_segment,
+                                  solver=SOLVERS[solver](), pieces=refine_steps // steps_per_segment)
+    return shooting, Shooting(num_segments=segments, steps_per_segment=refine_steps,
+                              solver=SOLVERS[refine_solver]())
+
+
+def _names(x) -> tuple:
+    return (x,) if isinstance(x, str) else tuple(x)
+
+
+def _is_int(x) -> bool:
+    return isinstance(x, (int, np.integer)) and not isinstance(x, (bool, np.bool_))
+
+
+class DiagramSettings(eqx.Module):
+    """What the diagram computes and how (the defaults are ``bistrip diagram``'s).
+
+    - `families`: a subset of :data:`FAMILIES`; `ns`: wavenumbers, each an integer >= 2.
+    - `shooting`, `refine`: the discretisation and the refined one or `None`, same
+      segments (:func:`diagram_shootings`).
+    - `max_points`: most points per branch; `beta_n_bounds`: `(lo, hi)`, `lo < hi` (default
+      `hi = pi/2`: the flaps interpenetrate beyond); `amplitude`: branch-switching
+      distance (its sign is chosen by :func:`scenes.ring.switch_amplitude`).
+    - `stability_grid`: cells of the discrete energy for the stability of every point
+      (0: skip it, else >= 8); `workers`: threads for the branches (0: one per CPU).
+
+    **Raises:** `ValueError` for any value outside those ranges.
+    """
+
+    families: tuple[str, ...] = eqx.field(default=FAMILIES, converter=_names)
+    ns: tuple[int, ...] = eqx.field(default=(2,), converter=_names)
+    shooting: Shooting = eqx.field(default_factory=lambda: diagram_shootings()[0])
+    refine: Shooting | None = eqx.field(default_factory=lambda: diagram_shootings()[1])
+    max_points: int = 80
+    beta_n_bounds: tuple[float, float] = eqx.field(default=(-0.2, math.pi / 2), converter=tuple)
+    amplitude: float = 0.05
+    stability_grid: int = 128
+    workers: int = 0
+
+    def __check_init__(self):
+        bad = [f for f in self.families if f not in FAMILIES]
+        if bad:
+            raise ValueError(f"families must be a subset of {FAMILIES}, got {self.families!r}.")
+        for n in self.ns:
+            check_n(n)
+        if not isinstance(self.shooting, Shooting):
+            raise ValueError(f"shooting must be a Shooting, got {self.shooting!r}.")
+        if self.refine is not None and not isinstance(self.refine, Shooting):
+            raise ValueError(f"refine must be a Shooting or None, got {self.refine!r}.")
+        if self.refine is not None and self.refine.num_segments != self.shooting.num_segments:
+            raise ValueError(f"refine must have the num_segments of shooting ({self.shooting.num_segments}), "
+                             f"got {self.refine.num_segments}.")
+        if not (_is_int(self.max_points) and self.max_points >= 1):
+            raise ValueError(f"max_points must be an integer >= 1, got {self.max_points!r}.")
+        if len(self.beta_n_bounds) != 2 or not all(math.isfinite(float(b)) for b in self.beta_n_bounds):
+            raise ValueError(f"beta_n_bounds must be two finite numbers (lo, hi), got {self.beta_n_bounds!r}.")
+        lo, hi = self.beta_n_bounds
+        if not lo < hi:
+            raise ValueError(f"beta_n_bounds must have lo < hi, got lo = {lo} and hi = {hi}.")
+        if not (math.isfinite(float(self.amplitude)) and self.amplitude != 0):
+            raise ValueError(f"amplitude must be a finite, nonzero distance, got {self.amplitude!r}.")
+        if not (_is_int(self.stability_grid) and (self.stability_grid == 0 or self.stability_grid >= 8)):
+            raise ValueError(f"stability_grid must be 0 (off) or an integer >= 8, got {self.stability_grid!r}.")
+        if not (_is_int(self.workers) and self.workers >= 0):
+            raise ValueError(f"workers must be 0 (one per CPU) or an integer >= 1, got {self.workers!r}.")
+
+    @property
+    def grid(self) -> EnergyGrid | None:
+        """The energy grid of the stability, or `None` (`stability_grid = 0`)."""
+        return EnergyGrid(num_cells=self.stability_grid) if self.stability_grid else None
+
+    def record(self, params: RingParameters) -> dict:
+        """The JSON-able settings that a stored branch must match to be reused (the
+        parameters and discretisations, the continuation's bounds; not `workers`, which
+        changes nothing, nor the families and wavenumbers, which name the pieces)."""
+        sh, fine = self.shooting, self.refine
+        return dict(Kr_bar=float(params.Kr_bar), beta0=float(params.beta0), segments=int(sh.num_segments),
+                    steps_per_segment=int(sh.steps_per_segment), solver=type(sh.solver).__name__,
+                    refine_steps_per_segment=None if fine is None else fine.steps_total,
+                    refine_solver=None if fine is None else type(fine.solver).__name__,
+                    refine_mu=None if fine is None else MU_REFINE,
+                    max_points=int(self.max_points), beta_n_bounds=[float(b) for b in self.beta_n_bounds],
+                    amplitude=float(self.amplitude))
+
+    def stability_record(self, params: RingParameters) -> dict:
+        """:meth:`record` with the `stability_grid`: the settings of a stored stability."""
+        return dict(self.record(params), stability_grid=int(self.stability_grid))
+
+
+class RingBranchStability(eqx.Module):
+    """The stability of every point of one branch (read-only NumPy arrays, first axis the
+    branch's points; :class:`stability.BranchStability` has their meaning):
+    `num_unstable`, `stable`, `polished`, `eigenvalues` `(P, STABILITY_K)`, `kkt_sampled`,
+    `kkt`, `shift_rayleigh`, `beta_n_shift`."""
+
+    num_unstable: np.ndarray = eqx.field(converter=_frozen)
+    stable: np.ndarray = eqx.field(converter=_frozen)
+    polished: np.ndarray = eqx.field(converter=_frozen)
+    eigenvalues: np.ndarray = eqx.field(converter=_frozen)
+    kkt_sampled: np.ndarray = eqx.field(converter=_frozen)
+    kkt: np.ndarray = eqx.field(converter=_frozen)
+    shift_rayleigh: np.ndarray = eqx.field(converter=_frozen)
+    beta_n_shift: np.ndarray = eqx.field(converter=_frozen)
+
+    #: the arrays of :meth:`to_record`
+    ARRAYS = ("num_unstable", "stable", "polished", "eigenvalues", "kkt_sampled", "kkt", "shift_rayleigh",
+              "beta_n_shift")
+
+    def to_record(self):
+        """`(arrays, meta)`: the :data:`ARRAYS` and `{"num_points"}`."""
+        return {k: getattr(self, k) for k in self.ARRAYS}, dict(num_points=len(self.num_unstable))
+
+    @classmethod
+    def from_record(cls, arrays, meta=None) -> "RingBranchStability":
+        """The stability of :meth:`to_record`'s `arrays` (`meta` is not needed).
+
+        **Raises:** `ValueError` when an array is missing.
+        """
+        missing = [k for k in cls.ARRAYS if k not in arrays]
+        if missing:
+            raise ValueError(f"a RingBranchStability record needs {missing}, got {sorted(arrays)}.")
+        return cls(**{k: arrays[k] for k in cls.ARRAYS})
+
+    def summary(self, beta_n) -> dict:
+        """Where the number of unstable directions changes along the branch of points
+        `beta_n` (between which points), and the points whose polish failed (their
+        verdict is unknown), JSON-able."""
+        num, bn = self.num_unstable, np.asarray(beta_n)
+        changes = [dict(between=[float(bn[i]), float(bn[i + 1])], unstable_before=int(num[i]),
+                        unstable_after=int(num[i + 1]))
+                   for i in range(len(num) - 1) if num[i] != num[i + 1]]
+        return dict(num_unstable=[int(x) for x in num], changes=changes,
+                    unpolished_points=[float(x) for x in bn[~np.asarray(self.polished, dtype=bool)]])
+
+
+def _stability_of_points(branch: RingBranch, params, settings: DiagramSettings, on_chunk) -> RingBranchStability:
+    """:func:`stability.branch_stability` of every point of `branch`, each with the
+    discretisation that computed it (`branch.refined`)."""
+    refined = np.asarray(branch.refined, dtype=bool)
+    data = {}
+    for flag, shooting in ((False, settings.shooting), (True, settings.refine)):
+        idx = np.flatnonzero(refined == flag)
+        if idx.size == 0:
+            continue
+        r = branch_stability(branch.u[idx], branch.beta_n[idx], params, shooting, settings.grid, k=STABILITY_K,
+                             on_chunk=on_chunk)
+        for f in RingBranchStability.ARRAYS:
+            v = np.asarray(getattr(r, f))
+            if f not in data:
+                data[f] = np.zeros((len(refined),) + v.shape[1:], v.dtype)
+            data[f][idx] = v
+    if not data:  # a branch without points
+        r = branch_stability(branch.u, branch.beta_n, params, settings.shooting, settings.grid, k=STABILITY_K)
+        data = {f: np.asarray(getattr(r, f)) for f in RingBranchStability.ARRAYS}
+    return RingBranchStability(**data)
+
+
+def _newton_record(algorithm) -> dict:
+    """The Newton tolerances of the continuation, as the summary reports them."""
+    return dict(rtol=algorithm.newton_rtol, atol=algorithm.newton_atol, residual_tol=algorithm.residual_tol)
+
+
+def _finite_or_none(x):
+    x = float(x)
+    return x if math.isfinite(x) else None
+
+
+class RingDiagram(eqx.Module):
+    """The result of :func:`ring_diagram`.
+
+    - `params`, `settings`: what was computed.
+    - `bifurcations`: the circle's branch points (:class:`scenes.ring.BranchPointInfo`),
+      sorted by `beta_n`.
+    - `branches`: one :class:`scenes.ring.RingBranch` per branch point, same order;
+      `stability`: its :class:`RingBranchStability` each (`None` without a grid).
+    - `circle_stable_interval`: `(lo, hi)` or `None` (no grid, or the circle unstable at
+      `beta0` on it).
+    - `workers`: threads used; `newton`: the continuation's Newton tolerances;
+      `timings`: seconds per phase (`circle`, each computed branch and stability,
+      `branches_wall`); `wall_time_s`; `loaded`: the names of the pieces taken from the
+      store.
+    """
+
+    params: RingParameters
+    settings: DiagramSettings
+    bifurcations: tuple[BranchPointInfo, ...] = eqx.field(converter=tuple)
+    branches: tuple[RingBranch, ...] = eqx.field(converter=tuple)
+    stability: tuple[RingBranchStability | None, ...] = eqx.field(converter=tuple)
+    circle_stable_interval: tuple[float, float] | None
+    workers: int
+    newton: MappingProxyType = eqx.field(converter=lambda d: MappingProxyType(dict(d)))
+    timings: MappingProxyType = eqx.field(converter=lambda d: MappingProxyType(dict(d)))
+    wall_time_s: float
+    loaded: tuple[str, ...] = eqx.field(converter=tuple)
+
+    @property
+    def transition(self) -> float:
+        """The over/undercurved transition `beta_n` (:func:`base_state.transition_beta_n`)."""
+        return float(transition_beta_n(self.params.Kr_bar, self.params.beta0))
+
+    def branch(self, name: str) -> RingBranch:
+        """The branch `name` (e.g. `"ridge_n2"`).
+
+        **Raises:** `KeyError` when there is none of that name.
+        """
+        for b in self.branches:
+            if b.name == name:
+                return b
+        raise KeyError(f"no branch {name!r}; the branches are {[b.name for b in self.branches]}.")
+
+    def point_states(self, branch: RingBranch, k: int, points_per_segment: int = 16):
+        """`(s, X)` of point `k` of `branch` on a fine grid, with the discretisation that
+        computed it (:func:`scenes.ring.solution_states`)."""
+        shooting = self.settings.refine if bool(branch.refined[k]) else self.settings.shooting
+        return solution_states(branch.u[k], float(branch.beta_n[k]), self.params, shooting, points_per_segment)
+
+    def summary(self) -> dict:
+        """A JSON-able summary: the parameters, the circle's branch points, per branch its
+        `family, n, bifurcation, folds, covered_circles, end_reason, num_points,
+        beta_n_range, max_abs_mu` and `stability` (:meth:`RingBranchStability.summary`),
+        the circle's stable interval, the settings (:meth:`DiagramSettings.record`), the
+        workers, the Newton tolerances, the wall time and the timings."""
+        branches = []
+        for b, stab in zip(self.branches, self.stability):
+            meta = b.to_record()[1]
+            empty = len(b.beta_n) == 0
+            branches.append(dict(
+                {k: meta[k] for k in ("family", "n", "bifurcation", "folds", "covered_circles", "end_reason",
+                                      "num_points")},
+                beta_n_range=None if empty else [float(np.min(b.beta_n)), float(np.max(b.beta_n))],
+                max_abs_mu=None if empty else float(np.max(np.abs(b.mu))),
+                stability=None if stab is None else stab.summary(b.beta_n)))
+        interval = self.circle_stable_interval
+        return dict(
+            Kr_bar=float(self.params.Kr_bar), beta0=float(self.params.beta0), transition=self.transition,
+            circle_bifurcations=[dict(family=bp.family, n=int(bp.n), beta_n=float(bp.beta_n),
+                                      null_dim=int(bp.null_dim)) for bp in self.bifurcations],
+            branches=branches,
+            circle_stable_interval=None if interval is None else [_finite_or_none(x) for x in interval],
+            stability_grid=self.settings.stability_grid or None, settings=self.settings.record(self.params),
+            workers=self.workers, newton=dict(self.newton), wall_time_s=self.wall_time_s,
+            timings_s=dict(self.timings))
+
+
+class DiagramStore(Protocol):
+    """Where finished pieces of a diagram are kept (module docstring)."""
+
+    def load(self, name: str, settings: dict):
+        """`(arrays, meta)` saved under `name` with ``meta["settings"] == settings``, else `None`."""
+
+    def save(self, name: str, arrays: dict, meta: dict) -> None:
+        """Keep `arrays` (NumPy) and `meta` (JSON-able, with ``"settings"``) under `name`."""
+
+
+class MemoryStore:
+    """A :class:`DiagramStore` in a dict (notebooks, tests): `pieces[name] = (arrays, meta)`,
+    copies in and out."""
+
+    def __init__(self):
+        self.pieces = {}
+        self._lock = threading.Lock()
+
+    def load(self, name: str, settings: dict):
+        with self._lock:
+            found = self.pieces.get(name)
+        if found is None or found[1].get("settings") != settings:
+            return None
+        arrays, meta = found
+        return {k: np.array(v) for k, v in arrays.items()}, copy.deepcopy(meta)
+
+    def save(self, name: str, arrays: dict, meta: dict) -> None:
+        with self._lock:
+            self.pieces[name] = ({k: np.array(v) for k, v in arrays.items()}, copy.deepcopy(meta))
+
+
+class _NoBar:
+    def update(self, done, beta_n=None):
+        pass
+
+    def close(self):
+        pass
+
+
+def _no_progress(name, total):
+    return _NoBar()
+
+
+def _quiet(message):
+    pass
+
+
+def _workers(requested: int, num_jobs: int) -> int:
+    """Threads for the branches: `requested`, or (0) one per CPU this process may use,
+    at most one per branch."""
+    if requested:
+        return max(1, min(requested, num_jobs))
+    cpus = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else (os.cpu_count() or 1)
+    return max(1, min(cpus, num_jobs))
+
+
+class _Cancelled(Exception):
+    """Raised inside a worker at its next point once the run is interrupted."""
+
+
+class _Job:
+    """One branch of the diagram, start to finish, in a worker thread: taken from the
+    store or switched onto and continued, saved, then the stability of its points (taken
+    or computed, saved).  Branches are independent, so the workers share nothing but the
+    compiled code (``docs/numerics.md``)."""
+
+    def __init__(self, params, settings: DiagramSettings, algorithm, store, progress, log, timings):
+        self.params, self.settings, self.algorithm = params, settings, algorithm
+        self.store, self.progress, self.log, self.timings = store, progress, log, timings
+        self.record = settings.record(params)
+        self.stability_record = settings.stability_record(params)
+        self.loaded = []
+        #: set once the first branch has its first point (the continuation step is then
+        #: compiled) or is done: the other workers wait for it instead of compiling the
+        #: same step a second time in parallel
+        self.warmed = threading.Event()
+        self.cancel = threading.Event()
+
+    def _load(self, name, record):
+        found = None if self.store is None else self.store.load(name, record)
+        if found is not None:
+            self.loaded.append(name)
+            self.log(f"{name}: loaded (finished earlier)")
+        return found
+
+    def _save(self, name, piece, record):
+        if self.store is not None:
+            arrays, meta = piece.to_record()
+            self.store.save(name, arrays, dict(meta, settings=record))
+
+    def stability_stored(self, bps) -> bool:
+        """Whether every branch's stability is in the store with these settings (a resumed
+        run: nothing to compile the polish for)."""
+        return self.store is not None and all(
+            self.store.load(f"{bp.family}_n{bp.n}_stability", self.stability_record) is not None for bp in bps)
+
+    def _check(self):
+        if self.cancel.is_set():
+            raise _Cancelled
+
+    def _branch(self, position, bp, name) -> RingBranch:
+        found = self._load(name, self.record)
+        if found is not None:
+            return RingBranch.from_record(*found)
+        bar = self.progress(name, self.settings.max_points)
+        done = 0
+
+        def tick(i, u, p):
+            nonlocal done
+            self._check()
+            if position == 0:
+                self.warmed.set()
+            done += 1
+            bar.update(done, float(p))
+
+        t = time.time()
+        try:
+            rb = follow_branch(bp, self.params, self.settings.shooting, self.algorithm,
+                               amplitude=self.settings.amplitude, beta_n_bounds=self.settings.beta_n_bounds,
+                               callback=tick, refine=self.settings.refine)
+        finally:
+            bar.close()
+        self.timings[name] = time.time() - t
+        self._save(name, rb, self.record)
+        self.log(f"{name}: {len(rb.beta_n)} points, folds {['%.6f' % f for f in rb.folds]}, covered circles "
+                 f"{[(c.beta_n, c.m) for c in rb.covered_circles]}, end: {rb.end_reason}")
+        return rb
+
+    def _stability(self, name, branch) -> RingBranchStability:
+        stem = f"{name}_stability"
+        found = self._load(stem, self.stability_record)
+        if found is not None:
+            return RingBranchStability.from_record(*found)
+        bar = self.progress(stem, len(branch.beta_n))
+        done = 0
+
+        def on_chunk(m):
+            nonlocal done
+            done += m
+            bar.update(done, None)
+            self._check()
+
+        t = time.time()
+        try:
+            stab = _stability_of_points(branch, self.params, self.settings, on_chunk)
+        finally:
+            bar.close()
+        self.timings[stem] = time.time() - t
+        self._save(stem, stab, self.stability_record)
+        return stab
+
+    def __call__(self, position, bp):
+        if position > 0:
+            self.warmed.wait()
+        self._check()
+        name = f"{bp.family}_n{bp.n}"
+        try:
+            branch = self._branch(position, bp, name)
+        finally:  # loaded, finished or failed: the others need not wait any longer
+            if position == 0:
+                self.warmed.set()
+        stab = None if self.settings.grid is None else self._stability(name, branch)
+        return branch, stab
+
+    def warm_up_stability(self):
+        """Compile the stability polish on the calling thread while the workers follow
+        their branches, once the first has its first point (its continuation step
+        compiled): one polish of the circle at `beta0` through the route of the branches'
+        stability, so that they find the program compiled when they finish (measured, two
+        workers: the polish's tracing and compilation, ~11 s, otherwise waited for the
+        first finished branch; ``docs/numerics.md``)."""
+        self.warmed.wait()
+        if self.cancel.is_set():
+            return
+        grid = self.settings.grid
+        x0 = np.asarray(circle_unknowns(self.params, grid))[None]
+        branch_points_stability(x0, self.params, np.asarray([float(self.params.beta_n)]), grid, k=STABILITY_K,
+                                mode="beta_n")
+
+    def circle_interval(self):
+        """The circle's stable interval on the grid, or `None` without a grid or when the
+        circle is unstable at `beta0` on it."""
+        if self.settings.grid is None:
+            return None
+        try:
+            return tuple(float(x) for x in circle_stable_interval(self.params.Kr_bar, self.params.beta0,
+                                                                  self.settings.grid))
+        except ValueError as e:
+            self.log(f"circle: no stable interval around beta0 ({e})")
+            return None
+
+    def run(self, bps, workers):
+        """`([(branch, stability)], circle_interval)`: every branch point's job, in the order
+        of `bps`, on `workers` threads, while this thread warms up the stability and finds
+        the circle's stable interval.  An exception here (Ctrl-C) or in a worker stops
+        every worker at its next point; the pieces finished by then are in the store."""
+        with ThreadPoolExecutor(max_workers=workers, thread_name_prefix="branch") as pool:
+            futures = [pool.submit(self, i, bp) for i, bp in enumerate(bps)]
+            try:
+                if bps and self.settings.grid is not None and not self.stability_stored(bps):
+                    self.warm_up_stability()
+                interval = self.circle_interval()
+                return [f.result() for f in futures], interval
+            except BaseException:
+                self.cancel.set()
+                self.warmed.set()
+                for f in futures:
+                    f.cancel()
+                raise
+
+
+def ring_diagram(params: RingParameters, settings: DiagramSettings, *, store: DiagramStore | None = None,
+                 progress=None, log=None) -> RingDiagram:
+    r"""The bifurcation diagram of the ring (fig. `PhaseDiagram`, sec. 7; module docstring):
+    the circle's branch points in `settings.beta_n_bounds`, every requested branch with its
+    folds and covered-circle crossings, the stability of every point and the circle's
+    stable interval.
+
+    **Arguments:**
+
+    - `params`: the ring (`Kr_bar`, `beta0`; `beta_n` is where the stability warm-up
+      polishes the circle, e.g. `beta0`).
+    - `settings`: a :class:`DiagramSettings`.
+    - `store`: an optional :class:`DiagramStore` (e.g. :class:`MemoryStore`): finished
+      pieces are saved there, and pieces saved with the same settings are taken back.
+    - `progress`: optional `progress(name, total) -> handle` (module docstring), called
+      from the worker threads; `log`: optional `log(message)` for status lines.
+
+    **Returns:** a :class:`RingDiagram`.
+
+    **Raises:** `KeyboardInterrupt` and any worker's exception, after every worker stopped
+    at its next point.
+    """
+    if not isinstance(settings, DiagramSettings):
+        raise ValueError(f"settings must be a DiagramSettings, got {type(settings).__name__}.")
+    progress, log = progress or _no_progress, log or _quiet
+    t0 = time.time()
+    bounds = tuple(float(b) for b in settings.beta_n_bounds)
+    ns = tuple(int(n) for n in settings.ns)
+    log(f"circle: bifurcation points for n = {list(ns)} in beta_n {bounds}")
+    bps = circle_bifurcations(params, settings.shooting, bounds, ns=ns, families=settings.families)
+    timings = {"circle": time.time() - t0}
+    for bp in bps:
+        log(f"  {bp.family} n={bp.n} at beta_n = {bp.beta_n:.10f} (null dim {bp.null_dim})")
+    algorithm = default_algorithm(settings.shooting, detect_branch_points=False, max_points=settings.max_points)
+    job = _Job(params, settings, algorithm, store, progress, log, timings)
+    workers = _workers(settings.workers, len(bps))
+    t = time.time()
+    results, interval = job.run(bps, workers)
+    timings["branches_wall"] = time.time() - t
+    return RingDiagram(params=params, settings=settings, bifurcations=bps, branches=[b for b, _ in results],
+                       stability=[s for _, s in results], circle_stable_interval=interval, workers=workers,
+                       newton=_newton_record(algorithm), timings=timings, wall_time_s=time.time() - t0,
+                       loaded=job.loaded)
