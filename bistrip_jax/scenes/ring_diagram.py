@@ -515,9 +515,9 @@ class _Job:
         """Compile the stability polish on the calling thread while the workers follow
         their branches, once the first has its first point (its continuation step
         compiled): one polish of the circle at `beta0` through the route of the branches'
-        stability, so that they find the program compiled when they finish (measured, two
-        workers: the polish's tracing and compilation, ~11 s, otherwise waited for the
-        first finished branch; ``docs/numerics.md``)."""
+        stability, so that they find the program compiled when they finish (the polish's
+        tracing and compilation take ~11 s, which two workers would wait for after their
+        first branch; ``docs/numerics.md``)."""
         self.warmed.wait()
         if self.cancel.is_set():
             return
