@@ -165,8 +165,6 @@ CLI_PACKAGE = f"{TOP}.cli"
 #: CLI modules that still import inside the package, each with the reason; the entries go
 #: when their modules are rewritten against the public API
 CLI_KNOWN_EXCEPTIONS = {
-    # rewritten with the library's `ring_diagram` (issue 16, item 1)
-    f"{TOP}.cli.diagram": "the diagram job moves into the library",
     # the persistent compilation cache set-up moves into the library (issue 16, item 6)
     f"{TOP}.cli._common": "imports bistrip_jax._export_cache for the compilation cache",
 }

@@ -29,8 +29,7 @@ from pathlib import Path
 
 import numpy as np
 
-from ..base_state import RingParameters
-from ..scenes.ring_diagram import SOLVERS, DiagramSettings, diagram_shootings, ring_diagram
+from .. import DIAGRAM_SOLVERS, DiagramSettings, RingParameters, diagram_shootings, ring_diagram
 from . import _common
 
 #: the columns of ``branches/<name>.csv``
@@ -47,11 +46,11 @@ def add_parser(subparsers):
     p.add_argument("--out", default="out/diagram", help="output folder (default out/diagram)")
     p.add_argument("--segments", type=int, default=32,
                    help="shooting segments (default 32)")
-    p.add_argument("--solver", choices=sorted(SOLVERS), default="dopri8",
+    p.add_argument("--solver", choices=sorted(DIAGRAM_SOLVERS), default="dopri8",
                    help="diffrax solver of the segments (default dopri8)")
     p.add_argument("--steps-per-segment", type=int, default=8,
                    help="fixed steps per segment (default 8)")
-    p.add_argument("--refine-solver", choices=sorted(SOLVERS), default=None,
+    p.add_argument("--refine-solver", choices=sorted(DIAGRAM_SOLVERS), default=None,
                    help="solver of the refined discretisation (default: that of --solver)")
     p.add_argument("--refine-steps", type=int, default=32,
                    help="steps per segment of the refined discretisation, which takes a branch over where "
@@ -176,9 +175,7 @@ def run(args) -> int:
 
 
 def _plots(out, diagram):
-    from ..plotting import close_figure
-    from ..plotting.diagram import plot_beta_profiles, plot_ring_diagram
-    from ..plotting.surfaces import plot_solution_3d
+    from ..plotting import close_figure, plot_beta_profiles, plot_ring_diagram, plot_solution_3d
 
     fig = plot_ring_diagram(diagram)
     fig.savefig(out / "diagram.png", dpi=130)

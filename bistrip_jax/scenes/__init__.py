@@ -4,6 +4,8 @@
   joined by the elastic ridge hinge).
 - :mod:`bistrip_jax.scenes.ring`: the closed ring of sec. 7 as a continuation problem in
   `beta_n`: the circle's bifurcations, its buckled branches and their folds.
+- :mod:`bistrip_jax.scenes.ring_diagram`: the bifurcation diagram of the ring as one call
+  (`ring_diagram`): every branch, its special points and stability, resumable through a store.
 - :mod:`bistrip_jax.scenes.ring_geometry`: the ridge and both flaps of a ring state as
   surfaces in 3-D (for pictures).
 """
@@ -21,6 +23,7 @@ from .ring import (
     MU_REFINE,
     MU_STOP,
     BranchPointInfo,
+    CoveredCircle,
     RingArgs,
     RingBranch,
     branch_observables,
@@ -33,6 +36,16 @@ from .ring import (
     ring_problem,
     ring_residual,
     solution_states,
+)
+from .ring_diagram import (
+    DIAGRAM_SOLVERS,
+    DiagramSettings,
+    DiagramStore,
+    MemoryStore,
+    RingBranchStability,
+    RingDiagram,
+    diagram_shootings,
+    ring_diagram,
 )
 from .ring_geometry import bisecting_frame, curvature_form, flap_rulings, flap_surfaces
 

@@ -70,7 +70,7 @@ from .ring import (
 FAMILIES = ("ridge", "centerline")
 
 #: the ODE solvers of the segments, by name
-SOLVERS = {"tsit5": diffrax.Tsit5, "dopri8": diffrax.Dopri8}
+DIAGRAM_SOLVERS = {"tsit5": diffrax.Tsit5, "dopri8": diffrax.Dopri8}
 
 #: lowest eigenvalues of the second variation kept per point
 STABILITY_K = 4
@@ -86,7 +86,7 @@ def diagram_shootings(segments: int = 32, solver: str = "dopri8", steps_per_segm
     traced, so both share their compiled programs (``docs/numerics.md``).
 
     **Arguments:** `segments`: shooting segments; `solver`, `refine_solver`: names in
-    :data:`SOLVERS`; `steps_per_segment`: fixed steps of the coarse discretisation;
+    :data:`DIAGRAM_SOLVERS`; `steps_per_segment`: fixed steps of the coarse discretisation;
     `refine_steps`: steps per segment of the refined one (0: no refinement).
 
     **Returns:** `(shooting, refine)`: a :class:`solvers.Shooting` and one or `None`.
@@ -94,19 +94,19 @@ def diagram_shootings(segments: int = 32, solver: str = "dopri8", steps_per_segm
     **Raises:** `ValueError` for an unknown solver or a negative `refine_steps`.
     """
     for label, name in (("solver", solver), ("refine_solver", refine_solver)):
-        if name is not None and name not in SOLVERS:
-            raise ValueError(f"{label} must be one of {sorted(SOLVERS)}, got {name!r}.")
+        if name is not None and name not in DIAGRAM_SOLVERS:
+            raise ValueError(f"{label} must be one of {sorted(DIAGRAM_SOLVERS)}, got {name!r}.")
     if not (isinstance(refine_steps, (int, np.integer)) and refine_steps >= 0):
         raise ValueError(f"refine_steps must be 0 (off) or an integer >= 1, got {refine_steps!r}.")
-    shooting = Shooting(num_segments=segments, steps_per_segment=steps_per_segment, solver=SOLVERS[solver]())
+    shooting = Shooting(num_segments=segments, steps_per_segment=steps_per_segment, solver=DIAGRAM_SOLVERS[solver]())
     if refine_steps == 0:
         return shooting, None
     refine_solver = refine_solver or solver
     if refine_solver == solver and refine_steps % steps_per_segment == 0:
         return shooting, Shooting(num_segments=segments, steps_per_segment=steps_per_segment,
-                                  solver=SOLVERS[solver](), pieces=refine_steps // steps_per_segment)
+                                  solver=DIAGRAM_SOLVERS[solver](), pieces=refine_steps // steps_per_segment)
     return shooting, Shooting(num_segments=segments, steps_per_segment=refine_steps,
-                              solver=SOLVERS[refine_solver]())
+                              solver=DIAGRAM_SOLVERS[refine_solver]())
 
 
 def _names(x) -> tuple:
