@@ -10,7 +10,11 @@ the dense solves and SVDs here are 500-1000 wide, where OpenBLAS threads only co
 XLA's (measured on 2 cores: SVD of 536 x 537 2.4-2.6x faster, `np.linalg.solve` 9x; a
 stability point 3x, ``docs/stability.md``), and ``--xla_cpu_multi_thread_eigen=false`` in
 ``XLA_FLAGS`` unless that flag is given (a deadlock of batched LAPACK calls under `vmap`,
-below).
+below).  It turns on JAX's persistent compilation cache in ``~/.cache/bistrip_jax/jax``
+(another folder: ``BISTRIP_JAX_CACHE=<folder>``; none: ``BISTRIP_JAX_CACHE=off``; a
+``jax_compilation_cache_dir`` set before the import is kept), so that a new process or
+notebook kernel loads what another one compiled (``_config.setup_compilation_cache``).
+Every setting here is skipped when the user has set it first.
 """
 
 import os
@@ -30,14 +34,16 @@ SINGLE_THREAD_BLAS = _blas_threads == "1" or (_blas_threads is None and "numpy" 
 #: `jax::ParallelBatchMap`, one in `dgetrf`, one in `dgesdd`, waiting; the process idle).
 #: Single-threaded Eigen is the workaround known upstream, set here (the default diagram ran
 #: as fast with it and gave the same files bit for bit), but it is not enough: the batched
-#: polish hung with it too (eighth session, same stacks), so on CPU the package runs such
+#: polish hangs with it too (same stacks), so on CPU the package runs such
 #: programs one point after the other (`stability.equilibrium._polish_batch`, the window
 #: map).  Effective when set before JAX starts its CPU backend; an explicit setting is kept.
 if "xla_cpu_multi_thread_eigen" not in os.environ.get("XLA_FLAGS", ""):
     os.environ["XLA_FLAGS"] = (os.environ.get("XLA_FLAGS", "") + " --xla_cpu_multi_thread_eigen=false").strip()
 
 from ._config import check_x64, enable_x64  # noqa: E402
+from ._config import setup_compilation_cache as _setup_compilation_cache  # noqa: E402
 
 enable_x64()
+_setup_compilation_cache()
 
 from . import model  # noqa: E402

@@ -1,5 +1,6 @@
-"""Helpers shared by the CLI commands: JSON output, output folders, the JAX persistent
-compilation cache, progress bars (tqdm on stderr), version records.
+"""Helpers shared by the CLI commands: JSON output, output folders, progress bars (tqdm on
+stderr), version records; the persistent compilation cache is the library's
+(:func:`bistrip_jax._config.setup_compilation_cache`).
 
 Only ``cli/`` prints or touches files (``STYLE.md``); the commands route all of it
 through these helpers so that stdout carries results (a table or ONE JSON object) and
@@ -8,61 +9,14 @@ stderr carries progress and errors.
 
 import json
 import math
-import os
 import platform
 import sys
 from pathlib import Path
 
 import numpy as np
 
-#: default folder of the persistent compilation cache (override: env BISTRIP_JAX_CACHE)
-DEFAULT_CACHE_DIR = Path("~/.cache/bistrip_jax/jax")
-#: values of BISTRIP_JAX_CACHE that turn the persistent cache off
-CACHE_OFF = ("", "0", "off", "none", "false", "no")
-
-
-def cache_dir_from_env(environ=None) -> Path | None:
-    """The persistent-cache folder: ``$BISTRIP_JAX_CACHE`` if set (``off``/``0``/empty
-    disable it), else ``~/.cache/bistrip_jax/jax``."""
-    environ = os.environ if environ is None else environ
-    value = environ.get("BISTRIP_JAX_CACHE")
-    if value is None:
-        return DEFAULT_CACHE_DIR.expanduser()
-    if value.strip().lower() in CACHE_OFF:
-        return None
-    return Path(value).expanduser()
-
-
-def setup_compilation_cache(environ=None) -> str | None:
-    """Turn on JAX's persistent compilation cache so that a second run of a command
-    loads its compiled executables instead of recompiling.
-
-    A cache folder the user already configured (``JAX_COMPILATION_CACHE_DIR`` or
-    ``jax.config``) is kept.  Every compilation is cached (minimum compile time 0 s, no
-    size threshold): the closed-form kernels compile in well under the 1 s default.  The
-    traced programs of the big jitted functions are kept in its ``exported/`` subfolder
-    (:mod:`bistrip_jax._export_cache`), so that a second run does not trace them again.
-
-    **Returns:** the cache folder in use, or ``None`` when disabled.
-    """
-    import jax
-
-    from .. import _export_cache
-
-    current = jax.config.jax_compilation_cache_dir
-    if current:
-        _export_cache.enable(Path(current) / "exported")
-        return str(current)
-    path = cache_dir_from_env(environ)
-    if path is None:
-        return None
-    path.mkdir(parents=True, exist_ok=True)
-    jax.config.update("jax_compilation_cache_dir", str(path))
-    jax.config.update("jax_persistent_cache_min_compile_time_secs", 0.0)
-    jax.config.update("jax_persistent_cache_min_entry_size_bytes", -1)
-    _export_cache.enable(path / "exported")
-    return str(path)
-
+# the cache set-up is the library's (``import bistrip_jax`` runs it); named here for the commands
+from .._config import cache_dir_from_env, setup_compilation_cache  # noqa: F401
 
 def to_jsonable(obj):
     """Convert NumPy/JAX scalars and arrays, tuples, NamedTuples and paths to plain JSON
