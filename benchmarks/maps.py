@@ -28,9 +28,11 @@ import sys
 import time
 from pathlib import Path
 
+import os
+
 import jax
 
-jax.config.update("jax_compilation_cache_dir", None)  # time real compilations
+os.environ["BISTRIP_JAX_CACHE"] = "off"  # time real compilations (read by `import bistrip_jax`)
 
 import numpy as np  # noqa: E402
 

@@ -46,7 +46,7 @@ from pathlib import Path
 
 import jax
 
-jax.config.update("jax_compilation_cache_dir", None)  # time real compilations
+os.environ["BISTRIP_JAX_CACHE"] = "off"  # time real compilations (read by `import bistrip_jax`)
 
 import diffrax  # noqa: E402
 import numpy as np  # noqa: E402

@@ -1,6 +1,17 @@
 """`bistrip_jax._export_cache`: traced programs kept across processes give the results
 of the plain `equinox.filter_jit` route, are loaded without tracing, and step aside
-(plain route) wherever they cannot be trusted."""
+(plain route) wherever they cannot be trusted; ``import bistrip_jax`` turns on both caches
+(`bistrip_jax._config.setup_compilation_cache`), in a folder that ``BISTRIP_JAX_CACHE``
+names or turns off.
+
+This process runs with ``BISTRIP_JAX_CACHE=off`` (``conftest.py``); the tests of the
+set-up at import run a new process on a temporary folder."""
+
+import json
+import os
+import subprocess
+import sys
+from pathlib import Path
 
 import equinox as eqx
 import jax
@@ -121,3 +132,66 @@ def test_continuation_on_exported_steps_is_the_plain_one_bit_for_bit(folder):
         np.testing.assert_array_equal(b.p, plain.p)
         assert [s.p for s in b.folds()] == [s.p for s in plain.folds()]
     assert len(plain.folds()) == 2
+
+
+ROOT = Path(__file__).resolve().parent.parent
+
+#: a new process: import, one continuation (exported step programs, compiled kernels),
+#: then what was configured, as JSON on the last line
+_ONE_SOLVE = r"""
+import json, jax, jax.numpy as jnp
+import bistrip_jax
+from bistrip_jax import _export_cache as ec
+from bistrip_jax.continuation import ContinuationProblem, PseudoArclength, continue_branch
+problem = ContinuationProblem(lambda u, p, a: u**3 - a * u + p, args=jnp.array(1.0))
+alg = PseudoArclength(ds=0.1, ds_max=0.2, max_points=10)
+branch = continue_branch(problem, jnp.array([1.5]), -1.875, alg, p_bounds=(-2.0, 2.0))
+print(json.dumps(dict(cache=jax.config.jax_compilation_cache_dir,
+                      exported=None if ec._STATE["folder"] is None else str(ec._STATE["folder"]),
+                      points=int(branch.u.shape[0]))))
+"""
+
+
+def _new_python(code, tmp_path, **env):
+    environ = {k: v for k, v in os.environ.items() if k not in ("BISTRIP_JAX_CACHE", "JAX_COMPILATION_CACHE_DIR")}
+    environ.update(env, HOME=str(tmp_path / "home"), PYTHONPATH=str(ROOT))
+    r = subprocess.run([sys.executable, "-c", code], env=environ, capture_output=True, text=True, timeout=600)
+    assert r.returncode == 0, r.stderr[-4000:]
+    return json.loads(r.stdout.strip().splitlines()[-1])
+
+
+def _files(folder: Path):
+    return sorted(p for p in folder.rglob("*") if p.is_file()) if folder.exists() else []
+
+
+def test_import_turns_on_the_caches_in_the_folder_bistrip_jax_cache_names(tmp_path):
+    cache = tmp_path / "cache"
+    got = _new_python(_ONE_SOLVE, tmp_path, BISTRIP_JAX_CACHE=str(cache))
+    assert got["cache"] == str(cache) and got["exported"] == str(cache / "exported")
+    assert got["points"] > 3
+    compiled = [p for p in _files(cache) if "exported" not in p.parts]
+    assert compiled, "no compiled program in the persistent cache after one solve"
+    assert list((cache / "exported").glob("*.hlo")), "no exported program after one solve"
+    assert not (tmp_path / "home" / ".cache").exists()  # the default folder is not touched
+
+
+def test_bistrip_jax_cache_off_turns_both_caches_off(tmp_path):
+    got = _new_python(_ONE_SOLVE, tmp_path, BISTRIP_JAX_CACHE="off")
+    assert got["cache"] is None and got["exported"] is None
+    assert not _files(tmp_path / "home")
+
+
+def test_without_the_switch_the_cache_is_in_the_home_folder(tmp_path):
+    code = ("import json, jax, bistrip_jax; "
+            "print(json.dumps(dict(cache=jax.config.jax_compilation_cache_dir)))")
+    got = _new_python(code, tmp_path)
+    assert got["cache"] == str(tmp_path / "home" / ".cache" / "bistrip_jax" / "jax")
+
+
+def test_a_cache_folder_the_user_set_is_kept(tmp_path):
+    mine = tmp_path / "mine"
+    code = ("import json, jax, bistrip_jax; from bistrip_jax import _export_cache as ec; "
+            "print(json.dumps(dict(cache=jax.config.jax_compilation_cache_dir, exported=str(ec._STATE['folder']))))")
+    got = _new_python(code, tmp_path, JAX_COMPILATION_CACHE_DIR=str(mine), BISTRIP_JAX_CACHE=str(tmp_path / "other"))
+    assert got == {"cache": str(mine), "exported": str(mine / "exported")}
+    assert not (tmp_path / "other").exists()
