@@ -21,6 +21,8 @@ import tempfile
 import time
 from pathlib import Path
 
+from _provenance import provenance  # noqa: E402  (benchmarks/ is on sys.path)
+
 RESULTS = Path(__file__).parent / "results"
 
 
@@ -60,6 +62,7 @@ def main():
         targets=dict(warm_s=20.0, cold_s=60.0),
     )
     RESULTS.mkdir(exist_ok=True)
+    record.update(provenance())
     (RESULTS / "diagram.json").write_text(json.dumps(record, indent=2))
     print(f"bistrip diagram, default scene, {a.segments} segments, max {a.max_points} points/branch, "
           f"{record['workers']} worker thread(s) ({record['device']}, float64, jax {record['jax']}, "

@@ -22,6 +22,8 @@ import sys
 import tempfile
 from pathlib import Path
 
+from _provenance import provenance  # noqa: E402  (benchmarks/ is on sys.path)
+
 RESULTS = Path(__file__).parent / "results"
 
 CHILD = r"""
@@ -51,23 +53,6 @@ def run_child(cache: Path) -> dict:
     return json.loads(r.stdout.strip().splitlines()[-1])
 
 
-def git(*args) -> str:
-    root = Path(__file__).resolve().parent.parent
-    return subprocess.run(["git", *args], cwd=root, capture_output=True, text=True).stdout.strip()
-
-
-def machine() -> str:
-    model = ""
-    try:
-        for line in Path("/proc/cpuinfo").read_text().splitlines():
-            if line.startswith("model name"):
-                model = line.split(":", 1)[1].strip()
-                break
-    except OSError:
-        pass
-    return f"{os.cpu_count()} cores, {model or platform.processor()}, {platform.system()} {platform.machine()}"
-
-
 def main():
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--repeats", type=int, default=1, help="cold/warm pairs (each with a new cache)")
@@ -89,8 +74,7 @@ def main():
         cold_first_solve_s=best("cold", "first_solve_s"), warm_first_solve_s=best("warm", "first_solve_s"),
         cold_import_s=best("cold", "import_s"), warm_import_s=best("warm", "import_s"),
         solve_s=best("warm", "second_solve_s"), runs=runs,
-        commit=git("rev-parse", "--short", "HEAD") + ("+dirty" if git("status", "--porcelain", "--", "bistrip_jax") else ""),
-        machine=machine(), jax=jax.__version__, device=str(jax.devices()[0]), python=platform.python_version(),
+        **provenance(), jax=jax.__version__, device=str(jax.devices()[0]), python=platform.python_version(),
     )
     RESULTS.mkdir(exist_ok=True)
     (RESULTS / "first_solve.json").write_text(json.dumps(record, indent=2) + "\n")

@@ -28,6 +28,8 @@ import sys
 import time
 from pathlib import Path
 
+from _provenance import provenance  # noqa: E402  (benchmarks/ is on sys.path)
+
 import os
 
 import jax
@@ -164,6 +166,7 @@ def main(argv=None):
               f"folds {w['fold']} ({w['status']})")
     out = Path(a.out)
     out.parent.mkdir(parents=True, exist_ok=True)
+    rec.update(provenance())
     out.write_text(json.dumps(rec, indent=2) + "\n")
     print(f"wrote {out}")
     return 0

@@ -36,6 +36,8 @@ import platform
 import time
 from pathlib import Path
 
+from _provenance import provenance  # noqa: E402  (benchmarks/ is on sys.path)
+
 import os
 
 import jax
@@ -342,6 +344,7 @@ def main(argv=None):
     print(format_table(rec))
     out = Path(args.out)
     out.parent.mkdir(parents=True, exist_ok=True)
+    rec.update(provenance())
     out.write_text(json.dumps(rec, indent=2, default=float) + "\n")
     print(f"\nwrote {out}")
     return rec

@@ -44,6 +44,8 @@ import tempfile
 import time
 from pathlib import Path
 
+from _provenance import provenance  # noqa: E402  (benchmarks/ is on sys.path)
+
 import jax
 
 os.environ["BISTRIP_JAX_CACHE"] = "off"  # time real compilations (read by `import bistrip_jax`)
@@ -382,6 +384,7 @@ def _write(out, ref, check, ref_error, closed_form, rows, t0, partial, extra, t_
         jax=jax.__version__, device=str(jax.devices()[0]), platform=platform.platform(),
         cpu_count=os.cpu_count(), wall_s=(time.time() - t0) if t_first is None else t_first, **extra,
     )
+    result.update(provenance())
     out.write_text(json.dumps(result, indent=2, default=float))
 
 
