@@ -1,12 +1,14 @@
 # Two commands do all the set-up on a fresh machine (README):
 #   make run    -- the main job on the paper's default scene, writes out/
 #   make test   -- the test suite (also what .ci/run calls)
+# and for maintainers: make notebooks (re-execute notebooks/*.ipynb from their percent
+# scripts), make bench (the benchmarks, then docs/performance.md and the README's table)
 PY ?= python3
 VENV := .venv
 BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed
 
-.PHONY: run test test-slow bench install clean
+.PHONY: run test test-slow bench notebooks install clean
 
 $(STAMP): pyproject.toml
 	$(PY) -m venv $(VENV)
@@ -27,8 +29,15 @@ test: $(STAMP)
 test-slow: $(STAMP)
 	OPENBLAS_NUM_THREADS=1 $(BIN)/python -m pytest -m slow -q
 
+BENCHMARKS := threshold_map solve first_solve diagram maps speed_accuracy
+
 bench: $(STAMP)
-	for f in benchmarks/*.py; do $(BIN)/python $$f || exit 1; done
+	for b in $(BENCHMARKS); do $(BIN)/python benchmarks/$$b.py || exit 1; done
+	$(BIN)/python benchmarks/performance_page.py
+
+# every notebooks/NN_name.ipynb regenerated from NN_name.py (jupytext) and executed
+notebooks: $(STAMP)
+	MPLBACKEND=Agg $(BIN)/python notebooks/execute.py
 
 clean:
 	rm -rf $(VENV) out .pytest_cache

@@ -1,24 +1,28 @@
-"""Generate ``02_solve_and_branches.ipynb`` (and execute it, storing outputs).
+# ---
+# jupyter:
+#   jupytext:
+#     formats: ipynb,py:percent
+#     text_representation:
+#       extension: .py
+#       format_name: percent
+#       format_version: '1.3'
+#       jupytext_version: 1.19.8
+#   kernelspec:
+#     display_name: Python 3
+#     language: python
+#     name: python3
+# ---
 
-Usage: ``python notebooks/_make_02.py [--no-execute]``.
-"""
+# %% [markdown]
+# # 02 — Solving the ring and following its branches
+#
+# The closed ring of sec. 7: the 17-dimensional ODE $X' = \Phi(X)$
+# (`eq:auto-differentialeq`) with the periodicity conditions `eq:auto-bcs`, solved by
+# multiple shooting and Newton (`solvers/`), then continued in the natural angle $\beta_n$
+# (`continuation/`, `scenes/ring.py`). Sizes here are small (32 segments x 8 Tsit5 steps)
+# so that the notebook runs in about a minute; `bistrip diagram` runs the full job.
 
-from _builder import Notebook
-
-NB = Notebook("02_solve_and_branches.ipynb")
-md, code = NB.md, NB.code
-
-md(r"""
-# 02 — Solving the ring and following its branches
-
-The closed ring of sec. 7: the 17-dimensional ODE $X' = \Phi(X)$
-(`eq:auto-differentialeq`) with the periodicity conditions `eq:auto-bcs`, solved by
-multiple shooting and Newton (`solvers/`), then continued in the natural angle $\beta_n$
-(`continuation/`, `scenes/ring.py`). Sizes here are small (32 segments x 8 Tsit5 steps)
-so that the notebook runs in about a minute; `bistrip diagram` runs the full job.
-""")
-
-code(r"""
+# %%
 import math
 import time
 
@@ -36,19 +40,17 @@ from bistrip_jax.solvers import Shooting, solution_derivatives, solve_ring
 Kr_bar, beta0 = 155.0, 0.535           # the paper's default scene
 shooting = Shooting(num_segments=32, steps_per_segment=8)
 print("ridge threshold n = 2 (closed form):", float(ridge_threshold(Kr_bar, beta0, 2)))
-""")
 
-md(r"""
-## One equilibrium
+# %% [markdown]
+# ## One equilibrium
+#
+# Between the ridge threshold (0.1775) and the fold (0.196) a buckled ridge solution
+# coexists with the circle. Seed Newton with the circle plus a small multiple of the
+# linear ridge mode $\hat\beta = a\cos 2s$. The result carries its own checks: the scaled
+# residual, the Newton steps, and the unfolding unknown $\mu$, which is 0 on every true
+# solution.
 
-Between the ridge threshold (0.1775) and the fold (0.196) a buckled ridge solution
-coexists with the circle. Seed Newton with the circle plus a small multiple of the
-linear ridge mode $\hat\beta = a\cos 2s$. The result carries its own checks: the scaled
-residual, the Newton steps, and the unfolding unknown $\mu$, which is 0 on every true
-solution.
-""")
-
-code(r"""
+# %%
 params = RingParameters(Kr_bar=Kr_bar, beta0=beta0, beta_n=0.18)
 t0 = time.time()
 sol = solve_ring(params, seed="ridge", n=2, amplitude=0.05, shooting=shooting)
@@ -63,37 +65,33 @@ ax.axhline(beta0, color="0.6", lw=0.8, ls=":")
 ax.set(xlabel="arc length $s$", ylabel=r"$\beta(s)$", title=r"half ridge angle, $\beta_n = 0.18$")
 plot_solution_3d(sol, ax=fig.add_subplot(1, 2, 2, projection="3d"))
 plt.tight_layout()
-""")
 
-md(r"""
-## Derivatives of a solution
+# %% [markdown]
+# ## Derivatives of a solution
+#
+# `solution_derivatives` differentiates any output with respect to
+# $(\overline{K}_r, \beta_0, \beta_n)$ by the implicit function theorem through the Newton
+# solve (forward mode). A central finite difference in $\beta_n$ is the independent check.
 
-`solution_derivatives` differentiates any output with respect to
-$(\overline{K}_r, \beta_0, \beta_n)$ by the implicit function theorem through the Newton
-solve (forward mode). A central finite difference in $\beta_n$ is the independent check.
-""")
-
-code(r"""
+# %%
 d = solution_derivatives(params, sol, family="ridge", shooting=shooting)
 h = 1e-5
 Ir = lambda bn: float(solve_ring(params.replace(beta_n=bn), sol, shooting=shooting).I_r)
 fd = (Ir(0.18 + h) - Ir(0.18 - h)) / (2 * h)
 print("dI_r/d(Kr_bar, beta0, beta_n) =", np.asarray(d["I_r"]))
 print(f"finite difference in beta_n: {fd:.6f}  (implicit: {float(d['I_r'][2]):.6f})")
-""")
 
-md(r"""
-## A branch, its fold, and where it stops
+# %% [markdown]
+# ## A branch, its fold, and where it stops
+#
+# From the circle's bifurcation point (found from the exact Jacobian of the ODE, without
+# the closed form), switch onto the ridge branch and continue it by pseudo-arclength. The
+# fold is located by a bordered solve. With only 8 steps per segment the branch stops
+# shortly after the fold with a reason: $|\mu|$ grows past $10^{-4}$, i.e. the shooting no
+# longer resolves the localising profile (the full job uses 64 steps and reaches
+# $\beta \to 0$; `docs/numerics.md`).
 
-From the circle's bifurcation point (found from the exact Jacobian of the ODE, without
-the closed form), switch onto the ridge branch and continue it by pseudo-arclength. The
-fold is located by a bordered solve. With only 8 steps per segment the branch stops
-shortly after the fold with a reason: $|\mu|$ grows past $10^{-4}$, i.e. the shooting no
-longer resolves the localising profile (the full job uses 64 steps and reaches
-$\beta \to 0$; `docs/numerics.md`).
-""")
-
-code(r"""
+# %%
 p0 = RingParameters(Kr_bar, beta0, beta0)
 bps = ring.circle_bifurcations(p0, shooting, (0.0, 0.7), ns=(2,))
 for bp in bps:
@@ -103,9 +101,8 @@ alg = ring.default_algorithm(shooting, detect_branch_points=False, max_points=20
 t0 = time.time()
 br = ring.follow_branch(bp, p0, shooting, alg)
 print(f"{len(br.beta_n)} points in {time.time() - t0:.0f} s; folds {br.folds}; end: {br.end_reason}")
-""")
 
-code(r"""
+# %%
 fig, axs = plt.subplots(1, 2, figsize=(10, 3.6))
 axs[0].plot(br.beta_n, br.I_r, "o-", ms=3, color="C1", label="ridge n = 2")
 axs[0].plot([bp.beta_n], [0.0], "o", mfc="white", color="C1")
@@ -118,20 +115,14 @@ axs[1].semilogy(br.beta_n, np.abs(br.mu) + 1e-17, "o-", ms=3)
 axs[1].axhline(ring.MU_STOP, color="r", lw=0.8, ls=":")
 axs[1].set(xlabel=r"$\beta_n$", ylabel=r"$|\mu|$", title="the built-in check grows past the fold")
 plt.tight_layout()
-""")
 
-md(r"""
-## Failures come with reasons
+# %% [markdown]
+# ## Failures come with reasons
+#
+# A seed whose amplitude exceeds $\beta_0$ crosses $\beta = 0$, the edge of the model's
+# domain (sec. 4.2). The solve is flagged, never reported as a success; with
+# `throw=True` (the default) it raises with the reason.
 
-A seed whose amplitude exceeds $\beta_0$ crosses $\beta = 0$, the edge of the model's
-domain (sec. 4.2). The solve is flagged, never reported as a success; with
-`throw=True` (the default) it raises with the reason.
-""")
-
-code(r"""
+# %%
 bad = solve_ring(params, seed="ridge", amplitude=0.6, shooting=shooting, throw=False)
 print("converged:", bad.converged, "| reason:", bad.reason)
-""")
-
-if __name__ == "__main__":
-    NB.build(timeout=600)

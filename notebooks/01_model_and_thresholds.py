@@ -1,37 +1,41 @@
-"""Generate ``01_model_and_thresholds.ipynb`` (and execute it, storing outputs).
+# ---
+# jupyter:
+#   jupytext:
+#     formats: ipynb,py:percent
+#     text_representation:
+#       extension: .py
+#       format_name: percent
+#       format_version: '1.3'
+#       jupytext_version: 1.19.8
+#   kernelspec:
+#     display_name: Python 3
+#     language: python
+#     name: python3
+# ---
 
-Usage: ``python notebooks/_make_01.py [--no-execute]``.
-"""
+# %% [markdown]
+# # 01 — The bistrip model and its closed-form thresholds
+#
+# A creased annular strip (a *bistrip*) is modelled, after Dias & Audoly ("A non-linear rod
+# model for folded elastic strips"), as a Kirchhoff rod whose centerline is the ridge, whose
+# material frame is the bisecting frame $(D_I, D_{II}, D_{III})$ and whose extra internal
+# degree of freedom is the half ridge angle $\beta$. The ridge is an elastic hinge,
+# $Q_r(2\beta) = K_r(2\beta - 2\beta_n)$, with natural half-angle $\beta_n$.
+#
+# Units are those of sec. 7: ring radius $r_0 = 1$, flap bending modulus $B = 1$. The
+# parameters are
+#
+# * $\overline{K}_r = K_r r_0^2 / B$, the dimensionless ridge stiffness;
+# * $\beta_0 \in (0, \pi/2)$, the half ridge angle of the circular ring (set by the removed
+#   sector, `eq:planar-beta0`);
+# * $\beta_n$, the natural angle of the hinge — the continuation parameter.
+#
+# This notebook: the prestress of the circular ring (sec. 4), the closed-form buckling
+# thresholds of both families (sec. 5) for the paper's default scene
+# $\overline{K}_r = 155$, $\beta_0 = 0.535$, their map over $(\overline{K}_r, \beta_0)$,
+# and a look at the non-linear constitutive law (sec. 3).
 
-from _builder import Notebook
-
-NB = Notebook("01_model_and_thresholds.ipynb")
-md, code = NB.md, NB.code
-
-md(r"""
-# 01 — The bistrip model and its closed-form thresholds
-
-A creased annular strip (a *bistrip*) is modelled, after Dias & Audoly ("A non-linear rod
-model for folded elastic strips"), as a Kirchhoff rod whose centerline is the ridge, whose
-material frame is the bisecting frame $(D_I, D_{II}, D_{III})$ and whose extra internal
-degree of freedom is the half ridge angle $\beta$. The ridge is an elastic hinge,
-$Q_r(2\beta) = K_r(2\beta - 2\beta_n)$, with natural half-angle $\beta_n$.
-
-Units are those of sec. 7: ring radius $r_0 = 1$, flap bending modulus $B = 1$. The
-parameters are
-
-* $\overline{K}_r = K_r r_0^2 / B$, the dimensionless ridge stiffness;
-* $\beta_0 \in (0, \pi/2)$, the half ridge angle of the circular ring (set by the removed
-  sector, `eq:planar-beta0`);
-* $\beta_n$, the natural angle of the hinge — the continuation parameter.
-
-This notebook: the prestress of the circular ring (sec. 4), the closed-form buckling
-thresholds of both families (sec. 5) for the paper's default scene
-$\overline{K}_r = 155$, $\beta_0 = 0.535$, their map over $(\overline{K}_r, \beta_0)$,
-and a look at the non-linear constitutive law (sec. 3).
-""")
-
-code(r"""
+# %%
 import math
 
 import jax
@@ -48,22 +52,20 @@ from bistrip_jax.model import constitutive_law
 from bistrip_jax.plotting import plot_threshold_map
 
 Kr_bar, beta0 = 155.0, 0.535  # default scene, sec. 7
-""")
 
-md(r"""
-## The circular ring and its prestress (sec. 4)
+# %% [markdown]
+# ## The circular ring and its prestress (sec. 4)
+#
+# The circle is always an equilibrium. Its bending prestress is
+# (`eq:momentPreStress-Explicit`)
+# $$M_{II}^0 = 2\left(1 + \frac{Q_0}{\tan\beta_0}\right), \qquad
+# Q_0 = \overline{K}_r (2\beta_0 - 2\beta_n),$$
+# positive (*overcurved*) for $\beta_n$ below the transition
+# $\beta_n = \beta_0 + \tan\beta_0 / (2\overline{K}_r)$ and negative (*undercurved*) above
+# it. The ridge thresholds lie on the overcurved side, the centerline thresholds on the
+# undercurved side.
 
-The circle is always an equilibrium. Its bending prestress is
-(`eq:momentPreStress-Explicit`)
-$$M_{II}^0 = 2\left(1 + \frac{Q_0}{\tan\beta_0}\right), \qquad
-Q_0 = \overline{K}_r (2\beta_0 - 2\beta_n),$$
-positive (*overcurved*) for $\beta_n$ below the transition
-$\beta_n = \beta_0 + \tan\beta_0 / (2\overline{K}_r)$ and negative (*undercurved*) above
-it. The ridge thresholds lie on the overcurved side, the centerline thresholds on the
-undercurved side.
-""")
-
-code(r"""
+# %%
 tab = threshold_table(Kr_bar, beta0, n_max=6)
 trans = tab.transition
 print(f"Kr_bar = {Kr_bar:g}, beta0 = {beta0:g}")
@@ -73,9 +75,8 @@ for n, r, c in zip(tab.n, tab.ridge, tab.centerline):
     print(f"{n:3d} {r:10.6f} {c:11.6f}")
 for f in tab.first:
     print(f"first as beta_n {f.direction}: {f.family} n = {f.n} at {f.beta_n:.6f}")
-""")
 
-code(r"""
+# %%
 beta_n = np.linspace(0.0, 0.75, 400)
 M0 = np.asarray(prestress_moment(Kr_bar, beta0, beta_n))
 
@@ -97,23 +98,21 @@ ax.set_xlabel(r"natural half-angle $\beta_n$ (rad)")
 ax.set_ylabel(r"prestress $M_{II}^0$  ($B/r_0$)")
 ax.set_title(r"Circular ring, $\overline{K}_r = 155$, $\beta_0 = 0.535$")
 ax.legend(fontsize=8, loc="lower left", bbox_to_anchor=(0.0, 0.15));
-""")
 
-md(r"""
-## Thresholds of both families against $n$ (sec. 5)
+# %% [markdown]
+# ## Thresholds of both families against $n$ (sec. 5)
+#
+# Ridge family (`eq:RidgeModeCriterion`):
+# $\overline{K}_r\,\frac{2\beta_0 - 2\beta_n}{\tan\beta_0}
+# = \frac{\overline{K}_r + n^2 + \tan^2\beta_0/2}{1/2 + \tan^2\beta_0}$;
+# centerline family (`eq:centerlineModeCriterion`):
+# $\overline{K}_r\,\frac{2\beta_0 - 2\beta_n}{\tan\beta_0} = 1 - 2n^2$.
+# Both are linear in $\beta_n$. Lowering $\beta_n$ from $\beta_0$ first meets the ridge
+# threshold with $n = 2$; raising it first meets the centerline threshold with $n = 2$.
+# Beyond $|\beta_n| = \pi/2$ the natural dihedral angle $\pi - 2\beta_n$ would make the
+# flaps interpenetrate (sec. 7): such thresholds are not physical.
 
-Ridge family (`eq:RidgeModeCriterion`):
-$\overline{K}_r\,\frac{2\beta_0 - 2\beta_n}{\tan\beta_0}
-= \frac{\overline{K}_r + n^2 + \tan^2\beta_0/2}{1/2 + \tan^2\beta_0}$;
-centerline family (`eq:centerlineModeCriterion`):
-$\overline{K}_r\,\frac{2\beta_0 - 2\beta_n}{\tan\beta_0} = 1 - 2n^2$.
-Both are linear in $\beta_n$. Lowering $\beta_n$ from $\beta_0$ first meets the ridge
-threshold with $n = 2$; raising it first meets the centerline threshold with $n = 2$.
-Beyond $|\beta_n| = \pi/2$ the natural dihedral angle $\pi - 2\beta_n$ would make the
-flaps interpenetrate (sec. 7): such thresholds are not physical.
-""")
-
-code(r"""
+# %%
 ns = np.arange(2, 13)
 fig, axes = plt.subplots(1, 2, figsize=(10, 3.8), layout="constrained")
 for ax, K in zip(axes, (Kr_bar, 10.0)):
@@ -130,22 +129,20 @@ for ax, K in zip(axes, (Kr_bar, 10.0)):
     ax.set_ylabel(r"threshold $\beta_n$ (rad)")
     ax.set_title(rf"$\overline{{K}}_r = {K:g}$, $\beta_0 = {beta0}$  (grey: $|\beta_n| > \pi/2$)")
     ax.legend(fontsize=8)
-""")
 
-md(r"""
-### A discrepancy in the paper: the centerline threshold
+# %% [markdown]
+# ### A discrepancy in the paper: the centerline threshold
+#
+# The paper (sec. 7) quotes $\beta_{n,crit}^{ridge} = 0.177$ and
+# $\beta_{n,crit}^{ctl} = 2.612$ for $\overline{K}_r = 155$, $\beta_0 = 0.535$, $n = 2$.
+# The ridge value agrees with `eq:RidgeModeCriterion` (0.1775). The centerline value does
+# not: `eq:centerlineModeCriterion` gives
+# $\beta_n = \beta_0 + 7\tan\beta_0 / (2\overline{K}_r) = 0.5484$ at $\overline{K}_r = 155$.
+# The quoted 2.612 is what the same equation gives with $\overline{K}_r = 1$ (2.609). The
+# package follows the equations (and the nonlinear solver decides, see the later
+# notebooks).
 
-The paper (sec. 7) quotes $\beta_{n,crit}^{ridge} = 0.177$ and
-$\beta_{n,crit}^{ctl} = 2.612$ for $\overline{K}_r = 155$, $\beta_0 = 0.535$, $n = 2$.
-The ridge value agrees with `eq:RidgeModeCriterion` (0.1775). The centerline value does
-not: `eq:centerlineModeCriterion` gives
-$\beta_n = \beta_0 + 7\tan\beta_0 / (2\overline{K}_r) = 0.5484$ at $\overline{K}_r = 155$.
-The quoted 2.612 is what the same equation gives with $\overline{K}_r = 1$ (2.609). The
-package follows the equations (and the nonlinear solver decides, see the later
-notebooks).
-""")
-
-code(r"""
+# %%
 c155 = float(centerline_threshold(155.0, beta0, 2))
 c1 = float(centerline_threshold(1.0, beta0, 2))
 r155 = float(ridge_threshold(155.0, beta0, 2))
@@ -153,17 +150,15 @@ print(f"ridge      n=2, Kr_bar=155: {r155:.4f}   (paper: 0.177)")
 print(f"centerline n=2, Kr_bar=155: {c155:.4f}   (paper quotes 2.612)")
 print(f"centerline n=2, Kr_bar=1  : {c1:.4f}   <- what the paper's 2.612 matches")
 assert abs(c155 - 0.5484) < 1e-4 and abs(c1 - 2.609) < 1e-3
-""")
 
-md(r"""
-## The threshold map over $(\overline{K}_r, \beta_0)$
+# %% [markdown]
+# ## The threshold map over $(\overline{K}_r, \beta_0)$
+#
+# One jitted call evaluates both families for all $n$ on the grid (the same kernel as
+# `bistrip map`, on a smaller grid here). Hatched: $|\beta_n| > \pi/2$. The star marks the
+# default scene.
 
-One jitted call evaluates both families for all $n$ on the grid (the same kernel as
-`bistrip map`, on a smaller grid here). Hatched: $|\beta_n| > \pi/2$. The star marks the
-default scene.
-""")
-
-code(r"""
+# %%
 Kr_grid = np.geomspace(1.0, 1e4, 120)
 b0_grid = np.linspace(0.02, 1.5, 120)
 n_grid = np.arange(2, 7)
@@ -178,23 +173,21 @@ data = {"Kr_bar": Kr_grid, "beta0": b0_grid, "n": n_grid, "ridge": np.asarray(ri
 adm = np.abs(data["centerline"][:, :, 0]) <= BETA_N_MAX
 print(f"centerline n=2 admissible on {adm.mean():.1%} of the grid")
 fig = plot_threshold_map(data)
-""")
 
-md(r"""
-## The non-linear constitutive law (sec. 3)
+# %% [markdown]
+# ## The non-linear constitutive law (sec. 3)
+#
+# `constitutive_law(beta, beta', Omega_II, Omega_III, Lambda_+, Lambda_-)` returns the total
+# moment $M$ and the half-difference $\Delta$ in the bisecting frame
+# (`eq:effectiveConstitutiveLaw`). On the circle ($\beta = \beta_0$, $\beta' = 0$,
+# $\Omega_{II} = 1$, $\Omega_{III} = 0$, $\Lambda_- = 0$ and $\Lambda_+$ from the ridge
+# balance) $M_{II}$ equals the prestress $M_{II}^0$ above. Twisting the ring
+# ($\Omega_{III} \neq 0$) at fixed other arguments: $M_{II}$ falls off as
+# $\Omega_{III}^4/\sigma^4$ through $b_1^+$, with $\sigma = \Omega_{II}\sin\beta$, and
+# $M_{III}$ departs from the nearly-circular law $4\Omega_{III}$
+# (`eq:linearizedFinalConstitutive`) as $\Omega_{III}^2/\sigma^2$.
 
-`constitutive_law(beta, beta', Omega_II, Omega_III, Lambda_+, Lambda_-)` returns the total
-moment $M$ and the half-difference $\Delta$ in the bisecting frame
-(`eq:effectiveConstitutiveLaw`). On the circle ($\beta = \beta_0$, $\beta' = 0$,
-$\Omega_{II} = 1$, $\Omega_{III} = 0$, $\Lambda_- = 0$ and $\Lambda_+$ from the ridge
-balance) $M_{II}$ equals the prestress $M_{II}^0$ above. Twisting the ring
-($\Omega_{III} \neq 0$) at fixed other arguments: $M_{II}$ falls off as
-$\Omega_{III}^4/\sigma^4$ through $b_1^+$, with $\sigma = \Omega_{II}\sin\beta$, and
-$M_{III}$ departs from the nearly-circular law $4\Omega_{III}$
-(`eq:linearizedFinalConstitutive`) as $\Omega_{III}^2/\sigma^2$.
-""")
-
-code(r"""
+# %%
 beta_n0 = 0.3
 Lp = lambda_plus_circular(Kr_bar, beta0, beta_n0)
 Om3 = np.linspace(-0.3, 0.3, 201)
@@ -216,7 +209,3 @@ axes[1].legend(fontsize=8)
 for ax in axes:
     ax.set_xlabel(r"twist $\Omega_{III}$")
     ax.axvline(0, color="0.7", lw=0.6)
-""")
-
-if __name__ == "__main__":
-    NB.build(timeout=300)
