@@ -141,7 +141,7 @@ def measure_threshold(sh):
 def measure_fold(sh):
     p = RingParameters(KR, BETA0, BETA0)
     # 14 points: with the chord corrector's steps the default scene's fold lies between
-    # points 10 and 11 (9, the earlier setting, ended before it)
+    # points 10 and 11 (9 points end before it)
     alg = ring.default_algorithm(sh, detect_branch_points=False, max_points=14)
 
     def run():

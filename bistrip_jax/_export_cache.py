@@ -1,7 +1,8 @@
 r"""Traced programs kept across processes (`jax.export`), so that a second run of a job
 neither traces nor lowers its big jitted functions again.
 
-JAX's persistent compilation cache (set up by the CLI) stores *compiled* programs, but
+JAX's persistent compilation cache (set up by ``import bistrip_jax``:
+:func:`bistrip_jax._config.setup_compilation_cache`) stores *compiled* programs, but
 every new process still traces and lowers each jitted function before it can look the
 program up: for the diagram job that is about 15 s of a warm run (measured,
 ``docs/numerics.md``).  :func:`export_jit` wraps a function like `equinox.filter_jit`
@@ -9,7 +10,7 @@ program up: for the diagram job that is about 15 s of a warm run (measured,
 stores each traced program there with `jax.export` (StableHLO, plus a pickled template of
 the output's tree structure).  A later process loads it and calls it: no tracing, no
 lowering of the function; the compiled program then comes from the persistent
-compilation cache as before.
+compilation cache.
 
 The key of a program is everything that can change it: the function (module, name,
 code), every static argument (recursively: module fields, functions and their closures,

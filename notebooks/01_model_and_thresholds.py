@@ -139,7 +139,7 @@ for ax, K in zip(axes, (Kr_bar, 10.0)):
 # not: `eq:centerlineModeCriterion` gives
 # $\beta_n = \beta_0 + 7\tan\beta_0 / (2\overline{K}_r) = 0.5484$ at $\overline{K}_r = 155$.
 # The quoted 2.612 is what the same equation gives with $\overline{K}_r = 1$ (2.609). The
-# package follows the equations (and the nonlinear solver decides, see the later
+# package follows the equations (and the nonlinear solver decides, see the next
 # notebooks).
 
 # %%
