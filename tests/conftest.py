@@ -3,9 +3,10 @@
 import os
 
 os.environ.setdefault("MPLBACKEND", "Agg")
-# commands run in-process (`main([...])`) must not turn on the persistent compilation cache
-# and the exported-program cache for the rest of this process (the subprocess tests name
-# their own cache folder)
+# `import bistrip_jax` (and each command run in-process, `main([...])`) turns on the
+# persistent compilation cache and the exported-program cache in ~/.cache unless this says
+# off: the tests keep off the user's cache (the tests of the caches, and the subprocess
+# tests, name their own temporary folder)
 os.environ["BISTRIP_JAX_CACHE"] = "off"
 
 import jax  # noqa: E402

@@ -8,13 +8,20 @@
 - docs/api.md: every name listed under a module heading exists there and takes the
   arguments written for it, every name a package's `__init__.py` exports is listed, the
   calls of its snippets fit the current signatures, and the closed-form snippet runs and
-  gives the paper's numbers.
+  gives the paper's numbers;
+- README.md: its library example fits the signatures (and runs: slow), it is at most
+  12 KB, and its headline table and docs/performance.md are what
+  `benchmarks/performance_page.py` makes of the records in `benchmarks/results/`;
+- README, docs, benchmarks and notebooks say what the code does and what was measured,
+  not how it was made (no diary words).
 
-Cheap: imports and one closed-form evaluation, no solve (heavy snippets are checked, not run).
+Cheap: imports and one closed-form evaluation, no solve (heavy snippets are checked, not
+run, except by the slow test of the README's example).
 """
 
 import ast
 import importlib
+import importlib.util
 import inspect
 import math
 import re
@@ -346,3 +353,66 @@ def test_api_md_closed_form_snippet_runs_and_gives_the_paper_numbers():
     first = {f.direction: f for f in ns["table"].first}
     assert (first["decreasing"].family, first["decreasing"].n) == ("ridge", 2)
     assert (first["increasing"].family, first["increasing"].n) == ("centerline", 2)
+
+
+
+# -- README.md and docs/performance.md ---------------------------------------------------
+
+
+def _readme_snippets():
+    return re.findall(r"```python\n(.*?)```", (ROOT / "README.md").read_text(encoding="utf-8"), re.S)
+
+
+def test_readme_is_short_and_its_example_fits_the_signatures():
+    assert len((ROOT / "README.md").read_bytes()) <= 12 * 1024
+    snippets = _readme_snippets()
+    assert len(snippets) == 1, "the README holds one library example"
+    assert _check_calls(snippets[0]) >= 3  # RingParameters, solve_ring, solution_derivatives
+
+
+@pytest.mark.slow
+def test_readme_example_runs():
+    ns = {}
+    exec(compile(_readme_snippets()[0], "<README.md>", "exec"), ns)
+    assert bool(ns["sol"].converged)
+    assert 0.04 < float(ns["sol"].I_r) < 0.06  # the ridge branch at beta_n = 0.18 (I_r ~ 0.048)
+
+
+def _performance_page():
+    path = ROOT / "benchmarks" / "performance_page.py"
+    spec = importlib.util.spec_from_file_location("performance_page", path)
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module
+
+
+def test_performance_page_and_readme_table_are_generated_from_the_records():
+    pp = _performance_page()
+    records = pp.load()
+    assert {"diagram", "solve", "first_solve", "speed_accuracy", "maps"} <= set(records), sorted(records)
+    for name, rec in records.items():
+        assert rec.get("commit") and rec.get("machine"), f"benchmarks/results/{name}.json: no commit or machine"
+    page = (DOCS / "performance.md").read_text(encoding="utf-8")
+    assert page == pp.render(records), "docs/performance.md is stale: run python benchmarks/performance_page.py"
+    readme = (ROOT / "README.md").read_text(encoding="utf-8")
+    assert readme == pp.readme_with_headline(readme, records), (
+        "the README's headline table is stale: run python benchmarks/performance_page.py")
+    # the generated text carries the records' numbers: a changed record changes the page
+    changed = dict(records, diagram=dict(records["diagram"], warm_s=records["diagram"]["warm_s"] + 1.0))
+    assert pp.render(changed) != page and pp.headline(changed) != pp.headline(records)
+
+
+#: words that tell how or when the project was made rather than what it does
+DIARY = re.compile(r"\b(sessions?|seventh|eighth|previously|used to|at the start of|"
+                   r"earlier (?:run|version|code|session|measurement)s?|this task)\b", re.I)
+
+
+def test_no_diary_in_readme_docs_benchmarks_and_notebooks():
+    files = [ROOT / "README.md", *sorted(DOCS.glob("*.md")), *sorted((ROOT / "benchmarks").glob("*.py")),
+             *sorted((ROOT / "notebooks").glob("[0-9][0-9]_*.py")),
+             *[PACKAGE / f for f in ("__init__.py", "_config.py", "_export_cache.py", "cli/_common.py", "cli/main.py")]]
+    assert len(files) > 20, files
+    hits = [f"{p.relative_to(ROOT)}:{i}: {m.group(0)}" for p in files
+            for i, line in enumerate(p.read_text(encoding="utf-8").splitlines(), 1)
+            for m in DIARY.finditer(line)]
+    assert not hits, f"text about how the project was made (history goes in commit messages): {hits}"
