@@ -75,8 +75,6 @@ def first_solve(rec) -> list:
         f"Best of {len(rec['runs'])}: first solve **{sec(rec['cold_first_solve_s'])} cold, "
         f"{sec(rec['warm_first_solve_s'])} warm**; the solve itself {sec(rec['solve_s'])}.",
         "",
-        f"Record: {provenance(rec, 'first_solve.py')}.",
-        "",
     ]
 
 
@@ -102,8 +100,6 @@ def diagram(rec) -> list:
         *table(("phase", "cold", "warm"), phases),
         "",
         *table(("branch", "leaves the circle at", "folds", "points", "end"), branches),
-        "",
-        f"Record: {provenance(rec, 'diagram.py')}.",
         "",
     ]
 
@@ -136,8 +132,6 @@ def solve(rec) -> list:
         *table(("shooting", "re-solve", "compile", "seeded solve", "re-solve", "error", "vs solve_bvp"), rows),
         "",
         *table(("solve_bvp tol", "mesh", "seeded solve", "re-solve", "error"), scipy),
-        "",
-        f"Record: {provenance(rec, 'solve.py')}.",
         "",
     ]
 
@@ -193,8 +187,6 @@ def speed_accuracy(rec) -> list:
         f"(condition number {f32['jacobian_cond']:.1e}) is {sci(f32['newton_correction_max'])} in the "
         f"unknowns and {sci(f32['I_r_error_from_residual_floor'])} in `I_r`.",
         "",
-        f"Record: {provenance(rec, 'speed_accuracy.py')} (commit: the one that stored the record).",
-        "",
     ]
 
 
@@ -220,8 +212,6 @@ def maps(rec) -> list:
         f"{w['num_points']} points a branch): {w['points']} grid points, cold {sec(w['cold_s'])}, "
         f"warm {sec(w['warm_s'])} ({sec(w['warm_s_per_point'])} a point). See [maps.md](maps.md).",
         "",
-        f"Record: {provenance(rec, 'maps.py')}.",
-        "",
     ]
 
 
@@ -234,11 +224,10 @@ def threshold_map(rec) -> list:
         f"NumPy {rec['numpy_evals_per_s']:.2e}/s (JAX {rec['speedup_jax_over_numpy']:.2f}x); the two "
         f"agree to {max(rec['max_abs_diff'].values()):.1e}.",
         "",
-        f"Record: {provenance(rec, 'threshold_map.py')}.",
-        "",
     ]
 
 
+#: record name -> its section; each section ends with the record's script, commit and machine
 SECTIONS = {"first_solve": first_solve, "diagram": diagram, "solve": solve,
             "speed_accuracy": speed_accuracy, "maps": maps, "threshold_map": threshold_map}
 
@@ -252,13 +241,14 @@ def render(records: dict) -> str:
         "",
         "Measured by the scripts in `benchmarks/` (`make bench` runs them all), each writing "
         "`benchmarks/results/<name>.json`; this page is generated from those records by "
-        "`python benchmarks/performance_page.py`. Every section names its script, the commit "
-        "and the machine. Wall times on a shared machine vary by 10-30 % from run to run.",
+        "`python benchmarks/performance_page.py`. Every section names its script, and the commit "
+        "and the machine of its record. Wall times on a shared machine vary by 10-30 % "
+        "from run to run.",
         "",
     ]
     for name, section in SECTIONS.items():
         if name in records:
-            lines += section(records[name])
+            lines += [*section(records[name]), f"Record: {provenance(records[name], name + '.py')}.", ""]
     other = sorted(set(records) - set(SECTIONS))
     if other:
         lines += ["## Other records", "", *[f"- `benchmarks/results/{n}.json`" for n in other], ""]
