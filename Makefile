@@ -37,7 +37,7 @@ bench: $(STAMP)
 
 # every notebooks/NN_name.ipynb regenerated from NN_name.py (jupytext) and executed
 notebooks: $(STAMP)
-	MPLBACKEND=Agg $(BIN)/python notebooks/execute.py
+	$(BIN)/python notebooks/execute.py
 
 clean:
 	rm -rf $(VENV) out .pytest_cache

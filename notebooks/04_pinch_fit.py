@@ -21,8 +21,6 @@
 
 # %%
 import numpy as np
-import matplotlib
-matplotlib.use("Agg")
 import matplotlib.pyplot as plt
 import optimistix as optx
 
@@ -78,4 +76,3 @@ a2.errorbar(forces, np.asarray(fit.forces), yerr=np.asarray(fit.forces_se), fmt=
 a2.plot(forces, forces, "k--", lw=1)
 a2.set_xlabel(r"true $\hat f$"); a2.set_ylabel(r"fitted $\hat f$")
 fig.tight_layout()
-fig
