@@ -20,6 +20,7 @@
 # for `Kr_hat = w^2 Kr / B` (and `beta_n`); geometry and equations in `docs/pinch.md`.
 
 # %%
+# %matplotlib inline
 import numpy as np
 import matplotlib.pyplot as plt
 import optimistix as optx
