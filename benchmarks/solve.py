@@ -36,9 +36,13 @@ import platform
 import time
 from pathlib import Path
 
+from _provenance import provenance  # noqa: E402  (benchmarks/ is on sys.path)
+
+import os
+
 import jax
 
-jax.config.update("jax_compilation_cache_dir", None)  # time real compilations
+os.environ["BISTRIP_JAX_CACHE"] = "off"  # time real compilations (read by `import bistrip_jax`)
 
 import diffrax  # noqa: E402
 import jax.numpy as jnp  # noqa: E402
@@ -340,6 +344,7 @@ def main(argv=None):
     print(format_table(rec))
     out = Path(args.out)
     out.parent.mkdir(parents=True, exist_ok=True)
+    rec.update(provenance())
     out.write_text(json.dumps(rec, indent=2, default=float) + "\n")
     print(f"\nwrote {out}")
     return rec

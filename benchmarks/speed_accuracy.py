@@ -44,9 +44,11 @@ import tempfile
 import time
 from pathlib import Path
 
+from _provenance import provenance  # noqa: E402  (benchmarks/ is on sys.path)
+
 import jax
 
-jax.config.update("jax_compilation_cache_dir", None)  # time real compilations
+os.environ["BISTRIP_JAX_CACHE"] = "off"  # time real compilations (read by `import bistrip_jax`)
 
 import diffrax  # noqa: E402
 import numpy as np  # noqa: E402
@@ -139,7 +141,7 @@ def measure_threshold(sh):
 def measure_fold(sh):
     p = RingParameters(KR, BETA0, BETA0)
     # 14 points: with the chord corrector's steps the default scene's fold lies between
-    # points 10 and 11 (9, the earlier setting, ended before it)
+    # points 10 and 11 (9 points end before it)
     alg = ring.default_algorithm(sh, detection=dict(branch_points=False), max_points=14)
 
     def run():
@@ -382,6 +384,7 @@ def _write(out, ref, check, ref_error, closed_form, rows, t0, partial, extra, t_
         jax=jax.__version__, device=str(jax.devices()[0]), platform=platform.platform(),
         cpu_count=os.cpu_count(), wall_s=(time.time() - t0) if t_first is None else t_first, **extra,
     )
+    result.update(provenance())
     out.write_text(json.dumps(result, indent=2, default=float))
 
 
