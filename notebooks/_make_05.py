@@ -32,7 +32,7 @@ import bistrip_jax  # turns on float64
 from bistrip_jax.analysis import ridge_threshold
 from bistrip_jax.base_state import RingParameters
 from bistrip_jax.solvers import Shooting, shooting_jacobian
-from bistrip_jax.solvers.shooting import circle_nodes, family_code, state_scale, unknowns_from_nodes
+from bistrip_jax.solvers.shooting import circle_nodes, family_code
 from scipy.optimize import minimize_scalar
 
 res = json.loads(Path("../benchmarks/results/speed_accuracy.json").read_text())
@@ -90,7 +90,7 @@ for steps in (4, 8):
 
     def sigma_min(b):
         p = RingParameters(155.0, 0.535, b)
-        z = unknowns_from_nodes(circle_nodes(p, sh), state_scale(p))
+        z = sh.pack(circle_nodes(p, sh), p)
         return np.linalg.svd(np.asarray(jac(z, p, sh, family_code("none"))), compute_uv=False)[-1]
 
     t0 = time.time()

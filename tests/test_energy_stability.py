@@ -9,6 +9,7 @@ import pytest
 
 from bistrip_jax import analysis
 from bistrip_jax.base_state import RingParameters
+from bistrip_jax.solvers.postprocess import solution_states
 from bistrip_jax.stability import energy as en
 from bistrip_jax.stability import equilibrium as eq
 
@@ -251,7 +252,7 @@ def test_ridge_branch_of_the_shooting_solver_changes_stability_at_its_fold(capsy
     # against point_stability one point at a time, on the points around the fold
     near = [i for i in (i_fold - 1, i_fold, i_fold + 1) if 0 <= i < len(bs.beta_n)]
     g = en.EnergyGrid(256)
-    x0s = np.stack([eq.sample_state(*eq.dense_state(br.u[i], br.beta_n[i], p, sh), g) for i in near])
+    x0s = np.stack([eq.sample_state(*solution_states(br.u[i], br.beta_n[i], p, sh), g) for i in near])
     batched = eq.branch_points_stability(x0s, p, br.beta_n[near], g, 3, chunk_size=4)
     loop = _stack([eq.point_stability(x, p.replace(beta_n=float(br.beta_n[i])), g, 3) for x, i in zip(x0s, near)])
     _assert_same_as_loop(batched, loop)

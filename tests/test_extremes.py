@@ -21,8 +21,6 @@ from bistrip_jax.solvers.shooting import (
     circle_nodes,
     default_num_segments,
     family_code,
-    state_scale,
-    unknowns_from_nodes,
 )
 from bistrip_jax.stability import numeric_thresholds
 
@@ -150,7 +148,7 @@ def _located_circle_threshold(shooting, guess, half_width):
     the circle (no closed form used inside the bracket), and the singular values there."""
     def sv(b):
         p = RingParameters(155.0, 0.535, b)
-        z = unknowns_from_nodes(circle_nodes(p, shooting), state_scale(p))
+        z = shooting.pack(circle_nodes(p, shooting), p)
         return np.linalg.svd(np.asarray(_JAC(z, p, shooting, family_code("none"))), compute_uv=False)
 
     found = minimize_scalar(lambda b: sv(b)[-1], bounds=(guess - half_width, guess + half_width),

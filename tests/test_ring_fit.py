@@ -123,7 +123,7 @@ def test_shooting_jacobian_is_singular_at_the_numeric_onset():
     # point, tests/test_solvers.py) at the numeric onset, and is regular 0.01 away.
     from bistrip_jax.base_state import RingParameters
     from bistrip_jax.solvers import Shooting, circle_guess, shooting_jacobian
-    from bistrip_jax.solvers.shooting import family_code, state_scale, unknowns_from_nodes
+    from bistrip_jax.solvers.shooting import family_code
 
     K, b0 = DEFAULT_SCENE["Kr_bar"], DEFAULT_SCENE["beta0"]
     b, ok = ridge_onset(K, b0, 2)
@@ -132,7 +132,7 @@ def test_shooting_jacobian_is_singular_at_the_numeric_onset():
 
     def sv(beta_n):
         p = RingParameters(K, b0, beta_n)
-        z = unknowns_from_nodes(circle_guess(p, sh), state_scale(p), 0.0)
+        z = sh.pack(circle_guess(p, sh), p)
         J = np.asarray(shooting_jacobian(z, p, sh, family_code("none")))
         return np.linalg.svd(J, compute_uv=False)
 

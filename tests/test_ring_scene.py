@@ -8,14 +8,7 @@ from bistrip_jax.base_state import RingParameters
 from bistrip_jax.model import state as st
 from bistrip_jax.scenes import ring
 from bistrip_jax.solvers import Shooting
-from bistrip_jax.solvers.shooting import (
-    circle_nodes,
-    family_code,
-    nodes_from_unknowns,
-    shooting_residual,
-    state_scale,
-    unknowns_from_nodes,
-)
+from bistrip_jax.solvers.shooting import circle_nodes, family_code, shooting_residual
 
 from .helpers import DEFAULT_SCENE, OTHER_SCENE
 
@@ -85,15 +78,14 @@ def test_appendix_B_symmetry_maps_a_solution_to_a_solution():
     br = ring.follow_branch(bp, p, SH, ALG, amplitude=0.02)
     k = len(br.beta_n) - 1
     pk = p.replace(beta_n=float(br.beta_n[k]))
-    scale = state_scale(pk)
-    nodes, mu = nodes_from_unknowns(br.u[k], SH.num_segments, scale)
-    nodes = np.asarray(nodes).copy()
+    x = SH.unpack(br.u[k], pk)
+    nodes, mu = np.asarray(x.nodes).copy(), x.mu
     G = np.diag([1.0, -1.0, 1.0])
     for blk, sign in ((st.R, 1), (st.D_III, 1), (st.D_II, -1), (st.N, 1)):
         nodes[:, blk] = sign * nodes[:, blk] @ G.T
     nodes[:, st.OMEGA_III] *= -1
     nodes[:, st.LAMBDA_M] *= -1
-    z = unknowns_from_nodes(nodes, scale, float(mu))
+    z = SH.pack(nodes, pk, float(mu))
     assert np.max(np.abs(nodes[:, st.OMEGA_III])) > 1e-3  # a different solution
     res = np.asarray(shooting_residual(z, pk, SH, family_code("centerline")))
     assert np.max(np.abs(res[:-1])) < 1e-9, np.max(np.abs(res[:-1]))
@@ -110,7 +102,6 @@ def test_refinement_hands_the_branch_over_where_mu_grows():
     (measured: 1.4e-5 at the last coarse point, I_r = 0.225; with Dopri8 32 x 8, the
     diagram's default, 1.2e-6 at |mu| = 8e-7, docs/numerics.md)."""
     from bistrip_jax.solvers import solve_ring
-    from bistrip_jax.solvers.shooting import nodes_from_unknowns
 
     coarse = Shooting(num_segments=32, steps_per_segment=4)
     p, bps = _bps(DEFAULT_SCENE, ns=(2,))
@@ -125,7 +116,7 @@ def test_refinement_hands_the_branch_over_where_mu_grows():
     assert len(br.beta_n) <= 12
     for i in (k - 1, k, len(r) - 1):
         bn = float(br.beta_n[i])
-        nodes, _ = nodes_from_unknowns(br.u[i], SH.num_segments, state_scale(p.replace(beta_n=bn)))
+        nodes = SH.unpack(br.u[i], p.replace(beta_n=bn)).nodes
         sol = solve_ring(p.replace(beta_n=bn), np.asarray(nodes), shooting=SH, family="ridge")
         tol = 1e-8 if r[i] else 1e-4
         assert abs(float(sol.I_r) - br.I_r[i]) < tol, (i, float(sol.I_r), br.I_r[i])
@@ -166,10 +157,9 @@ def test_switch_puts_a_maximum_of_beta_at_s0():
     p, bps = _bps(DEFAULT_SCENE, ns=(2,))
     for bp in bps:
         v, _ = ring.augmented_null_vector(bp, p, SH, bp.family)
-        scale = state_scale(p.replace(beta_n=bp.beta_n))
         for vv in (v, -v):
             a = ring.switch_amplitude(vv, bp, p, SH, 0.05)
-            dnodes, _ = nodes_from_unknowns(a * vv, SH.num_segments, scale)
+            dnodes = SH.unpack(a * vv, p.replace(beta_n=bp.beta_n)).nodes
             lead = dnodes[0, st.BETA] if bp.family == "ridge" else dnodes[1, st.OMEGA_III]
             assert abs(a) == 0.05 and float(lead) > 0
 
@@ -182,15 +172,14 @@ def test_covered_circle_is_recognised_only_when_beta_is_uniform_at_beta_m():
 
     p = RingParameters(beta_n=1.2, **DEFAULT_SCENE)
     args = ring.ring_problem(p, SH, "centerline").args
-    scale = state_scale(p)
     nodes = np.asarray(circle_nodes(p, SH)).copy()
     for m in (2, 3, 5):
         nodes[:, st.BETA] = math.acos(math.cos(0.535) / m)
-        assert ring.covered_circle_multiplicity(unknowns_from_nodes(nodes, scale), 1.2, args) == m
+        assert ring.covered_circle_multiplicity(SH.pack(nodes, p), 1.2, args) == m
     nodes[:, st.BETA] += 1e-2 * np.cos(2 * np.arange(SH.num_segments) * SH.segment_length)
-    assert ring.covered_circle_multiplicity(unknowns_from_nodes(nodes, scale), 1.2, args) == 0
+    assert ring.covered_circle_multiplicity(SH.pack(nodes, p), 1.2, args) == 0
     nodes[:, st.BETA] = 0.535
-    assert ring.covered_circle_multiplicity(unknowns_from_nodes(nodes, scale), 1.2, args) == 0
+    assert ring.covered_circle_multiplicity(SH.pack(nodes, p), 1.2, args) == 0
 
 
 def test_turning_point_stop_fires_next_to_a_covered_circle_only():
@@ -202,10 +191,9 @@ def test_turning_point_stop_fires_next_to_a_covered_circle_only():
 
     p = RingParameters(beta_n=1.2, **DEFAULT_SCENE)
     args = ring.ring_problem(p, SH, "centerline").args
-    scale = state_scale(p)
     nodes = np.asarray(circle_nodes(p, SH)).copy()
     ripple = np.cos(2 * np.arange(SH.num_segments) * SH.segment_length)
-    near = lambda nd: bool(ring.near_covered_circle(unknowns_from_nodes(nd, scale), 1.2, args))
+    near = lambda nd: bool(ring.near_covered_circle(SH.pack(nd, p), 1.2, args))
     nodes[:, st.BETA] = math.acos(math.cos(0.535) / 3) - 1e-3 + 5e-3 * ripple  # spread 1e-2
     assert near(nodes)
     nodes[:, st.BETA] = math.acos(math.cos(0.535) / 3) + 0.1 * ripple  # spread 0.2
@@ -241,7 +229,7 @@ def test_ridge_branch_goes_through_its_fold_to_beta_zero():
     k = int(np.argmax(br.refined))
     assert k > 0 and br.refined[k:].all() and br.beta_n[k] < br.folds[0]  # refined after the fold
     bn = float(br.beta_n[k - 1])
-    nodes, _ = nodes_from_unknowns(br.u[k - 1], 32, state_scale(p.replace(beta_n=bn)))
+    nodes = fine.unpack(br.u[k - 1], p.replace(beta_n=bn)).nodes
     sol = solve_ring(p.replace(beta_n=bn), np.asarray(nodes), shooting=fine, family="ridge")
     assert abs(float(sol.I_r) - br.I_r[k - 1]) < 5e-6
     # the two minima of beta sit half a turn apart (n = 2), maxima at s = 0 and pi
@@ -282,7 +270,7 @@ def test_circle_tangent_equals_a_central_difference():
     p = RingParameters(beta_n=0.3, **DEFAULT_SCENE)
     def z(b):
         q = p.replace(beta_n=b)
-        return np.asarray(unknowns_from_nodes(circle_nodes(q, SH), state_scale(q)))
+        return np.asarray(SH.pack(circle_nodes(q, SH), q))
 
     h = 1e-5
     fd = (z(0.3 + h) - z(0.3 - h)) / (2 * h)

@@ -20,7 +20,15 @@ from bistrip_jax.solvers import (
     solve_ring,
 )
 from bistrip_jax.solvers import solve as solve_module
-from bistrip_jax.solvers.shooting import circle_nodes, family_code, state_scale, unknowns_from_nodes
+from bistrip_jax.solvers.shooting import (
+    FREE0,
+    ShootingUnknowns,
+    circle_nodes,
+    family_code,
+    join_point,
+    split_point,
+    state_scale,
+)
 from scipy.optimize import minimize_scalar
 
 from .helpers import DEFAULT_SCENE, OTHER_SCENE
@@ -204,6 +212,35 @@ def test_dense_output_equals_diffrax_save_times_when_the_pieces_share_the_steps(
     assert err_pieces < err_interp
 
 
+def test_shooting_unknowns_pack_and_unpack_by_name():
+    """The codec: `z` holds the free part of node 0, the other nodes and `mu` last (each
+    in units of `state_scale`); unpacking restores the normalised frame of node 0
+    (`R = 0`, `D_III = e_x`, `D_II = e_y`) whatever the nodes held, and `(z, p)` splits back."""
+    rng = np.random.default_rng(0)
+    nodes = jnp.asarray(rng.normal(size=(SH.num_segments, st.STATE_SIZE)))
+    scale = state_scale(DEFAULT)
+    z = SH.pack(nodes, DEFAULT, 0.25)
+    assert z.shape == (SH.num_unknowns,) == (ShootingUnknowns.size(SH.num_segments),)
+    assert float(ShootingUnknowns.mu_of(z)) == 0.25 == float(z[-1])
+    np.testing.assert_allclose(z[:FREE0.size], nodes[0, FREE0] / scale[FREE0], rtol=1e-15)
+    x = SH.unpack(z, DEFAULT)
+    np.testing.assert_allclose(x.nodes[1:], nodes[1:], rtol=1e-15)
+    np.testing.assert_allclose(x.nodes[0, FREE0], nodes[0, FREE0], rtol=1e-15)
+    np.testing.assert_array_equal(x.nodes[0, st.R], 0.0)
+    np.testing.assert_array_equal(x.nodes[0, st.D_III], [1.0, 0.0, 0.0])
+    np.testing.assert_array_equal(x.nodes[0, st.D_II], [0.0, 1.0, 0.0])
+    assert float(x.mu) == 0.25
+    # the scale matters: forces and multipliers are stored in units of 1 + Kr_bar
+    assert float(z[SH.num_unknowns - 1 - st.STATE_SIZE + st.LAMBDA_P]) == pytest.approx(
+        float(nodes[-1, st.LAMBDA_P]) / (1.0 + 155.0), rel=1e-14)
+    u, p = split_point(join_point(z, 0.4))
+    np.testing.assert_array_equal(u, z)
+    assert float(p) == 0.4
+    # vmappable: a stack of unknowns unpacks row by row
+    nodes_batch = jax.vmap(lambda v: SH.unpack(v, DEFAULT).nodes)(jnp.stack([z, 2 * z]))
+    np.testing.assert_allclose(nodes_batch[1, 1:], 2 * nodes[1:], rtol=1e-14)
+
+
 def test_newton_returns_to_the_stable_circle():
     """beta_n = 0.4 lies between the ridge (0.1775) and centerline (0.548) thresholds:
     the circle is the only nearby solution, so a perturbed guess comes back to it."""
@@ -220,7 +257,7 @@ _JAC = jax.jit(shooting_jacobian, static_argnums=(2,))
 
 def _circle_singular_values(beta_n, scene, family="none"):
     p = RingParameters(beta_n=beta_n, **scene)
-    z = unknowns_from_nodes(circle_nodes(p, SH), state_scale(p))
+    z = SH.pack(circle_nodes(p, SH), p)
     return np.linalg.svd(np.asarray(_JAC(z, p, SH, family_code(family))), compute_uv=False)
 
 

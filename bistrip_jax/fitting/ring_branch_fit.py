@@ -45,7 +45,7 @@ from ..base_state.params import RingParameters
 from ..model import state as st
 from ..solvers import NewtonOptions, Shooting, mode_guess
 from ..solvers.results import RESULTS
-from ..solvers.shooting import family_code, state_scale, unknowns_from_nodes
+from ..solvers.shooting import family_code
 from ..solvers.solve import _solve
 from ._least_squares import callback_residuals, jacobian_covariance
 from .ring_fit import _closed_form_coefficients
@@ -69,7 +69,7 @@ def _eval_raw(u, beta_n, nodes, *, shooting, newton):
     def f(v):
         def one(bn, nd):
             p = RingParameters(jnp.exp(v[0]), v[1], bn)  # tracers: no range checks
-            z0 = unknowns_from_nodes(nd, state_scale(p), 0.0)
+            z0 = shooting.pack(nd, p)
             sol = _solve(p, z0, shooting, fam, newton, 8)
             amp = jnp.max(sol.X[:, st.BETA]) - jnp.min(sol.X[:, st.BETA])
             return sol.I_r, (sol.I_r, sol.result._value, sol.nodes, amp)

@@ -38,7 +38,6 @@ stops on `|mu|` and says so.
 import math
 
 import equinox as eqx
-import jax
 import jax.numpy as jnp
 import numpy as np
 import optimistix as optx
@@ -49,15 +48,7 @@ from ..continuation import STOP, PseudoArclength, continue_branch_fixed
 from ..continuation.problem import correct, wdot, wnorm
 from ..model import state as st
 from ..scenes.ring import default_algorithm, ring_problem
-from ..solvers.shooting import (
-    Shooting,
-    circle_nodes,
-    family_code,
-    nodes_from_unknowns,
-    shooting_residual,
-    state_scale,
-    unknowns_from_nodes,
-)
+from ..solvers.shooting import Shooting, ShootingUnknowns, circle_unknowns, join_point, null_vector, split_point
 from . import status as S
 from .numeric import NumericThresholds, _checked, numeric_threshold_map
 from .tiles import fingerprint, run_tiles
@@ -127,21 +118,13 @@ class WindowSettings(eqx.Module):
 
 def _switch_start(params: RingParameters, sh: Shooting, w, amplitude):
     """`(x_g, d)`: the switching guess and direction at the circle point `params`."""
-    scale = state_scale(params)
-    u_bp = unknowns_from_nodes(circle_nodes(params, sh), scale)
-    J = jax.jacfwd(shooting_residual)(u_bp, params, sh, family_code("ridge"))
-    _, _, Vt = jnp.linalg.svd(J)
-    v = Vt[-1]
-
-    def circle_u(b):
-        p = RingParameters(params.Kr_bar, params.beta0, b)
-        return unknowns_from_nodes(circle_nodes(p, sh), state_scale(p))
-
-    t = jnp.concatenate([jax.jacfwd(circle_u)(params.beta_n), jnp.ones(1)])
-    d = jnp.concatenate([v, jnp.zeros(1)])
+    u_bp, du = circle_unknowns(params, sh)
+    v, _ = null_vector(u_bp, params, sh, "ridge")
+    t = join_point(du, 1.0)
+    d = join_point(v, 0.0)
     d = d - wdot(w, d, t) / wdot(w, t, t) * t
     d = d / wnorm(w, d)
-    x_bp = jnp.concatenate([u_bp, params.beta_n[None]])
+    x_bp = join_point(u_bp, params.beta_n)
     return x_bp + amplitude * d, d
 
 
@@ -199,13 +182,12 @@ def window_point(Kr_bar, beta0, threshold, threshold_status, win: WindowSettings
     w = alg.weights if alg.weights is not None else jnp.ones(n1)
     xg, d = _switch_start(params, sh, w, win.amplitude)
     problem = ring_problem(params, sh, "ridge")
-    br = continue_branch_fixed(problem, xg[:-1], xg[-1], alg, win.num_points, direction=1,
+    br = continue_branch_fixed(problem, *split_point(xg), alg, win.num_points, direction=1,
                                p_bounds=win.beta_n_bounds, tangent0=d)
-    X = jnp.concatenate([br.u, br.p[:, None]], axis=1)
+    X = jnp.concatenate([br.u, br.p[:, None]], axis=1)  # the points x = (u, p)
     tp = br.tangents[:, -1]
     valid = br.valid
-    nodes0, _ = nodes_from_unknowns(br.u[0], sh.num_segments, state_scale(params))
-    moved = jnp.ptp(nodes0[:, st.BETA]) >= win.min_amplitude
+    moved = jnp.ptp(sh.unpack(br.u[0], params).nodes[:, st.BETA]) >= win.min_amplitude
     mask = valid[:-1] & valid[1:] & (tp[:-1] * tp[1:] < 0)
     found = jnp.any(mask)
     i = jnp.argmax(mask)
@@ -223,10 +205,11 @@ def window_point(Kr_bar, beta0, threshold, threshold_status, win: WindowSettings
     code = jnp.where(~valid[0], S.SWITCH_FAILED, code)
     code = jnp.where(thr_ok, code, S.THRESHOLD_FAILED)
     solved = code == S.SOLVED
-    fold = jnp.where(solved, xf[-1], jnp.nan)
+    uf, pf = split_point(xf)
+    fold = jnp.where(solved, pf, jnp.nan)
     return dict(threshold=jnp.where(thr_ok, threshold, jnp.nan), fold=fold,
                 width=fold - threshold, status=code.astype(jnp.int32),
-                fold_mu=jnp.where(solved, xf[-2], jnp.nan),
+                fold_mu=jnp.where(solved, ShootingUnknowns.mu_of(uf), jnp.nan),
                 fold_index=jnp.where(found, i, -1), num_valid=jnp.sum(valid),
                 newton_steps=jnp.sum(jnp.where(valid, br.newton_steps, 0)))
 

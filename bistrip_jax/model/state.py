@@ -19,6 +19,14 @@ OMEGA_III = 14
 LAMBDA_P = 15
 LAMBDA_M = 16
 
+# single components of the vectors used by the periodicity conditions (`eq:auto-bcs`)
+D_III_Y, D_III_Z = 4, 5
+D_II_Z = 8
+#: (D_III)_y, (D_III)_z
+D_III_YZ = slice(D_III_Y, D_III_Z + 1)
+#: R, D_III, D_II: the components fixed at s = 0 by the normalisation of `eq:auto-bcs`
+FRAME = slice(0, 9)
+
 STATE_NAMES = (
     "R_x", "R_y", "R_z",
     "D_III_x", "D_III_y", "D_III_z",

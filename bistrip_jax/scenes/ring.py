@@ -39,17 +39,18 @@ from ..continuation import (
 )
 from ..model import state as st
 from ..solvers import postprocess
-from ..stability import numeric_thresholds
+from ..solvers.postprocess import solution_states as solution_states
 from ..solvers.shooting import (
     Shooting,
+    ShootingUnknowns,
     check_dense_size,
-    circle_nodes,
+    circle_unknowns,
     family_code,
-    nodes_from_unknowns,
+    null_vector,
+    shooting_jacobian,
     shooting_residual,
-    state_scale,
-    unknowns_from_nodes,
 )
+from ..stability import numeric_thresholds
 
 CONTINUATION_PARAMETERS = ("beta_n", "Kr_bar", "beta0")
 
@@ -94,8 +95,8 @@ def _mu_stop(args):
 
 
 def _edge_or_unresolved(u, p, args):
-    nodes, mu = nodes_from_unknowns(u, args.shooting.num_segments, state_scale(_with(args, p)))
-    return (jnp.min(nodes[:, st.BETA]) < BETA_STOP) | (jnp.abs(mu) > _mu_stop(args))
+    x = args.shooting.unpack(u, _with(args, p))
+    return (jnp.min(x.nodes[:, st.BETA]) < BETA_STOP) | (jnp.abs(x.mu) > _mu_stop(args))
 
 
 #: a turning point in the continued parameter whose neighbouring point has beta this
@@ -109,8 +110,7 @@ def near_covered_circle(u, p, args):
     """The stop at a turning point: the branch came back from the `m`-covered circle
     (:func:`covered_circle_multiplicity`), and beyond it retraces its own shifted copy."""
     params = _with(args, p)
-    nodes, _ = nodes_from_unknowns(u, args.shooting.num_segments, state_scale(params))
-    beta = nodes[:, st.BETA]
+    beta = args.shooting.unpack(u, params).nodes[:, st.BETA]
     m = params.kappa_g / jnp.cos(jnp.mean(beta))
     return ((jnp.max(beta) - jnp.min(beta)) < TURN_SPREAD_TOL) & (jnp.round(m) >= 2) & (
         jnp.abs(m - jnp.round(m)) < TURN_COVERING_TOL)
@@ -137,7 +137,7 @@ def default_algorithm(shooting: Shooting, **overrides) -> PseudoArclength:
     """Pseudo-arclength settings measured to work on the ring: the weighted norm averages
     the (scaled) unknowns over the segments, so that the parameter is not swamped by the
     `17 M` node values."""
-    n = 8 + 17 * (shooting.num_segments - 1) + 1
+    n = shooting.num_unknowns
     w = np.full(n + 1, 1.0 / shooting.num_segments)
     w[-1] = 1.0
     # Newton's step criterion at 1e-8: near folds the bordered Jacobian's condition number
@@ -176,11 +176,9 @@ def identify_mode(null_vectors, shooting: Shooting, params: RingParameters):
 
     **Returns:** `(family, n)`.
     """
-    scale = state_scale(params)
     amp_beta, amp_om3, spectrum = 0.0, 0.0, 0.0
     for v in np.asarray(null_vectors).T:
-        dnodes, _ = nodes_from_unknowns(jnp.asarray(v), shooting.num_segments, scale)
-        dnodes = np.asarray(dnodes)
+        dnodes = np.asarray(shooting.unpack(jnp.asarray(v), params).nodes)
         # the fixed part of node 0 is not an unknown: its perturbation is zero by construction
         db, dw = dnodes[:, st.BETA], dnodes[:, st.OMEGA_III]
         amp_beta += float(np.sum(db**2))
@@ -200,18 +198,10 @@ def _circle_null_space(beta_n, params, shooting, k=2):
     return np.asarray(z), S / S[0], Vt[-k:].T
 
 
-_jacobian = export_jit(lambda z, p, sh, fam: jax.jacfwd(shooting_residual)(z, p, sh, fam))
-
-
-@export_jit
-def _circle_unknowns(params, shooting):
-    """The circle's unknowns at `params.beta_n` and their derivative in `beta_n` (one
-    program: evaluated op by op, they compiled ~50 small programs)."""
-    def z(b):
-        p = RingParameters(params.Kr_bar, params.beta0, b)
-        return unknowns_from_nodes(circle_nodes(p, shooting), state_scale(p))
-
-    return jax.jvp(z, (params.beta_n,), (jnp.ones_like(params.beta_n),))
+_jacobian = export_jit(shooting_jacobian)
+#: one program (evaluated op by op, the circle's unknowns compiled ~50 small programs)
+_circle_unknowns = export_jit(circle_unknowns)
+_null_vector = export_jit(null_vector)
 
 
 def circle_tangent(params: RingParameters, shooting: Shooting, beta_n):
@@ -246,10 +236,8 @@ def circle_bifurcations(params: RingParameters, shooting: Shooting, beta_n_bound
 def augmented_null_vector(bp: BranchPointInfo, params: RingParameters, shooting: Shooting, family: str):
     """The null vector of the phase-conditioned Jacobian at a circle branch point (the
     copy of the mode that satisfies the phase condition), `(N,)`."""
-    at = params.replace(beta_n=bp.beta_n)
-    J = _jacobian(jnp.asarray(bp.u), at, shooting, family_code(family))
-    _, S, Vt = np.linalg.svd(np.asarray(J))
-    return Vt[-1], S
+    v, S = _null_vector(jnp.asarray(bp.u), params.replace(beta_n=bp.beta_n), shooting, family_code(family))
+    return np.asarray(v), np.asarray(S)
 
 
 #: branch_observables works in chunks of this many points (the last one padded), so that
@@ -275,10 +263,10 @@ def _branch_observables(u, p, args: RingArgs, points_per_segment: int):
 
     def one(u, p):
         params = _with(args, p)
-        nodes, mu = nodes_from_unknowns(u, args.shooting.num_segments, state_scale(params))
-        s, X = postprocess.dense_states(args.shooting, nodes, params, points_per_segment)
+        x = args.shooting.unpack(u, params)
+        s, X = postprocess.dense_states(args.shooting, x.nodes, params, points_per_segment)
         I_r, I_c = postprocess.indicators(X)
-        return dict(I_r=I_r, I_c=I_c, energy=postprocess.total_energy(X, params), mu=mu,
+        return dict(I_r=I_r, I_c=I_c, energy=postprocess.total_energy(X, params), mu=x.mu,
                     beta_min=jnp.min(X[:, st.BETA]), beta=X[:, st.BETA], s=s)
 
     return jax.lax.map(lambda a: one(*a), (u, p))
@@ -324,8 +312,7 @@ def covered_circle_multiplicity(u, p, args: RingArgs, tol: float = COVERED_CIRCL
     nearest the turn), not a fold of the solution set, and is reported apart from folds.
     """
     params = _with(args, p)
-    nodes, _ = nodes_from_unknowns(jnp.asarray(u), args.shooting.num_segments, state_scale(params))
-    beta = np.asarray(nodes[:, st.BETA])
+    beta = np.asarray(args.shooting.unpack(jnp.asarray(u), params).nodes[:, st.BETA])
     if np.ptp(beta) > tol:
         return 0
     m = float(params.kappa_g) / math.cos(float(np.mean(beta)))
@@ -367,9 +354,7 @@ def switch_amplitude(null_vector, bp: BranchPointInfo, params: RingParameters, s
     sits where $\beta$ localises towards 0 after the fold, and the branch stalls there
     (measured: the smallest singular value of the weighted Jacobian drops from 5e-4 to
     3e-7 at the fold, then the steps collapse; ``docs/numerics.md``)."""
-    dnodes, _ = nodes_from_unknowns(jnp.asarray(null_vector), shooting.num_segments,
-                                    state_scale(params.replace(beta_n=bp.beta_n)))
-    dnodes = np.asarray(dnodes)
+    dnodes = np.asarray(shooting.unpack(jnp.asarray(null_vector), params.replace(beta_n=bp.beta_n)).nodes)
     lead = dnodes[0, st.BETA] if bp.family == "ridge" else dnodes[1, st.OMEGA_III]
     return abs(float(amplitude)) * (1.0 if lead >= 0 else -1.0)
 
@@ -407,7 +392,7 @@ def follow_branch(bp: BranchPointInfo, params: RingParameters, shooting: Shootin
                           empty, empty, empty, empty, np.zeros((0, 0)), [], br.message, empty,
                           refined=np.zeros((0,), bool))
     pieces = [(problem, br)]
-    mu_last = float(br.u[-1][-1])  # the last unknown is mu (nodes_from_unknowns)
+    mu_last = float(ShootingUnknowns.mu_of(br.u[-1]))
     room = algorithm.max_points - br.num_points + 1  # the hand-over point is computed again
     if refine is not None and br.result == STOP.stop_condition and abs(mu_last) > MU_REFINE and room > 1:
         fine = ring_problem(params, refine, bp.family)
@@ -456,11 +441,3 @@ def _ring_branch(bp: BranchPointInfo, pieces) -> RingBranch:
         newton_steps=np.concatenate([np.asarray(b.newton_steps) for _, _, b in pieces]),
         covered_circles=covered, refined=np.concatenate(refined),
     )
-
-
-def solution_states(u, beta_n, params: RingParameters, shooting: Shooting, points_per_segment: int = 16):
-    """The state `(s, X)` of one point `(u, beta_n)` of a branch on a fine grid."""
-    p = params.replace(beta_n=float(beta_n))
-    nodes, _ = nodes_from_unknowns(jnp.asarray(u), shooting.num_segments, state_scale(p))
-    s, X = postprocess.dense_states(shooting, nodes, p, points_per_segment)
-    return np.asarray(s), np.asarray(X)

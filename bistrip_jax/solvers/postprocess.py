@@ -5,6 +5,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from .._export_cache import export_jit
 from ..base_state.params import RING_LENGTH, RingParameters
 from ..model import flap_strains, omega_II_from_beta, sadowsky_energy_density
 from ..model import state as st
@@ -21,6 +22,18 @@ def dense_states(shooting: Shooting, nodes, params: RingParameters, points_per_s
     Xs = jax.vmap(lambda X: shooting.integrate_dense(X, ode_args(params), points_per_segment))(nodes)
     s = (jnp.arange(shooting.num_segments, dtype=float)[:, None] * h + ts[None, :]).ravel()
     return s, Xs.reshape(-1, 17)
+
+
+_dense_states = export_jit(dense_states)
+
+
+def solution_states(u, beta_n, params: RingParameters, shooting: Shooting, points_per_segment: int = 16):
+    """`(s, X)` of one point `(u, beta_n)` of a shooting branch (`u` the unknowns of
+    :class:`shooting.ShootingUnknowns`) on the uniform grid of `M * points_per_segment`
+    points (:func:`dense_states`, one jitted program); host (NumPy) arrays."""
+    p = params.replace(beta_n=float(beta_n))
+    s, X = _dense_states(shooting, shooting.unpack(jnp.asarray(u), p).nodes, p, points_per_segment)
+    return np.asarray(s), np.asarray(X)
 
 
 def energy_density(X, params: RingParameters):

@@ -34,15 +34,15 @@ import numpy as np
 from jax.flatten_util import ravel_pytree
 
 from ..base_state.params import RING_LENGTH, RingParameters
-from ..base_state.ring import circular_state, lambda_plus_circular
+from ..base_state.ring import circular_state
 from ..model import state as st
 from .rhs import phi_unchecked
 
 Family = Literal["ridge", "centerline", "none"]
 
 #: free components of X(0): N, beta, beta', Omega_III, Lambda_+, Lambda_-
-FREE0 = np.array([9, 10, 11, 12, 13, 14, 15, 16])
-_FIXED0 = np.array([0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 1.0, 0.0])  # R, D_III, D_II at s=0
+FREE0 = np.arange(st.N.start, st.STATE_SIZE)
+_FIXED0 = np.array([0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 1.0, 0.0])  # st.FRAME (R, D_III, D_II) at s=0
 
 
 #: tolerance of the stage equations of implicit solvers (e.g. Kvaerno5) on fixed steps.
@@ -153,7 +153,16 @@ class Shooting(eqx.Module):
 
     @property
     def num_unknowns(self) -> int:
-        return 8 + 17 * (self.num_segments - 1) + 1
+        return ShootingUnknowns.size(self.num_segments)
+
+    def unpack(self, z, params: RingParameters) -> "ShootingUnknowns":
+        """The named unknowns of `z` at `params` (:class:`ShootingUnknowns`, in the units of
+        :func:`state_scale`)."""
+        return ShootingUnknowns.unpack(z, self.num_segments, state_scale(params))
+
+    def pack(self, nodes, params: RingParameters, mu=0.0) -> jax.Array:
+        """The unknown vector `z` of the segment starts `nodes` `(M, 17)` and `mu` at `params`."""
+        return ShootingUnknowns(nodes, mu).pack(state_scale(params))
 
     def integrate_dense(self, X0, args, points: int):
         """The states at `s = j h / points`, `j = 0 .. points - 1`, of one segment from `X0`,
@@ -318,18 +327,63 @@ def flow(shooting: Shooting, nodes, args):
     return _flow(static, unravel, nodes, theta, dynamic)
 
 
-def nodes_from_unknowns(z, num_segments: int, scale):
-    """`(nodes (M, 17), mu)` from the unknown vector `z` (in units of `scale`,
-    :func:`state_scale`)."""
-    X0 = jnp.zeros(17, z.dtype).at[:9].set(_FIXED0).at[FREE0].set(z[:8] * scale[FREE0])
-    rest = z[8:-1].reshape(num_segments - 1, 17) * scale[None, :]
-    return jnp.concatenate([X0[None], rest]), z[-1]
+#: position of `mu` in the unknown vector `z` (the last one)
+MU = -1
 
 
-def unknowns_from_nodes(nodes, scale, mu=0.0):
-    """Inverse of :func:`nodes_from_unknowns` (the fixed part of `nodes[0]` is dropped)."""
-    nodes = jnp.asarray(nodes) / scale[None, :]
-    return jnp.concatenate([nodes[0, FREE0], nodes[1:].ravel(), jnp.asarray(mu, nodes.dtype)[None]])
+class ShootingUnknowns(eqx.Module):
+    r"""The shooting unknowns with named fields, and their one packing into the vector `z`
+    that Newton and the continuation see (module docstring):
+    `z = (X_0[FREE0] / scale, X_1 / scale, ..., X_{M-1} / scale, mu)`, of size
+    :attr:`Shooting.num_unknowns`.
+
+    **Arguments:**
+
+    - `nodes`: the states at the segment starts, `(M, 17)` (the normalised components
+      $R$, $D_{III}$, $D_{II}$ of `nodes[0]`, `model.state.FRAME`, are not unknowns:
+      :meth:`pack` drops them and :meth:`unpack` sets them to `R(0) = 0`,
+      `D_III(0) = e_x`, `D_II(0) = e_y`).
+    - `mu`: the unfolding unknown (scalar; 0 on a true solution; not scaled).
+
+    A continuation point `x = (z, p)` appends the continued parameter:
+    :func:`split_point` / :func:`join_point`.
+    """
+
+    nodes: jax.Array
+    mu: jax.Array
+
+    def pack(self, scale) -> jax.Array:
+        """The vector `z` in units of `scale` (:func:`state_scale`)."""
+        nodes = jnp.asarray(self.nodes) / scale[None, :]
+        return jnp.concatenate([nodes[0, FREE0], nodes[1:].ravel(), jnp.asarray(self.mu, nodes.dtype)[None]])
+
+    @classmethod
+    def unpack(cls, z, num_segments: int, scale) -> "ShootingUnknowns":
+        """The named unknowns of the vector `z` (in units of `scale`, :func:`state_scale`)."""
+        n0 = FREE0.size
+        X0 = jnp.zeros(st.STATE_SIZE, z.dtype).at[st.FRAME].set(_FIXED0).at[FREE0].set(z[:n0] * scale[FREE0])
+        rest = z[n0:MU].reshape(num_segments - 1, st.STATE_SIZE) * scale[None, :]
+        return cls(jnp.concatenate([X0[None], rest]), z[MU])
+
+    @staticmethod
+    def size(num_segments: int) -> int:
+        """Length of `z` for `num_segments` segments."""
+        return FREE0.size + st.STATE_SIZE * (num_segments - 1) + 1
+
+    @staticmethod
+    def mu_of(z):
+        """`mu` of the vector `z` (or of each row of a stack of them)."""
+        return jnp.asarray(z)[..., MU]
+
+
+def split_point(x):
+    """`(z, p)` of a continuation point `x = (z, p)` (or of each row of a stack of them)."""
+    return x[..., :-1], x[..., -1]
+
+
+def join_point(z, p):
+    """The continuation point `x = (z, p)` of the unknowns `z` and the parameter `p`."""
+    return jnp.concatenate([z, jnp.asarray(p)[None]])
 
 
 def state_scale(params: RingParameters):
@@ -370,7 +424,8 @@ def shooting_residual(z, params: RingParameters, shooting: Shooting, family):
     w = family_code(family)
     M = shooting.num_segments
     scale = state_scale(params)
-    nodes, mu = nodes_from_unknowns(z, M, scale)
+    x = ShootingUnknowns.unpack(z, M, scale)
+    nodes, mu = x.nodes, x.mu
     ends = flow(shooting, nodes, ode_args(params))
     cont = ((ends[:-1] - nodes[1:]) / scale[None, :]).ravel()
     XL, X0 = ends[-1], nodes[0]
@@ -379,8 +434,8 @@ def shooting_residual(z, params: RingParameters, shooting: Shooting, family):
         XL[st.R] - X0[st.R],
         (XL[st.BETA] - X0[st.BETA] - relax_beta)[None],
         (XL[st.BETA_P] - X0[st.BETA_P])[None],
-        XL[4:6] - X0[4:6],  # (D_III)_y, (D_III)_z
-        (XL[8] - X0[8] - relax_D2z)[None],  # (D_II)_z
+        XL[st.D_III_YZ] - X0[st.D_III_YZ],
+        (XL[st.D_II_Z] - X0[st.D_II_Z] - relax_D2z)[None],
     ])
     # family "none": no phase condition and mu pinned to 0 (the plain 17-condition BVP,
     # regular on the circle away from thresholds, doubly singular at them)
@@ -398,3 +453,20 @@ def circle_nodes(params: RingParameters, shooting: Shooting):
     """The circular state at the segment starts, `(M, 17)`."""
     s = jnp.arange(shooting.num_segments, dtype=float) * shooting.segment_length
     return circular_state(s, params.Kr_bar, params.beta0, params.beta_n)
+
+
+def circle_unknowns(params: RingParameters, shooting: Shooting):
+    """The circle's unknowns `z` at `params.beta_n` and their derivative `dz/dbeta_n`
+    (forward mode; traced, vmappable): with `dp = 1`, the tangent of the circular branch."""
+    def z(b):
+        p = RingParameters(params.Kr_bar, params.beta0, b)
+        return shooting.pack(circle_nodes(p, shooting), p)
+
+    return jax.jvp(z, (params.beta_n,), (jnp.ones_like(params.beta_n),))
+
+
+def null_vector(z, params: RingParameters, shooting: Shooting, family):
+    """The last right singular vector of the shooting Jacobian at `z` and the singular
+    values, `(v (N,), S (N,))` (traced, vmappable): the null vector at a branch point."""
+    _, S, Vt = jnp.linalg.svd(shooting_jacobian(z, params, shooting, family))
+    return Vt[-1], S

@@ -25,17 +25,14 @@ from ..model import state as st
 from . import postprocess
 from .results import RESULTS
 from .shooting import (
+    FAMILIES,
     Family,
     Shooting,
+    check_dense_size,
     circle_nodes,
     default_num_segments,
-    nodes_from_unknowns,
-    FAMILIES,
     family_code,
-    check_dense_size,
     shooting_residual,
-    state_scale,
-    unknowns_from_nodes,
 )
 
 Seed = Literal["none", "ridge", "centerline"]
@@ -203,11 +200,12 @@ def _solve(params, z0, shooting, family, newton, points_per_segment):
     z = sol.value
     F = fn(z, params)
     res_norm = jnp.max(jnp.abs(F))
-    nodes, mu = nodes_from_unknowns(z, shooting.num_segments, state_scale(params))
+    x = shooting.unpack(z, params)
+    nodes, mu = x.nodes, x.mu
     s, X = postprocess.dense_states(shooting, nodes, params, points_per_segment)
     finite = jnp.all(jnp.isfinite(X)) & jnp.isfinite(res_norm)
     beta_min = jnp.min(X[:, st.BETA])
-    beta_min = jnp.where(jnp.isfinite(beta_min), beta_min, jnp.nanmin(z[jnp.array([3])]))
+    beta_min = jnp.where(jnp.isfinite(beta_min), beta_min, nodes[0, st.BETA])
     I_r, I_c = postprocess.indicators(X)
     result = _outcome(sol.result, finite, beta_min, res_norm, mu, newton)
     return RingSolution(
@@ -290,7 +288,7 @@ def solve_ring(
     if not isinstance(points_per_segment, int) or points_per_segment < 1:
         raise ValueError(f"points_per_segment must be an integer >= 1, got {points_per_segment!r}.")
     nodes0 = _initial_nodes(params, guess, seed, int(n), amplitude, family, shooting)
-    z0 = unknowns_from_nodes(nodes0, state_scale(params), 0.0)
+    z0 = shooting.pack(nodes0, params)
     sol = _solve(params, z0, shooting, family_code(family), newton, points_per_segment)
     if throw and not sol.converged:
         raise RuntimeError(
@@ -317,7 +315,7 @@ def solution_derivatives(params: RingParameters, guess, *, family: Family = "rid
         shooting = shooting or guess.shooting
         guess = guess.nodes
     shooting = shooting or Shooting(num_segments=default_num_segments(float(params.Kr_bar)))
-    z0 = unknowns_from_nodes(jnp.asarray(guess), state_scale(params), 0.0)
+    z0 = shooting.pack(jnp.asarray(guess), params)
 
     def outs(theta):
         p = RingParameters(theta[0], theta[1], theta[2])  # tracers: range checks skipped

@@ -40,8 +40,8 @@ from .._export_cache import export_jit
 from .._validation import check_beta0, check_Kr_bar
 from ..base_state.params import RING_LENGTH, RingParameters
 from ..model import state as st
-from ..solvers import postprocess
-from ..solvers.shooting import Shooting, nodes_from_unknowns, state_scale
+from ..solvers.postprocess import solution_states
+from ..solvers.shooting import Shooting
 from . import energy as en
 from .lagrangian_derivatives import lagrangian_gradient_and_closure
 
@@ -96,10 +96,20 @@ def _amplitude(x, grid):
     return grid.h * (jnp.sum((beta - jnp.mean(beta)) ** 2) + jnp.sum(Om3**2))
 
 
+#: the closure constraints (`stability.energy.closure`): 3 rotation, 3 translation
+NUM_CLOSURE = 6
+
+
+def _kkt_unknowns(y, n):
+    """`(x (n,), lambda (6,), c, beta_n)` of the polish's unknowns `y` (module docstring):
+    the discrete state, the closure multipliers, the phase force and `beta_n`."""
+    return y[:n], y[n:n + NUM_CLOSURE], y[n + NUM_CLOSURE], y[n + NUM_CLOSURE + 1]
+
+
 def _kkt_system(y, args):
     x0, t_hat, has_shift, params, grid, free_beta_n, a_target = args
     n = 2 * grid.num_cells
-    x, lam, c, bn = y[:n], y[n:n + 6], y[n + 6], y[n + 7]
+    x, lam, c, bn = _kkt_unknowns(y, n)
     p = RingParameters(params.Kr_bar, params.beta0, jnp.where(free_beta_n, bn, params.beta_n))
     # gradient and closure with their Jacobian from the chain structure (one Hessian of
     # ~3 ms at N = 128 instead of ~60 ms of autodiff through the chain)
@@ -155,7 +165,7 @@ def _polish_core(x0, params, grid, k, free_beta_n, a_target):
     def polish(solver):
         sol = optx.root_find(_kkt_system, solver, y0, args, max_steps=POLISH_MAX_STEPS, throw=False)
         F = _kkt_system(sol.value, args)
-        kkt, clo = jnp.max(jnp.abs(F[:n])), jnp.max(jnp.abs(F[n:n + 6]))
+        kkt, clo = jnp.max(jnp.abs(F[:n])), jnp.max(jnp.abs(F[n:n + NUM_CLOSURE]))
         ok = jnp.all(jnp.isfinite(F)) & (kkt < POLISH_TOL) & (clo < POLISH_TOL)
         return sol.value, kkt, clo, ok, sol.stats["num_steps"]
 
@@ -164,15 +174,15 @@ def _polish_core(x0, params, grid, k, free_beta_n, a_target):
     chord = polish(optx.Chord(rtol=POLISH_STEP_TOL, atol=POLISH_STEP_TOL))
     y, kkt, clo, ok, steps = jax.lax.cond(
         chord[3], lambda: chord, lambda: polish(optx.Newton(rtol=POLISH_STEP_TOL, atol=POLISH_STEP_TOL)))
-    x, lam, c, bn = y[:n], y[n:n + 6], y[n + 6], y[n + 7]
+    x, lam, c, bn = _kkt_unknowns(y, n)
     # tangent of the discrete branch at fixed amplitude: d y / d a = -F_y^{-1} F_a, F_a = -e_last
     Fy = jax.jacfwd(_kkt_system)(y, args)
-    dy = jnp.linalg.solve(Fy, jnp.zeros_like(y).at[-1].set(1.0))
-    dbn_da = jnp.where(free_beta_n, dy[-1], jnp.nan)
+    dy = jnp.linalg.solve(Fy, jnp.zeros_like(y).at[-1].set(1.0))  # e_last: the amplitude row
+    dbn_da = jnp.where(free_beta_n, _kkt_unknowns(dy, n)[3], jnp.nan)
     p = RingParameters(params.Kr_bar, params.beta0, bn)
     # F_y holds the Hessian of the Lagrangian / h (its x-block: the phase term c t_hat is
     # constant in x) and the closure Jacobian (the rows of g): no second Hessian is built
-    sv = en.second_variation(x, p, grid, lam, hessian=Fy[:n, :n], jacobian=Fy[n:n + 6, :n])
+    sv = en.second_variation(x, p, grid, lam, hessian=Fy[:n, :n], jacobian=Fy[n:n + NUM_CLOSURE, :n])
     return PointStability(sv.num_unstable, sv.eigenvalues[:k], kkt0, kkt, clo0, clo, c, ok,
                           sv.shift_removed, sv.shift_rayleigh, sv.threshold, bn - params.beta_n,
                           jnp.asarray(free_beta_n), dbn_da, _amplitude(x, grid),
@@ -232,18 +242,6 @@ def point_stability(x0, params: RingParameters, grid: en.EnergyGrid, k: int = 6,
     if mode == "amplitude" or (mode == "auto" and not bool(out.polished)):
         out = _polish_and_analyse(x0, params, grid, k, jnp.asarray(True), a)
     return PointStability(*(np.asarray(v) for v in out))
-
-
-def dense_state(u, beta_n, params: RingParameters, shooting: Shooting, points_per_segment: int = 16):
-    """`(s, X)` of one point `(u, beta_n)` of a shooting branch on a uniform grid of
-    `M * points_per_segment` points (`solvers.postprocess.dense_states`)."""
-    p = params.replace(beta_n=float(beta_n))
-    nodes, _ = nodes_from_unknowns(jnp.asarray(u), shooting.num_segments, state_scale(p))
-    s, X = _dense(shooting, nodes, p, points_per_segment)
-    return np.asarray(s), np.asarray(X)
-
-
-_dense = export_jit(postprocess.dense_states)
 
 
 class BranchStability(NamedTuple):
@@ -343,7 +341,7 @@ def branch_stability(u, beta_n, params: RingParameters, shooting: Shooting,
                                z.astype(bool), z, z, z.astype(int), z.astype(bool))
     x0s = []
     for ui, bi in zip(u, beta_n):
-        s, X = dense_state(ui, bi, params, shooting, points_per_segment)
+        s, X = solution_states(ui, bi, params, shooting, points_per_segment)
         x0s.append(np.asarray(sample_state(s, X, grid)))
     r = branch_points_stability(np.stack(x0s), params, beta_n, grid, k, mode, chunk_size, on_chunk)
     num, pol = r.num_unstable, r.polished
