@@ -60,7 +60,7 @@ def _closed_err(m, Kr, b0, n):
     r, c, _ = threshold_map(Kr[:, None, None], b0[None, :, None], n[None, None, :])
     errs = []
     for fam, closed in (("ridge", np.asarray(r)), ("centerline", np.asarray(c))):
-        ok = m[f"{fam}_status"] == status.SOLVED
+        ok = m[f"{fam}_status"] == status.to_code(status.RESULTS.solved)
         errs.append(np.abs(m[fam] - closed)[ok])
     e = np.concatenate(errs)
     return float(e.max()) if e.size else None

@@ -27,6 +27,8 @@ from bistrip_jax.maps import (
 
 from .helpers import DEFAULT_SCENE
 
+R, code_of = status.RESULTS, status.to_code
+
 # a 3 x 3 grid with points whose thresholds leave (-pi/2, pi/2): Kr_bar = 10, beta0 = 1.2
 # has centerline 2.10 (no root in the bounds); tiles of 4 points -> 3 tiles, the last padded
 KR = np.array([10.0, 155.0, 1e4])
@@ -53,11 +55,39 @@ def test_numeric_thresholds_equal_closed_form(numeric):
     for fam, closed in (("ridge", np.asarray(r)), ("centerline", np.asarray(c))):
         got, code = numeric[fam], numeric[f"{fam}_status"]
         inside = np.abs(closed) < math.pi / 2 - 1e-6
-        assert np.all(code[inside] == status.SOLVED), code
+        assert np.all(code[inside] == code_of(R.solved)), code
         np.testing.assert_allclose(got[inside], closed[inside], rtol=0, atol=TOL)
-        assert np.all(code[~inside] == status.NO_BRACKET) and np.all(np.isnan(got[~inside]))
+        assert np.all(code[~inside] == code_of(R.no_bracket)) and np.all(np.isnan(got[~inside]))
     assert (np.abs(np.asarray(c)) > math.pi / 2).any()  # the grid exercises no_bracket
     assert numeric["info"]["num_tiles"] == 3 and numeric["info"]["computed"] == [0, 1, 2]
+
+
+def test_map_statuses_extend_the_continuation_stops():
+    """The map layer of the result family: `maps.RESULTS` extends `continuation.STOP`
+    (a promoted stop equals the map's member of the same name, with its message), the
+    stored integers are fixed by name (tiles and NPZ files keep their meaning), and the
+    kernels' `RESULTS.where` chains run under jit and vmap."""
+    from bistrip_jax.continuation import STOP
+
+    assert issubclass(R, STOP)
+    assert R.promote(STOP.p_bound) == R.p_bound and R[R.p_bound] == STOP[STOP.p_bound]
+    with pytest.raises(ValueError):
+        STOP.p_bound == R.p_bound  # noqa: B015 (a parent's item must be promoted first)
+    assert [code_of(getattr(R, name)) for name in status.NAMES] == list(range(len(status.NAMES)))
+    assert code_of(R.solved) == 0 and code_of(R.fold_not_located) == 12 and code_of(R.p_bound) == 11
+    for c in range(len(status.NAMES)):
+        assert code_of(status.from_code(c)) == c and status.status_message(c) == R[status.from_code(c)]
+    with pytest.raises(ValueError, match="status code"):
+        status.from_code(len(status.NAMES))
+
+    def kernel(x):
+        stop = R.promote(STOP.where(x > 0, STOP.p_bound, STOP.max_points))
+        r = R.where(stop == R.max_points, R.no_fold, stop)
+        return code_of(R.where(x > 5, R.solved, r))
+
+    got = jax.jit(jax.vmap(kernel))(np.array([-1.0, 1.0, 6.0]))
+    assert [status.status_name(c) for c in got] == ["no_fold", "p_bound", "solved"]
+    assert status.count_statuses(np.asarray(got)) == {"solved": 1, "no_fold": 1, "p_bound": 1}
 
 
 def test_vmap_equals_python_loop(numeric):
@@ -79,14 +109,14 @@ def test_forced_failures_are_flagged_not_filled():
     0.1775 lies in the bounds) says not_converged; both hold NaN, never a number."""
     m = numeric_threshold_map(KR, B0, N, FAIL_ALG, tile_size=TILE)
     i, j = 1, 1  # Kr_bar = 155, beta0 = 0.535
-    assert m["ridge_status"][i, j, 0] == status.NOT_CONVERGED
-    assert m["centerline_status"][i, j, 0] == status.NO_BRACKET
+    assert m["ridge_status"][i, j, 0] == code_of(R.not_converged)
+    assert m["centerline_status"][i, j, 0] == code_of(R.no_bracket)
     for fam in ("ridge", "centerline"):
         code = m[f"{fam}_status"]
-        assert not np.any(code == status.SOLVED)  # 3 halvings of a scan cell cannot reach 1e-12
+        assert not np.any(code == code_of(R.solved))  # 3 halvings of a scan cell cannot reach 1e-12
         assert np.all(np.isnan(m[fam]))
-    assert status.status_name(status.NOT_CONVERGED) == "not_converged"
-    assert "did not converge" in status.MESSAGES["not_converged"]
+    assert status.status_name(code_of(R.not_converged)) == "not_converged"
+    assert "did not converge" in status.status_message(m["ridge_status"][i, j, 0])
 
 
 def test_bad_input_raises():
@@ -194,7 +224,7 @@ def test_cli_numeric_map(capsys, tmp_path, monkeypatch):
     with np.load(num["files"]["npz"]) as z:
         d = {k: z[k] for k in z.files}
     for fam in ("ridge", "centerline"):
-        solved = d[f"{fam}_status"] == status.SOLVED
+        solved = d[f"{fam}_status"] == code_of(R.solved)
         assert np.all(np.isfinite(d[fam][solved])) and np.all(np.isnan(d[fam][~solved]))
     assert Path(num["files"]["png"]).read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
     assert num["tiles"]["computed"] == [0, 1, 2]
@@ -224,7 +254,7 @@ def test_window_map_default_scene_matches_single_branch(capsys):
     win = WindowSettings(shooting=sh, num_points=16)
     m = window_map([DEFAULT_SCENE["Kr_bar"]], [0.1, DEFAULT_SCENE["beta0"]], win,
                    NumericThresholds(beta_n_bounds=(0.0, 1.5)), tile_size=2)
-    assert m["status"].tolist() == [[status.THRESHOLD_FAILED, status.SOLVED]], m["status"]
+    assert m["status"].tolist() == [[code_of(R.threshold_failed), code_of(R.solved)]], m["status"]
     assert np.isnan(m["fold"][0, 0]) and np.isnan(m["threshold"][0, 0])
     thr, fold = float(m["threshold"][0, 1]), float(m["fold"][0, 1])
     assert abs(thr - float(ridge_threshold(155.0, 0.535, 2))) < TOL
@@ -250,7 +280,7 @@ def test_window_map_step_budget_too_small_is_flagged():
 
     win = WindowSettings(shooting=Shooting(num_segments=32, steps_per_segment=8), num_points=3)
     m = window_map([155.0], [0.535], win, tile_size=1)
-    assert int(m["status"][0, 0]) == status.NO_FOLD
+    assert int(m["status"][0, 0]) == code_of(R.no_fold)
     assert np.isnan(m["fold"][0, 0]) and np.isnan(m["width"][0, 0])
     assert abs(float(m["threshold"][0, 0]) - float(ridge_threshold(155.0, 0.535, 2))) < TOL
 
@@ -395,6 +425,6 @@ def test_window_map_two_devices_equals_one_device(tmp_path, capsys):
     np.testing.assert_allclose(two["threshold"], one["threshold"], rtol=0, atol=1e-12)
     for k in ("fold", "width", "fold_mu"):
         np.testing.assert_allclose(two[k], one[k], rtol=0, atol=1e-10)
-    assert np.all(one["status"] == status.SOLVED), one["status"]
+    assert np.all(one["status"] == code_of(R.solved)), one["status"]
     np.testing.assert_allclose(one["threshold"], closed, rtol=0, atol=TOL)
     np.testing.assert_allclose(one["fold"][:, 0], folds, rtol=0, atol=1e-7)

@@ -243,7 +243,8 @@ def _tile_progress(desc):
 def _status_meta():
     from ..maps import status
 
-    return {str(code): {"name": name, "message": msg} for code, (name, msg) in enumerate(status.STATUS)}
+    return {str(code): {"name": name, "message": status.status_message(code)}
+            for code, name in enumerate(status.NAMES)}
 
 
 def run_numeric(args, out_dir, Kr_range, b0_range, n, dpi, store):
@@ -263,7 +264,7 @@ def run_numeric(args, out_dir, Kr_range, b0_range, n, dpi, store):
             "status_names": np.asarray(status.NAMES)}
     diff = {}
     for fam in ("ridge", "centerline"):
-        ok = res[f"{fam}_status"] == status.SOLVED
+        ok = res[f"{fam}_status"] == status.to_code(status.RESULTS.solved)
         d = np.abs(res[fam] - closed[fam])[ok]
         diff[fam] = float(d.max()) if d.size else None
     meta = {
@@ -312,7 +313,7 @@ def run_window(args, out_dir, dpi, store):
     seconds = time.perf_counter() - t0
     info = res.pop("info")
     data = {**res, "status_names": np.asarray(status.NAMES)}
-    solved = res["status"] == status.SOLVED
+    solved = res["status"] == status.to_code(status.RESULTS.solved)
     meta = {
         "command": "bistrip map --window", "argv": sys.argv[1:],
         "method": "ridge threshold n = 2 (exact Jacobian), branch switch along the null "

@@ -38,7 +38,7 @@ from .._validation import check_beta0, check_Kr_bar, check_n
 from ..base_state.params import RingParameters
 from ..model import state as st
 from ..stability.circle_modes import corotating_jacobian
-from . import status as S
+from .status import RESULTS, to_code
 from .tiles import fingerprint, run_tiles
 
 
@@ -158,10 +158,12 @@ def mode_thresholds(Kr_bar, beta0, n, alg: NumericThresholds):
         j = jnp.argmax(key)
         any_ = jnp.any(mask)
         r, c, s = roots[j], conv[j], steps[j]
-        code = jnp.where(~any_, S.NO_BRACKET, jnp.where(~c, S.NOT_CONVERGED,
-                         jnp.where(jnp.isfinite(r), S.SOLVED, S.NONFINITE)))
-        code = jnp.where(finite, code, S.NONFINITE)
-        return jnp.where(code == S.SOLVED, r, jnp.nan), code, jnp.where(any_, s, 0)
+        code = RESULTS.where(jnp.isfinite(r), RESULTS.solved, RESULTS.nonfinite)
+        code = RESULTS.where(c, code, RESULTS.not_converged)
+        code = RESULTS.where(any_, code, RESULTS.no_bracket)
+        code = RESULTS.where(finite, code, RESULTS.nonfinite)
+        stored = jnp.asarray(to_code(code), dtype=int)
+        return jnp.where(code == RESULTS.solved, r, jnp.nan), stored, jnp.where(any_, s, 0)
 
     r_val, r_code, r_steps = pick(has & ridge, largest=True)
     c_val, c_code, c_steps = pick(has & ~ridge, largest=False)

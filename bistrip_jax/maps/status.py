@@ -1,55 +1,82 @@
-"""Status codes of the batched maps: one integer per grid point (and per `n`, family),
-one message per code.
+"""Statuses of the batched maps: the map layer of the result family
+(`solvers.RESULTS` <- `continuation.STOP` <- :class:`RESULTS`, as diffrax's
+`RESULTS(optx.RESULTS)`), one status per grid point (and per `n`, family), one message
+per status.
 
-A point whose solve failed carries its code and `NaN` in the value arrays: never a
-plausible number.  The codes are plain integers so that they live in NPZ files and in
-JAX arrays alike.
+A point whose solve failed carries its status and `NaN` in the value arrays: never a
+plausible number.  The kernels compute :class:`RESULTS` items; the arrays they return,
+the NPZ files and the map tiles hold each status as its stored integer
+(:func:`to_code`, :data:`NAMES`), which does not depend on the members of the parent
+layers, so that stored tiles keep their meaning.
 """
 
+import jax
+import jax.numpy as jnp
 import numpy as np
 
-SOLVED = 0
-NO_BRACKET = 1
-NOT_CONVERGED = 2
-NONFINITE = 3
-PADDING = 4
-THRESHOLD_FAILED = 5
-SWITCH_FAILED = 6
-FELL_BACK = 7
-NO_FOLD = 8
-STEP_TOO_SMALL = 9
-STOP_CONDITION = 10
-P_BOUND = 11
-FOLD_NOT_LOCATED = 12
+from ..continuation import STOP
 
-#: name and message of each code (index = code)
-STATUS = (
-    ("solved", "solved: the value is a converged root / located fold"),
-    ("no_bracket", "no sign change of the mode test function within beta_n_bounds (no "
-                   "threshold of this family there, or an even number of roots in one scan cell)"),
-    ("not_converged", "the root finder did not converge within max_steps"),
-    ("nonfinite", "a non-finite value appeared (test function or root)"),
-    ("padding", "padding point (not part of the grid; never in a returned map)"),
-    ("threshold_failed", "the ridge threshold n = 2 was not found (see its numeric status), "
-                         "so no branch was switched"),
-    ("switch_failed", "Newton did not converge at the first point of the ridge branch"),
-    ("fell_back", "the switched point lies on the circle: Newton fell back onto the "
-                  "circular branch"),
-    ("no_fold", "no fold of the ridge branch within the step budget (num_points)"),
-    ("step_too_small", "the branch stopped before its fold: the corrector failed down to ds_min"),
-    ("stop_condition", "the branch stopped before its fold: beta reached the model's edge or "
-                       "|mu| grew past MU_STOP (discretisation too coarse)"),
-    ("p_bound", "the branch reached a bound of beta_n before its fold"),
-    ("fold_not_located", "a fold was bracketed but the bordered solve along the branch did not "
-                         "converge"),
-)
 
-NAMES = tuple(name for name, _ in STATUS)
-MESSAGES = {name: msg for name, msg in STATUS}
+class RESULTS(STOP):
+    """Why a map point has its value (or `NaN`).  Inherited from the continuation layer
+    (:class:`continuation.STOP`) and used by the window map where the branch stopped
+    before its fold: `p_bound`, `step_too_small`, `stop_condition` (for the ring: `beta`
+    at the model's edge or `|mu|` past `MU_STOP`, discretisation too coarse), and
+    `nonfinite` (also a non-finite test function or root of the numeric map)."""
+
+    solved = "solved: the value is a converged root / located fold"
+    no_bracket = ("no sign change of the mode test function within beta_n_bounds (no threshold "
+                  "of this family there, or an even number of roots in one scan cell)")
+    not_converged = "the root finder did not converge within max_steps"
+    padding = "padding point (not part of the grid; never in a returned map)"
+    threshold_failed = ("the ridge threshold n = 2 was not found (see its numeric status), so no "
+                        "branch was switched")
+    switch_failed = "Newton did not converge at the first point of the ridge branch"
+    fell_back = ("the switched point lies on the circle: Newton fell back onto the circular "
+                 "branch")
+    no_fold = "no fold of the ridge branch within the step budget (num_points)"
+    fold_not_located = ("a fold was bracketed but the bordered solve along the branch did not "
+                        "converge")
+
+
+#: the stored integer of each status is its index here (NPZ, JSON, map tiles)
+NAMES = ("solved", "no_bracket", "not_converged", "nonfinite", "padding", "threshold_failed",
+         "switch_failed", "fell_back", "no_fold", "step_too_small", "stop_condition", "p_bound",
+         "fold_not_located")
+
+# stored integer of each member of RESULTS (-1: a member that no map stores)
+_CODE_OF_VALUE = np.full(len(RESULTS), -1, np.int32)
+for _code, _name in enumerate(NAMES):
+    _CODE_OF_VALUE[getattr(RESULTS, _name)._value] = _code
+del _code, _name
+
+
+def to_code(result):
+    """The stored integer of a :class:`RESULTS` item (`int32` array under a trace, else
+    a Python `int`)."""
+    code = jnp.asarray(_CODE_OF_VALUE)[result._value]
+    return code if isinstance(code, jax.core.Tracer) else int(code)
+
+
+def from_code(code) -> RESULTS:
+    """The :class:`RESULTS` item of a stored integer.
+
+    **Raises:** `ValueError` for an integer that is not a stored status.
+    """
+    code = int(code)
+    if not 0 <= code < len(NAMES):
+        raise ValueError(f"status code must be an integer in [0, {len(NAMES) - 1}], got {code}.")
+    return getattr(RESULTS, NAMES[code])
 
 
 def status_name(code) -> str:
+    """The name of a stored integer (e.g. `"solved"`)."""
     return NAMES[int(code)]
+
+
+def status_message(code) -> str:
+    """The message of a stored integer."""
+    return RESULTS[from_code(code)]
 
 
 def count_statuses(codes) -> dict:

@@ -44,12 +44,12 @@ import optimistix as optx
 
 from .._config import batched_lapack_safe
 from ..base_state.params import RingParameters
-from ..continuation import STOP, PseudoArclength, continue_branch_fixed
+from ..continuation import PseudoArclength, continue_branch_fixed
 from ..continuation.problem import correct, wdot, wnorm
 from ..model import state as st
 from ..scenes.ring import default_algorithm, ring_problem
 from ..solvers.shooting import Shooting, ShootingUnknowns, circle_unknowns, join_point, null_vector, split_point
-from . import status as S
+from .status import RESULTS, to_code
 from .numeric import NumericThresholds, _checked, numeric_threshold_map
 from .tiles import fingerprint, run_tiles
 
@@ -174,7 +174,7 @@ def window_point(Kr_bar, beta0, threshold, threshold_status, win: WindowSettings
     """
     sh = win.shooting
     alg = win.algorithm()
-    thr_ok = threshold_status == S.SOLVED
+    thr_ok = threshold_status == to_code(RESULTS.solved)
     # a failed threshold still runs (fixed shapes) from a harmless circle point; masked
     bc = jnp.where(thr_ok, threshold, beta0 - 0.2)
     params = RingParameters(Kr_bar, beta0, bc)
@@ -194,21 +194,21 @@ def window_point(Kr_bar, beta0, threshold, threshold_status, win: WindowSettings
     xf, located = _locate_fold(problem, alg, win, X[i], br.tangents[i], X[i + 1], tp[i],
                                tp[i + 1], w)
 
-    stop = br.result
-    code = jnp.where(found, jnp.where(located, S.SOLVED, S.FOLD_NOT_LOCATED),
-           jnp.where(stop == STOP.max_points, S.NO_FOLD,
-           jnp.where(stop == STOP.step_too_small, S.STEP_TOO_SMALL,
-           jnp.where(stop == STOP.stop_condition, S.STOP_CONDITION,
-           jnp.where(stop == STOP.p_bound, S.P_BOUND,
-           jnp.where(stop == STOP.nonfinite, S.NONFINITE, S.SWITCH_FAILED))))))
-    code = jnp.where(valid[0] & ~moved, S.FELL_BACK, code)
-    code = jnp.where(~valid[0], S.SWITCH_FAILED, code)
-    code = jnp.where(thr_ok, code, S.THRESHOLD_FAILED)
-    solved = code == S.SOLVED
+    # the continuation's stop before a fold is the point's status, except the step budget
+    stop = RESULTS.promote(br.result)
+    before_fold = ((stop == RESULTS.step_too_small) | (stop == RESULTS.stop_condition)
+                   | (stop == RESULTS.p_bound) | (stop == RESULTS.nonfinite))
+    code = RESULTS.where(before_fold, stop, RESULTS.switch_failed)
+    code = RESULTS.where(stop == RESULTS.max_points, RESULTS.no_fold, code)
+    code = RESULTS.where(found, RESULTS.where(located, RESULTS.solved, RESULTS.fold_not_located), code)
+    code = RESULTS.where(valid[0] & ~moved, RESULTS.fell_back, code)
+    code = RESULTS.where(~valid[0], RESULTS.switch_failed, code)
+    code = RESULTS.where(thr_ok, code, RESULTS.threshold_failed)
+    solved = code == RESULTS.solved
     uf, pf = split_point(xf)
     fold = jnp.where(solved, pf, jnp.nan)
     return dict(threshold=jnp.where(thr_ok, threshold, jnp.nan), fold=fold,
-                width=fold - threshold, status=code.astype(jnp.int32),
+                width=fold - threshold, status=to_code(code),
                 fold_mu=jnp.where(solved, ShootingUnknowns.mu_of(uf), jnp.nan),
                 fold_index=jnp.where(found, i, -1), num_valid=jnp.sum(valid),
                 newton_steps=jnp.sum(jnp.where(valid, br.newton_steps, 0)))
