@@ -1,11 +1,17 @@
 r"""Pieces shared by the least-squares fits (:mod:`.pinch_fit`, :mod:`.ring_fit`,
-:mod:`.ring_branch_fit`): standard errors from the Jacobian at the optimum, and residuals
+:mod:`.ring_branch_fit`): the statistics every fit reports (:class:`AbstractFit`,
+:func:`fit_statistics`), standard errors from the Jacobian at the optimum, and residuals
 whose Jacobian is materialised for Levenberg--Marquardt.
 """
 
+from typing import ClassVar
+
+import equinox as eqx
 import jax
 import jax.numpy as jnp
 import numpy as np
+import optimistix as optx
+from jaxtyping import Array, Float
 
 #: beyond this condition number of J, 1/s**2 is dominated by rounding (float64)
 SINGULAR_CONDITION = 1e12
@@ -29,6 +35,71 @@ def jacobian_covariance(J, r):
     cov = sigma2 * (vt.T / s[None, :] ** 2) @ vt
     cov = jnp.where(singular, jnp.inf, cov)
     return cov, jnp.sqrt(jnp.diag(cov)), sigma2, cond
+
+
+class AbstractFit(eqx.Module):
+    """The statistics of a least-squares fit at its optimum, shared by every fit result
+    (:func:`fit_statistics` computes them).
+
+    - `residuals`: model minus data, `(N,)`; `rss`, `residual_norm` (`sqrt(rss)`);
+      `sigma`: `sqrt(rss / dof)`, the estimated noise of the data.
+    - `covariance` `(p, p)` of the fitted unknowns; `jac_condition`: condition number of
+      the Jacobian of the residuals.
+    - `converged`: `True` only if Levenberg--Marquardt succeeded, every inner solve at
+      the optimum succeeded and the standard errors are finite.
+    - `result` (:class:`optimistix.RESULTS`), `num_steps`; `dof` (static, `N - p`).
+    """
+
+    residuals: Float[Array, " N"]
+    rss: Float[Array, ""]
+    residual_norm: Float[Array, ""]
+    sigma: Float[Array, ""]
+    covariance: Float[Array, "p p"]
+    jac_condition: Float[Array, ""]
+    converged: Array
+    result: optx.RESULTS
+    num_steps: Array
+    dof: int = eqx.field(static=True)
+
+    def _failures(self) -> tuple:
+        """The messages that may explain a failed fit, most specific first (`""`: does
+        not apply); the optimiser's message and then the inner solves' by default."""
+        return optx.RESULTS[self.result], self._inner_failure()
+
+    def _inner_failure(self) -> str:
+        return ""
+
+    #: the reason when nothing else explains a failed fit
+    _singular: ClassVar[str] = "the Jacobian at the optimum is singular: the parameters are not identified"
+
+    @property
+    def reason(self) -> str:
+        """Why the fit stopped, in words ("converged" on success)."""
+        if bool(self.converged):
+            return "converged"
+        return next((m for m in self._failures() if m), self._singular)
+
+
+def fit_statistics(J, r, result, inner_ok, *, inf_errors_unless_ok: bool = False):
+    """The fields of :class:`AbstractFit` (a dict, `num_steps` apart) and the standard
+    errors `se` `(p,)` from the Jacobian `J` `(N, p)` and the residuals `r` `(N,)` at the
+    optimum (:func:`jacobian_covariance`), the optimiser's `result` and whether every inner
+    solve at the optimum succeeded (`inner_ok`, a bool or a traced scalar);
+    `inf_errors_unless_ok`: covariance and errors `inf` when an inner solve failed (no
+    meaningful errors from failed solves).
+
+    **Returns:** `(se, fields)`.
+    """
+    N, p = J.shape
+    cov, se, sigma2, cond = jacobian_covariance(J, r)
+    if inf_errors_unless_ok and not inner_ok:
+        cov = jnp.full((p, p), jnp.inf)
+        se = jnp.full((p,), jnp.inf)
+    rss = jnp.sum(r**2)
+    converged = (result == optx.RESULTS.successful) & inner_ok & jnp.all(jnp.isfinite(se))
+    return se, dict(residuals=r, rss=rss, residual_norm=jnp.sqrt(rss), sigma=jnp.sqrt(sigma2),
+                    covariance=cov, jac_condition=cond, converged=converged, result=result,
+                    dof=N - p)
 
 
 def callback_residuals(evaluate, num_residuals: int, num_unknowns: int):

@@ -36,12 +36,12 @@ from .._config import check_x64
 from .._validation import check_finite, check_positive
 from ..model.ridge import LinearRidge
 from ..scenes.pinch import PinchShooting, _outputs, _solve
-from ._least_squares import jacobian_covariance
+from ._least_squares import AbstractFit, fit_statistics
 
 __all__ = ["PinchFit", "fit_pinch", "pinch_fit_objective", "kr_bar_from_kr_hat"]
 
 
-class PinchFit(eqx.Module):
+class PinchFit(AbstractFit):
     """Result of :func:`fit_pinch` (angles in radians, loads as `f_hat = f w**2 / B`).
 
     - `Kr_hat`, `Kr_hat_se`: estimate and standard error (delta method from log).
@@ -49,16 +49,12 @@ class PinchFit(eqx.Module):
     - `beta_n`, `beta_n_se`: natural half ridge angle; `beta_n_se = 0` when it was fixed.
     - `forces`, `forces_se`: fitted loads `f_i` and their standard errors.
     - `theta0_model`, `phi_model`: the model's angles at the fitted loads.
-    - `residuals`: model minus data, `(theta0 residuals, phi residuals)` concatenated.
-    - `rss`, `residual_norm`: residual sum of squares and its square root.
-    - `sigma`: `sqrt(rss / dof)`, the estimated noise per angle.
-    - `covariance`: `sigma**2 (J^T J)**-1` over the unknowns `(log Kr_hat, [beta_n], f)`.
-    - `jac_condition`: condition number of `J` at the optimum (large: poorly identified).
-    - `converged`: `True` only if Levenberg--Marquardt succeeded, every shooting solve at
-      the optimum succeeded and the standard errors are finite.
-    - `result`: :class:`optimistix.RESULTS` of the least-squares solve.
-    - `num_steps`: Levenberg--Marquardt steps taken.
-    - `fit_beta_n`, `dof` (static): whether `beta_n` was fitted; `2 m - p`.
+    - the statistics of :class:`AbstractFit`: `residuals` (model minus data,
+      `(theta0 residuals, phi residuals)` concatenated), `rss`, `residual_norm`, `sigma`
+      (the estimated noise per angle), `covariance` over the unknowns
+      `(log Kr_hat, [beta_n], f)`, `jac_condition`, `converged` (the inner solves: every
+      shooting solve at the optimum), `result`, `num_steps`, `dof` (`2 m - p`).
+    - `fit_beta_n` (static): whether `beta_n` was fitted.
     """
 
     Kr_hat: Float[Array, ""]
@@ -71,28 +67,11 @@ class PinchFit(eqx.Module):
     forces_se: Float[Array, " m"]
     theta0_model: Float[Array, " m"]
     phi_model: Float[Array, " m"]
-    residuals: Float[Array, " 2*m"]
-    rss: Float[Array, ""]
-    residual_norm: Float[Array, ""]
-    sigma: Float[Array, ""]
-    covariance: Float[Array, "p p"]
-    jac_condition: Float[Array, ""]
-    converged: Array
-    result: optx.RESULTS
-    num_steps: Array
     fit_beta_n: bool = eqx.field(static=True)
-    dof: int = eqx.field(static=True)
 
-    @property
-    def reason(self) -> str:
-        """Why the fit stopped, in words ("converged" on success)."""
-        if bool(self.converged):
-            return "converged"
-        message = optx.RESULTS[self.result]
-        if message:
-            return message
+    def _inner_failure(self) -> str:
         if not bool(jnp.all(jnp.isfinite(jnp.diag(self.covariance)))):
-            return "the Jacobian at the optimum is singular: the parameters are not identified"
+            return ""  # singular
         return "a shooting solve failed at the optimum (no equilibrium found for some load)"
 
 
@@ -185,19 +164,14 @@ def _fit_jit(z0, theta0, phi, beta_n_fixed, fit_beta_n, solver, rtol, atol, max_
     th, ph, inner = _model(z, beta_n_fixed, fit_beta_n, solver)
     r = jnp.concatenate([th - theta0, ph - phi])
     J = jax.jacfwd(fn)(z, args)
-    m2, p = J.shape
-    rss = jnp.sum(r**2)
-    cov, se, sigma2, cond = jacobian_covariance(J, r)
+    inner_ok = jnp.all(inner == optx.RESULTS.successful)
+    se, stats = fit_statistics(J, r, sol.result, inner_ok)
     log_Kr, beta_n, forces = _unpack(z, beta_n_fixed, fit_beta_n)
     if fit_beta_n:
         beta_n_se, forces_se = se[1], se[2:]
     else:
         beta_n_se, forces_se = jnp.zeros(()), se[1:]
     Kr = jnp.exp(log_Kr)
-    inner_ok = jnp.all(inner == optx.RESULTS.successful)
-    converged = (
-        (sol.result == optx.RESULTS.successful) & inner_ok & jnp.all(jnp.isfinite(se))
-    )
     return PinchFit(
         Kr_hat=Kr,
         Kr_hat_se=Kr * se[0],
@@ -209,17 +183,9 @@ def _fit_jit(z0, theta0, phi, beta_n_fixed, fit_beta_n, solver, rtol, atol, max_
         forces_se=forces_se,
         theta0_model=th,
         phi_model=ph,
-        residuals=r,
-        rss=rss,
-        residual_norm=jnp.sqrt(rss),
-        sigma=jnp.sqrt(sigma2),
-        covariance=cov,
-        jac_condition=cond,
-        converged=converged,
-        result=sol.result,
         num_steps=sol.stats["num_steps"],
         fit_beta_n=fit_beta_n,
-        dof=m2 - p,
+        **stats,
     )
 
 

@@ -47,7 +47,7 @@ from ..solvers import NewtonOptions, Shooting, mode_guess
 from ..solvers.results import RESULTS
 from ..solvers.shooting import family_code
 from ..solvers.solve import _solve
-from ._least_squares import callback_residuals, jacobian_covariance
+from ._least_squares import AbstractFit, callback_residuals, fit_statistics
 from .ring_fit import _closed_form_coefficients
 
 __all__ = ["BranchFit", "fit_branch", "ridge_branch_points"]
@@ -136,19 +136,19 @@ def ridge_branch_points(
     return I, J, ok, new_nodes
 
 
-class BranchFit(eqx.Module):
+class BranchFit(AbstractFit):
     """Result of :func:`fit_branch`.
 
     - `Kr_bar`, `Kr_bar_se`, `log_Kr_bar`, `log_Kr_bar_se`: estimate and standard errors.
     - `beta0`, `beta0_se`: fitted (or given, then `beta0_se = 0`) circular ridge angle.
-    - `I_r_model` `(m,)`, `residuals` (model minus data), `jacobian` `(m, p)` at the optimum.
-    - `rss`, `residual_norm`, `sigma` (`sqrt(rss / dof)`), `covariance` `(p, p)` over
-      `(log Kr_bar, [beta0])`, `jac_condition`.
+    - `I_r_model` `(m,)`, `jacobian` `(m, p)` at the optimum.
     - `solves_ok` `(m,)`: each shooting solve at the optimum converged on the branch.
-    - `converged`: `True` only if Levenberg--Marquardt succeeded, every solve at the
-      optimum converged on the branch and the standard errors are finite.
-    - `result`, `num_steps`, `num_evaluations` (residual evaluations, each one batched
-      solve); `fit_beta0`, `dof` (static).
+    - the statistics of :class:`AbstractFit`: `residuals` (model minus data), `rss`,
+      `residual_norm`, `sigma`, `covariance` `(p, p)` over `(log Kr_bar, [beta0])` (`inf`
+      when a solve failed), `jac_condition`, `converged` (the inner solves: every solve on
+      the branch), `result`, `num_steps`, `dof` (`m - p`).
+    - `num_evaluations` (residual evaluations, each one batched solve), `fit_beta0`
+      (static).
     """
 
     Kr_bar: Float[Array, ""]
@@ -158,34 +158,19 @@ class BranchFit(eqx.Module):
     beta0: Float[Array, ""]
     beta0_se: Float[Array, ""]
     I_r_model: Float[Array, " m"]
-    residuals: Float[Array, " m"]
     jacobian: Float[Array, "m p"]
-    rss: Float[Array, ""]
-    residual_norm: Float[Array, ""]
-    sigma: Float[Array, ""]
-    covariance: Float[Array, "p p"]
-    jac_condition: Float[Array, ""]
     solves_ok: Array
-    converged: Array
-    result: optx.RESULTS
-    num_steps: Array
     num_evaluations: int = eqx.field(static=True)
     fit_beta0: bool = eqx.field(static=True)
-    dof: int = eqx.field(static=True)
 
-    @property
-    def reason(self) -> str:
-        """Why the fit stopped, in words ("converged" on success)."""
-        if bool(self.converged):
-            return "converged"
-        if not bool(np.all(np.asarray(self.solves_ok))):
-            bad = np.flatnonzero(~np.asarray(self.solves_ok)).tolist()
-            return (f"the shooting solve failed or fell back onto the circle at points {bad} "
-                    "at the optimum")
-        message = optx.RESULTS[self.result]
-        if message:
-            return message
-        return "the Jacobian at the optimum is singular: the parameters are not identified"
+    def _failures(self) -> tuple:  # failed solves first: the optimiser's steps depend on them
+        return self._inner_failure(), optx.RESULTS[self.result]
+
+    def _inner_failure(self) -> str:
+        if bool(np.all(np.asarray(self.solves_ok))):
+            return ""
+        bad = np.flatnonzero(~np.asarray(self.solves_ok)).tolist()
+        return f"the shooting solve failed or fell back onto the circle at points {bad} at the optimum"
 
 
 class _WarmStartModel:
@@ -335,21 +320,12 @@ def fit_branch(
     I, Jfull, ok, _ = model.solve(z)
     J = Jfull if fit_beta0 else Jfull[:, :1]
     r = jnp.asarray(I - I_r)
-    cov, se, sigma2, cond = jacobian_covariance(jnp.asarray(J), r)
-    ok_all = bool(np.all(ok))
-    if not ok_all:  # no meaningful errors from failed solves
-        cov = jnp.full((p, p), jnp.inf)
-        se = jnp.full((p,), jnp.inf)
+    se, stats = fit_statistics(jnp.asarray(J), r, result, bool(np.all(ok)), inf_errors_unless_ok=True)
     Kr = jnp.exp(jnp.asarray(z[0]))
-    rss = jnp.sum(r**2)
-    converged = (result == optx.RESULTS.successful) & ok_all & jnp.all(jnp.isfinite(se))
     return BranchFit(
         Kr_bar=Kr, Kr_bar_se=Kr * se[0], log_Kr_bar=jnp.asarray(z[0]), log_Kr_bar_se=se[0],
         beta0=jnp.asarray(model.unpack(z)[1]),
         beta0_se=se[1] if fit_beta0 else jnp.zeros(()),
-        I_r_model=jnp.asarray(I), residuals=r, jacobian=jnp.asarray(J), rss=rss,
-        residual_norm=jnp.sqrt(rss), sigma=jnp.sqrt(sigma2), covariance=cov,
-        jac_condition=cond, solves_ok=jnp.asarray(ok), converged=converged, result=result,
-        num_steps=num_steps, num_evaluations=model.count, fit_beta0=bool(fit_beta0),
-        dof=int(beta_n.shape[0]) - p,
+        I_r_model=jnp.asarray(I), jacobian=jnp.asarray(J), solves_ok=jnp.asarray(ok),
+        num_steps=num_steps, num_evaluations=model.count, fit_beta0=bool(fit_beta0), **stats,
     )

@@ -53,6 +53,7 @@ unweighted approximation.  As `Kr_bar -> oo` the threshold tends to
 
 import functools
 import math
+from typing import ClassVar
 
 import equinox as eqx
 import jax
@@ -75,7 +76,7 @@ from ..base_state.params import RingParameters
 from ..base_state.ring import beta0_from_gamma
 from ..model import state as st
 from ..stability.circle_modes import corotating_jacobian
-from ._least_squares import callback_residuals, jacobian_covariance
+from ._least_squares import AbstractFit, callback_residuals, fit_statistics
 
 __all__ = [
     "OnsetFit",
@@ -249,22 +250,21 @@ def ridge_onset(Kr_bar, beta0, n=2, *, guess_offset=0.0, derivatives=False):
     return out
 
 
-class OnsetFit(eqx.Module):
+class OnsetFit(AbstractFit):
     """Result of :func:`fit_onset` (angles in radians).
 
     - `Kr_bar`, `Kr_bar_se`: estimate and standard error (delta method from the log).
     - `log_Kr_bar`, `log_Kr_bar_se`: the fitted unknown and its standard error.
     - `beta0`: the circular ridge angles of the data (from `gamma` when given), `(m,)`.
     - `beta_n_model`: the fitted thresholds at the data's `beta0`, `(m,)`.
-    - `residuals`: model minus data, `(m,)`; `jacobian`: `d residuals / d log Kr_bar`
-      `(m, 1)` at the optimum (implicit function theorem); `rss`, `residual_norm`; `sigma`:
-      `sqrt(rss / dof)`, the estimated noise of `beta_n`.
-    - `covariance` `(1, 1)` (of `log Kr_bar`); `jac_condition`.
+    - `jacobian`: `d residuals / d log Kr_bar` `(m, 1)` at the optimum (implicit
+      function theorem).
     - `thresholds_ok` `(m,)`: each threshold solve at the optimum converged on a ridge mode.
-    - `converged`: `True` only if Levenberg--Marquardt succeeded, every threshold solve
-      at the optimum succeeded and the standard error is finite.
-    - `result` (:class:`optimistix.RESULTS`), `num_steps`; `n` (the wavenumber); `dof`
-      (static, `m - 1`).
+    - `n`: the wavenumber.
+    - the statistics of :class:`AbstractFit`: `residuals` `(m,)`, `rss`, `residual_norm`,
+      `sigma` (the estimated noise of `beta_n`), `covariance` `(1, 1)` (of `log Kr_bar`),
+      `jac_condition`, `converged` (the inner solves: the thresholds), `result`,
+      `num_steps`, `dof` (`m - 1`).
     """
 
     Kr_bar: Float[Array, ""]
@@ -273,33 +273,17 @@ class OnsetFit(eqx.Module):
     log_Kr_bar_se: Float[Array, ""]
     beta0: Float[Array, " m"]
     beta_n_model: Float[Array, " m"]
-    residuals: Float[Array, " m"]
     jacobian: Float[Array, "m 1"]
-    rss: Float[Array, ""]
-    residual_norm: Float[Array, ""]
-    sigma: Float[Array, ""]
-    covariance: Float[Array, "1 1"]
-    jac_condition: Float[Array, ""]
     thresholds_ok: Array
-    converged: Array
-    result: optx.RESULTS
-    num_steps: Array
     n: Array
-    dof: int = eqx.field(static=True)
 
-    @property
-    def reason(self) -> str:
-        """Why the fit stopped, in words ("converged" on success)."""
-        if bool(self.converged):
-            return "converged"
-        message = optx.RESULTS[self.result]
-        if message:
-            return message
-        if not bool(jnp.all(self.thresholds_ok)):
-            bad = np.flatnonzero(~np.asarray(self.thresholds_ok)).tolist()
-            return (f"the threshold solve failed (or found a centerline mode) at points {bad} "
-                    "at the optimum")
-        return "the Jacobian at the optimum is singular: Kr_bar is not identified"
+    _singular: ClassVar[str] = "the Jacobian at the optimum is singular: Kr_bar is not identified"
+
+    def _inner_failure(self) -> str:
+        if bool(jnp.all(self.thresholds_ok)):
+            return ""
+        bad = np.flatnonzero(~np.asarray(self.thresholds_ok)).tolist()
+        return f"the threshold solve failed (or found a centerline mode) at points {bad} at the optimum"
 
 
 #: a failed threshold solve counts as a residual this large (radians), with a zero
@@ -427,16 +411,12 @@ def fit_onset(
     b, ok, dlogK = _onset_model(float(z[0]), beta0_j, n_j)
     r = jnp.asarray(b - beta_n)
     J = jnp.asarray(dlogK)[:, None]
-    cov, se, sigma2, cond = jacobian_covariance(J, r)
+    se, stats = fit_statistics(J, r, result, bool(np.all(ok)))
     Kr = jnp.exp(z[0])
-    rss = jnp.sum(r**2)
-    converged = (result == optx.RESULTS.successful) & bool(np.all(ok)) & jnp.all(jnp.isfinite(se))
     return OnsetFit(
         Kr_bar=Kr, Kr_bar_se=Kr * se[0], log_Kr_bar=z[0], log_Kr_bar_se=se[0], beta0=beta0_j,
-        beta_n_model=jnp.asarray(b), residuals=r, jacobian=J, rss=rss,
-        residual_norm=jnp.sqrt(rss), sigma=jnp.sqrt(sigma2), covariance=cov,
-        jac_condition=cond, thresholds_ok=jnp.asarray(ok), converged=converged, result=result,
-        num_steps=num_steps, n=n_j, dof=int(beta_n.shape[0]) - 1,
+        beta_n_model=jnp.asarray(b), jacobian=J, thresholds_ok=jnp.asarray(ok), n=n_j,
+        num_steps=num_steps, **stats,
     )
 
 
