@@ -58,14 +58,7 @@ from bistrip_jax.base_state import RingParameters  # noqa: E402
 from bistrip_jax.scenes import ring  # noqa: E402
 from bistrip_jax.solvers import Shooting, shooting_jacobian, solve_ring  # noqa: E402
 from bistrip_jax.solvers import postprocess  # noqa: E402
-from bistrip_jax.solvers.shooting import (  # noqa: E402
-    circle_nodes,
-    family_code,
-    nodes_from_unknowns,
-    shooting_residual,
-    state_scale,
-    unknowns_from_nodes,
-)
+from bistrip_jax.solvers.shooting import circle_nodes, family_code, shooting_residual  # noqa: E402
 
 RESULTS = Path(__file__).resolve().parent / "results"
 KR, BETA0 = 155.0, 0.535
@@ -123,7 +116,7 @@ def measure_threshold(sh):
 
     def sigma_min(b):
         p = RingParameters(KR, BETA0, b)
-        z = unknowns_from_nodes(circle_nodes(p, sh), state_scale(p))
+        z = sh.pack(circle_nodes(p, sh), p)
         J = np.asarray(jac(z, p, sh, family_code("none")))
         return np.linalg.svd(J, compute_uv=False)[-1] if np.all(np.isfinite(J)) else np.inf
 
@@ -276,7 +269,7 @@ def measure_float32(out_dir):
     dz = -np.linalg.solve(J, F32)  # the Newton correction a float32 residual asks for
 
     def I_r_of(zz):
-        nodes, _ = nodes_from_unknowns(zz, sh.num_segments, state_scale(p))
+        nodes = sh.unpack(zz, p).nodes
         return postprocess.indicators(postprocess.dense_states(sh, nodes, p, 8)[1])[0]
 
     _, dI = jax.jvp(I_r_of, (sol.z,), (jax.numpy.asarray(dz),))
@@ -298,7 +291,7 @@ def float32_worker(path_in, path_out):
     p = RingParameters(KR, BETA0, 0.18)
     z = jnp.asarray(np.load(path_in).astype(np.float32))
     F = shooting_residual(z, p, sh, "ridge")
-    nodes, _ = nodes_from_unknowns(z, sh.num_segments, state_scale(p))
+    nodes = sh.unpack(z, p).nodes
     I_r = postprocess.indicators(postprocess.dense_states(sh, nodes, p, 8)[1])[0]
     Path(path_out).write_text(json.dumps(dict(F=np.asarray(F, dtype=np.float64).tolist(), dtype=str(F.dtype),
                                               I_r_float32=float(I_r))))

@@ -7,6 +7,7 @@ determinant test of the co-rotating Jacobian of the full ODE); implicit derivati
 central differences vs `jax.grad` of the closed form; synthetic data from known parameters.
 """
 
+import dataclasses
 import math
 
 import jax
@@ -221,6 +222,23 @@ def test_onset_fit_that_runs_out_of_steps_is_flagged():
     fit = fit_onset(beta_n, beta0=ONSET_BETA0, Kr_bar_init=1.0, max_steps=1)
     assert not bool(fit.converged)
     assert "maximum number of steps" in fit.reason
+    # the shared statistics and reason of every fit result (fitting._least_squares)
+    import equinox as eqx
+    import optimistix as optx
+    from bistrip_jax.fitting import BranchFit, OnsetFit, PinchFit
+    from bistrip_jax.fitting._least_squares import AbstractFit
+
+    shared = ("residuals", "rss", "residual_norm", "sigma", "covariance", "jac_condition",
+              "converged", "result", "num_steps", "dof")
+    for cls in (OnsetFit, PinchFit, BranchFit):
+        assert issubclass(cls, AbstractFit)
+        assert set(shared) <= {f.name for f in dataclasses.fields(cls)}
+    assert fit.dof == len(beta_n) - 1 and float(fit.rss) == pytest.approx(float(np.sum(np.asarray(fit.residuals) ** 2)))
+    ok = eqx.tree_at(lambda f: (f.result, f.thresholds_ok), fit,
+                     (optx.RESULTS.successful, jnp.ones_like(fit.thresholds_ok)))
+    bad = eqx.tree_at(lambda f: f.thresholds_ok, ok, ok.thresholds_ok.at[1].set(False))
+    assert "threshold solve failed" in bad.reason and "[1]" in bad.reason
+    assert ok.reason == "the Jacobian at the optimum is singular: Kr_bar is not identified"
 
 
 def test_onset_fit_bad_input():

@@ -21,7 +21,7 @@ def dense_states(shooting: Shooting, nodes, params: RingParameters, points_per_s
     ts = np.arange(points_per_segment, dtype=float) * (h / points_per_segment)
     Xs = jax.vmap(lambda X: shooting.integrate_dense(X, ode_args(params), points_per_segment))(nodes)
     s = (jnp.arange(shooting.num_segments, dtype=float)[:, None] * h + ts[None, :]).ravel()
-    return s, Xs.reshape(-1, 17)
+    return s, Xs.reshape(-1, st.STATE_SIZE)
 
 
 _dense_states = export_jit(dense_states)

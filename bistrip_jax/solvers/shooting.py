@@ -236,7 +236,7 @@ class Shooting(eqx.Module):
         stages): `jax.jacfwd` through the solve.
         """
         theta, unravel = ravel_pytree(args)
-        n, m = 17, 17 + theta.shape[0]
+        n, m = st.STATE_SIZE, st.STATE_SIZE + theta.shape[0]
         if not self.variational:
             def f(v):
                 out = self.integrate(v[:n], unravel(v[n:]))
@@ -316,7 +316,8 @@ def _flow_jvp(static, unravel, primals, tangents):
     nodes, theta, dynamic = primals
     d_nodes, d_theta, _ = tangents
     ends, J = _ends_and_jacobians(eqx.combine(dynamic, static), nodes, unravel(theta))
-    d_ends = jnp.einsum("kij,kj->ki", J[:, :, :17], d_nodes) + jnp.einsum("kip,p->ki", J[:, :, 17:], d_theta)
+    n = st.STATE_SIZE  # J = [dX_end/dX_0 | dX_end/dtheta]
+    d_ends = jnp.einsum("kij,kj->ki", J[:, :, :n], d_nodes) + jnp.einsum("kip,p->ki", J[:, :, n:], d_theta)
     return ends, d_ends
 
 

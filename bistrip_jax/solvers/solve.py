@@ -224,7 +224,7 @@ def _initial_nodes(params, guess, seed, n, amplitude, family, shooting):
     if isinstance(guess, RingSolution):
         guess = guess.nodes
     guess = np.asarray(guess)
-    if guess.shape != (shooting.num_segments, 17):
+    if guess.shape != (shooting.num_segments, st.STATE_SIZE):
         raise ValueError(
             f"guess must have shape (num_segments, 17) = ({shooting.num_segments}, 17) (the state at "
             f"the segment starts), got {guess.shape}. Pass a RingSolution of the same Shooting, or "

@@ -42,6 +42,12 @@ from ..solvers.postprocess import energy_density
 from . import energy as en
 
 
+#: a cell's local variables `q = (beta, beta', Omega_III)` (:func:`_local_variables`)
+Q_BETA, Q_BETA_P, Q_OMEGA_III = 0, 1, 2
+#: the closure multipliers `lambda = (rotation (3), translation (3))` (`energy.closure`)
+LAMBDA_ROTATION, LAMBDA_TRANSLATION = slice(0, 3), slice(3, 6)
+
+
 def _affine(expo, shift):
     """4x4 affine matrices `[[E, g], [0, 1]]` from `E` `(..., 3, 3)` and `g` `(..., 3)`."""
     top = jnp.concatenate([expo, shift[..., None]], axis=-1)
@@ -52,24 +58,25 @@ def _affine(expo, shift):
 def _cell_map(q, kappa_g, h):
     """A cell's affine map from its local variables `q = (beta, beta', Omega_III)`
     (`energy._cell_maps`; it does not read `beta'`)."""
-    w = jnp.stack([jnp.zeros_like(q[0]), omega_II_from_beta(q[0], kappa_g), q[2]])
+    w = jnp.stack([jnp.zeros_like(q[Q_BETA]), omega_II_from_beta(q[Q_BETA], kappa_g), q[Q_OMEGA_III]])
     expo, integ = en._cell_maps(w, h)
     return _affine(expo, integ[:, 2])
 
 
 def _cell_energy(q, params, h):
     """`h e(q)`: one cell's share of :func:`stability.energy.discrete_energy`."""
-    X = jnp.zeros((st.STATE_SIZE,), q.dtype).at[st.BETA].set(q[0]).at[st.BETA_P].set(q[1])
-    return h * energy_density(X.at[st.OMEGA_III].set(q[2]), params)
+    X = jnp.zeros((st.STATE_SIZE,), q.dtype).at[st.BETA].set(q[Q_BETA]).at[st.BETA_P].set(q[Q_BETA_P])
+    return h * energy_density(X.at[st.OMEGA_III].set(q[Q_OMEGA_III]), params)
 
 
 def _functional(lam):
     r"""`C` with $\lambda\cdot g(F) = \mathrm{tr}(C^T F)$ for the closure of
     :func:`stability.energy.closure` (axial vector of the skew part of `E`, then `g`)."""
     C = jnp.zeros((4, 4), lam.dtype)
+    rotation = lam[LAMBDA_ROTATION]
     for k, (i, j) in enumerate(((2, 1), (0, 2), (1, 0))):
-        C = C.at[i, j].add(0.5 * lam[k]).at[j, i].add(-0.5 * lam[k])
-    return C.at[:3, 3].set(lam[3:])
+        C = C.at[i, j].add(0.5 * rotation[k]).at[j, i].add(-0.5 * rotation[k])
+    return C.at[:3, 3].set(lam[LAMBDA_TRANSLATION])
 
 
 def _prefix_suffix(M):
