@@ -102,6 +102,15 @@ def fit_statistics(J, r, result, inner_ok, *, inf_errors_unless_ok: bool = False
                     dof=N - p)
 
 
+@eqx.filter_jit
+def levenberg_marquardt(fn, z0, data, rtol, atol, max_steps):
+    """`optimistix.least_squares` of `fn(z, data)` from `z0` by Levenberg--Marquardt
+    (`throw=False`), jitted: `(z, result, num_steps)`."""
+    sol = optx.least_squares(fn, optx.LevenbergMarquardt(rtol=rtol, atol=atol), z0,
+                             args=data, max_steps=max_steps, throw=False)
+    return sol.value, sol.result, sol.stats["num_steps"]
+
+
 def callback_residuals(evaluate, num_residuals: int, num_unknowns: int):
     r"""Residuals `r(z) - data` for :func:`optimistix.least_squares` whose values and
     Jacobian come from a host function `evaluate(z) -> (r (N,), J (N, p))` (NumPy arrays),

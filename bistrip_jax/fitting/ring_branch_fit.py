@@ -47,7 +47,7 @@ from ..solvers import NewtonOptions, Shooting, mode_guess
 from ..solvers.results import RESULTS
 from ..solvers.shooting import family_code
 from ..solvers.solve import _solve
-from ._least_squares import AbstractFit, callback_residuals, fit_statistics
+from ._least_squares import AbstractFit, callback_residuals, fit_statistics, levenberg_marquardt
 from .ring_fit import _closed_form_coefficients
 
 __all__ = ["BranchFit", "fit_branch", "ridge_branch_points"]
@@ -205,13 +205,6 @@ class _WarmStartModel:
         return I, np.where(ok[:, None], J, 0.0)
 
 
-@eqx.filter_jit
-def _lm_jit(fn, z0, data, rtol, atol, max_steps):
-    sol = optx.least_squares(fn, optx.LevenbergMarquardt(rtol=rtol, atol=atol), z0,
-                             args=data, max_steps=max_steps, throw=False)
-    return sol.value, sol.result, sol.stats["num_steps"]
-
-
 def _check_branch_data(beta_n, I_r, fit_beta0):
     check_x64()
     beta_n = np.asarray(beta_n, dtype=float)
@@ -314,7 +307,7 @@ def fit_branch(
     p = 2 if fit_beta0 else 1
     z0 = np.array([math.log(Kr0), beta0][:p])
     fn = callback_residuals(model, beta_n.shape[0], p)
-    z, result, num_steps = _lm_jit(fn, jnp.asarray(z0), jnp.asarray(I_r), float(rtol),
+    z, result, num_steps = levenberg_marquardt(fn, jnp.asarray(z0), jnp.asarray(I_r), float(rtol),
                                    float(atol), max_steps)
     z = np.asarray(z)
     I, Jfull, ok, _ = model.solve(z)

@@ -55,7 +55,6 @@ import functools
 import math
 from typing import ClassVar
 
-import equinox as eqx
 import jax
 import jax.numpy as jnp
 import numpy as np
@@ -76,7 +75,7 @@ from ..base_state.params import RingParameters
 from ..base_state.ring import beta0_from_gamma
 from ..model import state as st
 from ..stability.circle_modes import corotating_jacobian
-from ._least_squares import AbstractFit, callback_residuals, fit_statistics
+from ._least_squares import AbstractFit, callback_residuals, fit_statistics, levenberg_marquardt
 
 __all__ = [
     "OnsetFit",
@@ -291,13 +290,6 @@ class OnsetFit(AbstractFit):
 FAILED_RESIDUAL = 1.0
 
 
-@eqx.filter_jit
-def _lm_jit(fn, z0, beta_n, rtol, atol, max_steps):
-    sol = optx.least_squares(fn, optx.LevenbergMarquardt(rtol=rtol, atol=atol), z0,
-                             args=beta_n, max_steps=max_steps, throw=False)
-    return sol.value, sol.result, sol.stats["num_steps"]
-
-
 def _onset_model(log_Kr, beta0, n):
     """Thresholds and `d / d log Kr_bar` at `(exp(log_Kr), beta0_i)`, NumPy arrays."""
     b, ok, dlogK, _ = _onset_eval(jnp.asarray([log_Kr, 0.0], dtype=float), beta0, n,
@@ -405,7 +397,7 @@ def fit_onset(
         check_positive("Kr_bar_init", Kr_bar_init)
     beta0_j, n_j = jnp.asarray(b0, dtype=float), jnp.asarray(float(n), dtype=float)
     fn = _onset_residual_fn(beta_n, beta0_j, n_j)
-    z, result, num_steps = _lm_jit(fn, jnp.asarray([math.log(float(Kr_bar_init))]),
+    z, result, num_steps = levenberg_marquardt(fn, jnp.asarray([math.log(float(Kr_bar_init))]),
                                    jnp.asarray(beta_n), float(rtol), float(atol), max_steps)
     # the optimum: thresholds, flags and Jacobian from the same compiled evaluation
     b, ok, dlogK = _onset_model(float(z[0]), beta0_j, n_j)

@@ -54,8 +54,10 @@ del _code, _name
 def to_code(result):
     """The stored integer of a :class:`RESULTS` item (`int32` array under a trace, else
     a Python `int`)."""
-    code = jnp.asarray(_CODE_OF_VALUE)[result._value]
-    return code if isinstance(code, jax.core.Tracer) else int(code)
+    value = result._value
+    if isinstance(value, jax.core.Tracer):
+        return jnp.asarray(_CODE_OF_VALUE)[value]
+    return int(_CODE_OF_VALUE[int(value)])
 
 
 def from_code(code) -> RESULTS:
