@@ -39,26 +39,17 @@ stops on `|mu|` and says so.
 import math
 
 import equinox as eqx
-import jax
 import jax.numpy as jnp
 import numpy as np
 
 from .._config import batched_lapack_safe
 from ..base_state.params import RingParameters
-from ..continuation import STOP, NewtonCorrector, PseudoArclength, continue_branch_fixed, fold_mask, locate_fold
+from ..continuation import NewtonCorrector, PseudoArclength, continue_branch_fixed, fold_mask, locate_fold
 from ..continuation.problem import wdot, wnorm
 from ..model import state as st
 from ..scenes.ring import default_algorithm, ring_problem
-from ..solvers.shooting import (
-    Shooting,
-    circle_nodes,
-    family_code,
-    nodes_from_unknowns,
-    shooting_residual,
-    state_scale,
-    unknowns_from_nodes,
-)
-from . import status as S
+from ..solvers.shooting import Shooting, ShootingUnknowns, circle_unknowns, join_point, null_vector, split_point
+from .status import RESULTS, to_code
 from .numeric import NumericThresholds, _checked, numeric_threshold_map
 from .tiles import fingerprint, run_tiles
 
@@ -129,21 +120,13 @@ class WindowSettings(eqx.Module):
 
 def _switch_start(params: RingParameters, sh: Shooting, w, amplitude):
     """`(x_g, d)`: the switching guess and direction at the circle point `params`."""
-    scale = state_scale(params)
-    u_bp = unknowns_from_nodes(circle_nodes(params, sh), scale)
-    J = jax.jacfwd(shooting_residual)(u_bp, params, sh, family_code("ridge"))
-    _, _, Vt = jnp.linalg.svd(J)
-    v = Vt[-1]
-
-    def circle_u(b):
-        p = RingParameters(params.Kr_bar, params.beta0, b)
-        return unknowns_from_nodes(circle_nodes(p, sh), state_scale(p))
-
-    t = jnp.concatenate([jax.jacfwd(circle_u)(params.beta_n), jnp.ones(1)])
-    d = jnp.concatenate([v, jnp.zeros(1)])
+    u_bp, du = circle_unknowns(params, sh)
+    v, _ = null_vector(u_bp, params, sh, "ridge")
+    t = join_point(du, 1.0)
+    d = join_point(v, 0.0)
     d = d - wdot(w, d, t) / wdot(w, t, t) * t
     d = d / wnorm(w, d)
-    x_bp = jnp.concatenate([u_bp, params.beta_n[None]])
+    x_bp = join_point(u_bp, params.beta_n)
     return x_bp + amplitude * d, d
 
 
@@ -157,7 +140,7 @@ def window_point(Kr_bar, beta0, threshold, threshold_status, win: WindowSettings
     """
     sh = win.shooting
     alg = win.algorithm()
-    thr_ok = threshold_status == S.SOLVED
+    thr_ok = threshold_status == to_code(RESULTS.solved)
     # a failed threshold still runs (fixed shapes) from a harmless circle point; masked
     bc = jnp.where(thr_ok, threshold, beta0 - 0.2)
     params = RingParameters(Kr_bar, beta0, bc)
@@ -165,34 +148,34 @@ def window_point(Kr_bar, beta0, threshold, threshold_status, win: WindowSettings
     w = alg.weights if alg.weights is not None else jnp.ones(n1)
     xg, d = _switch_start(params, sh, w, win.amplitude)
     problem = ring_problem(params, sh, "ridge")
-    br = continue_branch_fixed(problem, xg[:-1], xg[-1], alg, win.num_points, direction=1,
+    br = continue_branch_fixed(problem, *split_point(xg), alg, win.num_points, direction=1,
                                p_bounds=win.beta_n_bounds, tangent0=d)
-    X = jnp.concatenate([br.u, br.p[:, None]], axis=1)
+    X = jnp.concatenate([br.u, br.p[:, None]], axis=1)  # the points x = (u, p)
     tp = br.tangents[:, -1]
     valid = br.valid
-    nodes0, _ = nodes_from_unknowns(br.u[0], sh.num_segments, state_scale(params))
-    moved = jnp.ptp(nodes0[:, st.BETA]) >= win.min_amplitude
+    moved = jnp.ptp(sh.unpack(br.u[0], params).nodes[:, st.BETA]) >= win.min_amplitude
     mask = fold_mask(tp, valid)
     found = jnp.any(mask)
     i = jnp.argmax(mask)
     xf, located = locate_fold(problem, alg, X[i], br.tangents[i], X[i + 1], br.tangents[i + 1],
                               atol=win.fold_atol, max_steps=win.fold_max_steps)
 
-    stop = br.result
-    code = jnp.where(found, jnp.where(located, S.SOLVED, S.FOLD_NOT_LOCATED),
-           jnp.where(stop == STOP.max_points, S.NO_FOLD,
-           jnp.where(stop == STOP.step_too_small, S.STEP_TOO_SMALL,
-           jnp.where(stop == STOP.stop_condition, S.STOP_CONDITION,
-           jnp.where(stop == STOP.p_bound, S.P_BOUND,
-           jnp.where(stop == STOP.nonfinite, S.NONFINITE, S.SWITCH_FAILED))))))
-    code = jnp.where(valid[0] & ~moved, S.FELL_BACK, code)
-    code = jnp.where(~valid[0], S.SWITCH_FAILED, code)
-    code = jnp.where(thr_ok, code, S.THRESHOLD_FAILED)
-    solved = code == S.SOLVED
-    fold = jnp.where(solved, xf[-1], jnp.nan)
+    # the continuation's stop before a fold is the point's status, except the step budget
+    stop = RESULTS.promote(br.result)
+    before_fold = ((stop == RESULTS.step_too_small) | (stop == RESULTS.stop_condition)
+                   | (stop == RESULTS.p_bound) | (stop == RESULTS.nonfinite))
+    code = RESULTS.where(before_fold, stop, RESULTS.switch_failed)
+    code = RESULTS.where(stop == RESULTS.max_points, RESULTS.no_fold, code)
+    code = RESULTS.where(found, RESULTS.where(located, RESULTS.solved, RESULTS.fold_not_located), code)
+    code = RESULTS.where(valid[0] & ~moved, RESULTS.fell_back, code)
+    code = RESULTS.where(~valid[0], RESULTS.switch_failed, code)
+    code = RESULTS.where(thr_ok, code, RESULTS.threshold_failed)
+    solved = code == RESULTS.solved
+    uf, pf = split_point(xf)
+    fold = jnp.where(solved, pf, jnp.nan)
     return dict(threshold=jnp.where(thr_ok, threshold, jnp.nan), fold=fold,
-                width=fold - threshold, status=code.astype(jnp.int32),
-                fold_mu=jnp.where(solved, xf[-2], jnp.nan),
+                width=fold - threshold, status=to_code(code),
+                fold_mu=jnp.where(solved, ShootingUnknowns.mu_of(uf), jnp.nan),
                 fold_index=jnp.where(found, i, -1), num_valid=jnp.sum(valid),
                 newton_steps=jnp.sum(jnp.where(valid, br.newton_steps, 0)))
 
