@@ -153,7 +153,6 @@ from .solvers import (  # noqa: E402
 
 # continuation: pseudo-arclength on a residual F(u, p), folds, branch points (physics-free)
 from .continuation import (  # noqa: E402
-    STOP as STOP,
     AbstractCorrector as AbstractCorrector,
     Branch as Branch,
     ChordCorrector as ChordCorrector,

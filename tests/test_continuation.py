@@ -15,7 +15,7 @@ import numpy as np
 import pytest
 
 from bistrip_jax.continuation import (
-    STOP,
+    RESULTS,
     ChordCorrector,
     ContinuationProblem,
     Detection,
@@ -95,7 +95,7 @@ def test_pitchfork_branch_point_and_switch():
     problem = ContinuationProblem(pitchfork)
     alg = _alg(100, ds=0.05, ds_max=0.1)
     branch = continue_branch(problem, jnp.zeros(1), -0.47, alg, p_bounds=(-0.5, 0.5))
-    assert branch.result == STOP.p_bound
+    assert branch.result == RESULTS.p_bound
     # the branch lands exactly on the bound (Newton at fixed p = 0.5)
     assert branch.p[-1] == 0.5
     bps = branch.branch_points()
@@ -114,7 +114,7 @@ def test_pitchfork_branch_point_and_switch():
             problem, bp.u, bp.p, bp.right_null_vectors[:, 0] * np.sign(bp.right_null_vectors[0, 0]),
             alg, amp, tangent_old=bp.tangent, p_bounds=(-0.5, 0.5),
         )
-        assert new.result == STOP.p_bound and new.num_points > 3
+        assert new.result == RESULTS.p_bound and new.num_points > 3
         x, p = new.u[:, 0], new.p
         # on x**2 = p: |x**2 - p| = |F| / |x| <= 1e-12 / 0.1 (x >= 0.1 on the new branch)
         assert np.all(np.abs(x) >= 0.099)
@@ -138,7 +138,7 @@ def test_pitchfork_2d_branch_point_null_vectors():
         tangent_old=bp.tangent, p_bounds=(-0.5, 0.4),
     )
     x, y, p = new.u[:, 0], new.u[:, 1], new.p
-    assert new.result == STOP.p_bound
+    assert new.result == RESULTS.p_bound
     # new branch: x**2 = p, y = x**2 (|x| >= 0.1 so the error is <= 1e-12 / 0.1)
     assert np.all(np.abs(x) >= 0.099)
     assert np.max(np.abs(x**2 - p)) < 1e-10 and np.max(np.abs(y - x**2)) < 1e-11
@@ -165,7 +165,7 @@ def test_circle_folds_and_turning_back():
     problem = ContinuationProblem(circle)
     alg = _alg(40, ds=0.1, ds_max=0.2)
     branch = continue_branch(problem, jnp.ones(1), 0.0, alg)
-    assert branch.result == STOP.max_points and branch.num_points == 40
+    assert branch.result == RESULTS.max_points and branch.num_points == 40
     folds = branch.folds()
     assert len(folds) >= 2 and not branch.branch_points()
     for f in folds:
@@ -183,7 +183,7 @@ def test_s_curve_folds_and_bound():
     problem = ContinuationProblem(s_curve, args=jnp.array(1.0))
     alg = _alg(200, ds=0.1, ds_max=0.2)
     branch = continue_branch(problem, jnp.array([1.5]), -1.875, alg, p_bounds=(-2.0, 2.0))
-    assert branch.result == STOP.p_bound
+    assert branch.result == RESULTS.p_bound
     assert branch.p[-1] == 2.0  # landed exactly on pmax
     folds = branch.folds()
     assert len(folds) == 2
@@ -203,7 +203,7 @@ def test_chord_corrector_follows_the_same_curve_with_one_jacobian_per_point():
     runs = {}
     for name, alg in (("newton", newton), ("chord", chord)):
         b = continue_branch(problem, jnp.array([1.5]), -1.875, alg, p_bounds=(-2.0, 2.0))
-        assert b.result == STOP.p_bound and b.p[-1] == 2.0
+        assert b.result == RESULTS.p_bound and b.p[-1] == 2.0
         # every accepted point is on the curve p = x - x^3 to Newton's tolerance (1e-12)
         assert np.max(np.abs(b.p - b.u[:, 0] + b.u[:, 0] ** 3)) <= 1e-12
         folds = b.folds()
@@ -307,22 +307,22 @@ STOP_ALG = _alg(300, ds=0.05, ds_min=1e-6, ds_max=0.1)
 
 def test_stop_max_points():
     b = continue_branch(_stop_problem(), jnp.zeros(1), 0.0, _alg(7))
-    assert b.result == STOP.max_points and b.num_points == 7
-    assert b.message == STOP[STOP.max_points]
+    assert b.result == RESULTS.max_points and b.num_points == 7
+    assert b.message == RESULTS[RESULTS.max_points]
 
 
 def test_stop_condition():
     b = continue_branch(_stop_problem(stop_above=0.5), jnp.zeros(1), 0.0, STOP_ALG)
-    assert b.result == STOP.stop_condition
+    assert b.result == RESULTS.stop_condition
     # the first point where it holds is kept, the one before does not satisfy it
     assert b.u[-1, 0] > 0.5 and b.u[-2, 0] <= 0.5
     # per-point status: an enumeration over points, compared elementwise
-    assert np.asarray(b.status == STOP.stop_condition).tolist() == [False] * (b.num_points - 1) + [True]
+    assert np.asarray(b.status == RESULTS.stop_condition).tolist() == [False] * (b.num_points - 1) + [True]
 
 
 def test_stop_step_too_small_on_nonfinite_residual():
     b = continue_branch(_stop_problem(nan_above=0.3), jnp.zeros(1), 0.0, STOP_ALG)
-    assert b.result == STOP.step_too_small
+    assert b.result == RESULTS.step_too_small
     # no point past the NaN region is accepted; the last one is within a few ds_min
     # (times the arclength-to-p factor sqrt(2)) of p = 0.3
     assert np.all(b.p <= 0.3) and b.p[-1] > 0.3 - 1e-5
@@ -331,7 +331,7 @@ def test_stop_step_too_small_on_nonfinite_residual():
 
 def test_stop_nonfinite_start():
     b = continue_branch(_stop_problem(nan_above=0.3), jnp.zeros(1), 0.5, STOP_ALG)
-    assert b.result == STOP.nonfinite and b.num_points == 0
+    assert b.result == RESULTS.nonfinite and b.num_points == 0
 
 
 def test_callback_receives_every_point():
@@ -424,7 +424,7 @@ def test_fixed_variant_vmap_equals_loop_and_fold_matches():
         # 30 rows are fewer than the branch needs to reach the bound: every row is
         # valid and the fixed variant stops with max_points
         assert single.num_points > 30 and bool(np.all(np.asarray(batched.valid[k])))
-        assert bool(np.asarray(batched.result == STOP.max_points)[k])
+        assert bool(np.asarray(batched.result == RESULTS.max_points)[k])
         np.testing.assert_allclose(np.asarray(batched.u[k]), single.u[:30], rtol=0, atol=1e-12)
         np.testing.assert_allclose(np.asarray(batched.p[k]), single.p[:30], rtol=0, atol=1e-12)
         # same first fold as the adaptive driver (both the zero of dp/ds in arclength to
@@ -461,7 +461,7 @@ def test_step_is_traced_once_per_branch():
     b = continue_branch(
         ContinuationProblem(line_a, args=jnp.array(3.0)), jnp.ones(1), 0.5, alg, p_bounds=(0.0, 1.0)
     )
-    assert len(traces) == n_long and b.result == STOP.p_bound
+    assert len(traces) == n_long and b.result == RESULTS.p_bound
     # a fresh residual on a 5-point branch traces exactly as often as the 40-point one:
     # the count does not depend on the number of steps
     traces.clear()

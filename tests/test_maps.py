@@ -63,16 +63,16 @@ def test_numeric_thresholds_equal_closed_form(numeric):
 
 
 def test_map_statuses_extend_the_continuation_stops():
-    """The map layer of the result family: `maps.RESULTS` extends `continuation.STOP`
+    """The map layer of the result family: `maps.RESULTS` extends `continuation.RESULTS`
     (a promoted stop equals the map's member of the same name, with its message), the
     stored integers are fixed by name (tiles and NPZ files keep their meaning), and the
     kernels' `RESULTS.where` chains run under jit and vmap."""
-    from bistrip_jax.continuation import STOP
+    from bistrip_jax.continuation import RESULTS
 
-    assert issubclass(R, STOP)
-    assert R.promote(STOP.p_bound) == R.p_bound and R[R.p_bound] == STOP[STOP.p_bound]
+    assert issubclass(R, RESULTS)
+    assert R.promote(RESULTS.p_bound) == R.p_bound and R[R.p_bound] == RESULTS[RESULTS.p_bound]
     with pytest.raises(ValueError):
-        STOP.p_bound == R.p_bound  # noqa: B015 (a parent's item must be promoted first)
+        RESULTS.p_bound == R.p_bound  # noqa: B015 (a parent's item must be promoted first)
     assert [code_of(getattr(R, name)) for name in status.NAMES] == list(range(len(status.NAMES)))
     assert code_of(R.solved) == 0 and code_of(R.fold_not_located) == 12 and code_of(R.p_bound) == 11
     for c in range(len(status.NAMES)):
@@ -81,7 +81,7 @@ def test_map_statuses_extend_the_continuation_stops():
         status.from_code(len(status.NAMES))
 
     def kernel(x):
-        stop = R.promote(STOP.where(x > 0, STOP.p_bound, STOP.max_points))
+        stop = R.promote(RESULTS.where(x > 0, RESULTS.p_bound, RESULTS.max_points))
         r = R.where(stop == R.max_points, R.no_fold, stop)
         return code_of(R.where(x > 5, R.solved, r))
 

@@ -2,7 +2,7 @@
 
 `continuation/` sees a residual, not strips, and is tested on `x**3 - p*x`.
 Pseudo-arclength with a weighted norm on top of `optimistix.Newton` / `optimistix.Chord`
-(correctors as objects), adaptive steps, clean stops (`STOP`), fold and branch-point
+(correctors as objects), adaptive steps, clean stops (`RESULTS`), fold and branch-point
 detection and location (singular values, null vectors, null-space dimension), branch
 switching, and a fixed-shape `lax.scan` variant for `jax.vmap`. Forward-mode autodiff only.
 
@@ -13,7 +13,7 @@ Modules, each importing only those before it: `problem` (the residual and the al
 """
 
 from .algorithm import Detection, NewtonSettings, PseudoArclength, StepControl
-from .branch import STOP, Branch, SpecialPoint, count_sign_changes, fold_mask
+from .branch import RESULTS, Branch, SpecialPoint, count_sign_changes, fold_mask
 from .correctors import AbstractCorrector, ChordCorrector, NewtonCorrector
 from .problem import ContinuationProblem
 from .pseudo_arclength import continue_branch, continue_branch_fixed
@@ -21,7 +21,7 @@ from .special_points import FoldPoint, find_special_points, first_fold, locate_f
 from .switching import switch_branch
 
 __all__ = [
-    "STOP",
+    "RESULTS",
     "AbstractCorrector",
     "Branch",
     "ChordCorrector",

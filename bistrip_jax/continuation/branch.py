@@ -1,4 +1,5 @@
-"""Results of a continuation: the `STOP` enumeration, `SpecialPoint` and `Branch`.
+"""Results of a continuation: the `RESULTS` layer of the result family, `SpecialPoint`
+and `Branch`.
 
 Nothing here knows about strips: a branch is a curve of zeros of a residual
 `F(u, p, args)` with `u` in `R^N` and a scalar parameter `p`.
@@ -10,15 +11,18 @@ import equinox as eqx
 import numpy as np
 from jaxtyping import Array, Bool, Float, Int
 
+from ..solvers import results as solver_results
 
-class STOP(eqx.Enumeration):
-    """Why a branch ended (one message per reason).
 
-    `running` is the status of a regular accepted point of a branch that has not
-    stopped; every other member is a reason to stop.
+class RESULTS(solver_results.RESULTS):
+    """Why a branch ended: the continuation layer of the result family
+    (`solvers.RESULTS` <- this <- `maps.RESULTS`), one message per reason.
+
+    `successful` is the status of a regular accepted point of a branch that has not
+    stopped; every other member is a reason to stop (`nonfinite`: a non-finite residual
+    or tangent at the start point).
     """
 
-    running = "the branch has not stopped (accepted regular point)"
     max_points = "the maximum number of points was reached"
     p_bound = "the parameter reached a bound of p_bounds (the last point lies on it)"
     step_too_small = (
@@ -27,7 +31,6 @@ class STOP(eqx.Enumeration):
         "tangent too far)"
     )
     stop_condition = "the user-supplied stop_condition returned True at the last point"
-    nonfinite = "a non-finite value appeared at the start point (residual or tangent)"
     initial_point_failed = "Newton did not converge from (u0, p0): no branch was started"
 
 
@@ -99,9 +102,9 @@ class Branch(eqx.Module):
     - `det_sign`: sign of the determinant of the bordered Jacobian
       `[[F_u, F_p], [t^T W]]` (LU, sign only), in `{-1, 0, 1}`.
     - `valid`: whether the row is an accepted point.
-    - `status`: `STOP` per point (`running`, or the stop reason from the point where
+    - `status`: `RESULTS` per point (`successful`, or the stop reason from the point where
       the branch stopped on).
-    - `result`: `STOP` for the whole branch (`message`: its text).
+    - `result`: `RESULTS` for the whole branch (`message`: its text).
     - `special_points`: tuple of `SpecialPoint` (empty from `continue_branch_fixed`:
       use `first_fold` there).
     """
@@ -115,14 +118,14 @@ class Branch(eqx.Module):
     sigma_min: Float[Array, " points"]
     det_sign: Float[Array, " points"]
     valid: Bool[Array, " points"]
-    status: STOP
-    result: STOP
+    status: RESULTS
+    result: RESULTS
     special_points: tuple = ()
 
     @property
     def message(self) -> str:
         """The text of `result` (host-side; vectorised over a vmapped batch)."""
-        return STOP[self.result]
+        return RESULTS[self.result]
 
     @property
     def num_points(self) -> int:

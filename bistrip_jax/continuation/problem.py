@@ -23,11 +23,11 @@ class ContinuationProblem(eqx.Module):
       Must be differentiable with `jax.jacfwd` (forward mode only is used).
     - `args`: any PyTree passed through to `residual` (array leaves do not retrace).
     - `stop_condition`: optional `stop(u, p, args) -> bool` evaluated at each accepted
-      point; the branch stops (reason `STOP.stop_condition`) at the first point where
+      point; the branch stops (reason `RESULTS.stop_condition`) at the first point where
       it is true, and keeps that point. Use it for the edge of a model's domain.
     - `stop_at_turn`: optional `stop(u, p, args) -> bool` evaluated at each accepted point
       where `dp/ds` changed sign since the previous point (a turning point was passed);
-      the branch stops there (reason `STOP.stop_condition`) when it is true, keeping the
+      the branch stops there (reason `RESULTS.stop_condition`) when it is true, keeping the
       point, so the turning point is still bracketed and located. Use it where a branch
       retraces itself beyond a turning point.
     """

@@ -12,7 +12,7 @@ import numpy as np
 
 from .._config import check_x64
 from .algorithm import PseudoArclength
-from .branch import STOP, Branch, branch_from_rows
+from .branch import RESULTS, Branch, branch_from_rows
 from .problem import ContinuationProblem
 from .special_points import find_special_points
 from .step import Point, _step, no_jacobian, step
@@ -105,7 +105,7 @@ def continue_branch(
       accepted point, in order (progress bars, writing points to disk).
     - `max_points`: overrides `algorithm.max_points` (a host-loop bound: no recompilation).
 
-    **Returns:** a `Branch` (NumPy arrays) with `result` the `STOP` reason.
+    **Returns:** a `Branch` (NumPy arrays) with `result` the `RESULTS` reason.
 
     **Raises:** `ValueError` for wrong shapes/dtypes, non-square residuals, bad
     `direction`, `p_bounds`, `weights` or `tangent0`.
@@ -128,9 +128,9 @@ def continue_branch(
     if bool(pt.record):
         take(pt)
     stop = pt.stop
-    while bool(stop == STOP.running):
+    while bool(stop == RESULTS.successful):
         if len(rows) >= (algorithm.max_points if max_points is None else max_points):
-            stop = STOP.max_points
+            stop = RESULTS.max_points
             break
         pt = step(
             problem, algorithm, pt.x, pt.t, pt.ds_next, bounds, jnp.array(False), normal, pt.J
@@ -161,10 +161,10 @@ def continue_branch(
 
 
 def _status_per_point(m, stop):
-    """`running` on every point but the last, which carries the stop reason."""
+    """`successful` on every point but the last, which carries the stop reason."""
     if m == 0:
-        return jax.tree_util.tree_map(lambda v: np.zeros((0,), np.asarray(v).dtype), STOP.running)
-    items = [STOP.running] * (m - 1) + [stop]
+        return jax.tree_util.tree_map(lambda v: np.zeros((0,), np.asarray(v).dtype), RESULTS.successful)
+    items = [RESULTS.successful] * (m - 1) + [stop]
     return jax.tree_util.tree_map(lambda *v: np.stack([np.asarray(a) for a in v]), *items)
 
 
@@ -185,7 +185,7 @@ def continue_branch_fixed(
     Same algorithm and arguments as `continue_branch` (no callback), but every array has
     `num_points` rows: once the branch stops, later rows repeat the last valid point with
     `valid = False`, and `status` holds the stop reason. Running out of rows gives
-    `result = STOP.max_points`. No special points are located (`special_points = ()`);
+    `result = RESULTS.max_points`. No special points are located (`special_points = ()`);
     use `first_fold`, which is also vmappable. All solves use `throw=False`, so one
     failing member of a batch does not raise for the others.
 
@@ -210,14 +210,14 @@ def continue_branch_fixed(
         sigma_min=nan,
         det_sign=nan,
         record=jnp.array(False),
-        stop=STOP.running,
+        stop=RESULTS.successful,
     )
     pt0 = jax.tree_util.tree_map(jnp.asarray, pt0)
 
     def body(carry, k):
         pt, stop = carry
         first = k == 0
-        active = first | (stop == STOP.running)
+        active = first | (stop == RESULTS.successful)
 
         def go(pt):
             return _step(problem, algorithm, pt.x, pt.t, pt.ds_next, bounds, first, normal, pt.J)
@@ -226,14 +226,14 @@ def continue_branch_fixed(
             return eqx.tree_at(lambda q: (q.record, q.stop), pt, (jnp.array(False), stop))
 
         new = jax.lax.cond(active, go, frozen, pt)
-        new_stop = STOP.where(active, new.stop, stop)
+        new_stop = RESULTS.where(active, new.stop, stop)
         row = (new.x, new.t, new.ds_used, new.newton_steps, new.residual_norm,
                new.sigma_min, new.det_sign, new.record & active, new_stop)
         return (new, new_stop), row
 
     (_, stop), rows = jax.lax.scan(
-        body, (pt0, STOP.running), jnp.arange(int(num_points))
+        body, (pt0, RESULTS.successful), jnp.arange(int(num_points))
     )
     xs, ts, dss, steps, res, sig, sgn, valid, status = rows
-    result = STOP.where(stop == STOP.running, STOP.max_points, stop)
+    result = RESULTS.where(stop == RESULTS.successful, RESULTS.max_points, stop)
     return branch_from_rows(xs, ts, dss, steps, res, sig, sgn, valid, status, result)

@@ -29,7 +29,7 @@ import jax.numpy as jnp
 from jaxtyping import Array, Bool, Float, Int
 
 from .._export_cache import export_jit
-from .branch import STOP
+from .branch import RESULTS
 from .problem import accepted, all_finite, branch_test_functions, tangent, wnorm
 
 
@@ -86,7 +86,7 @@ class Point(eqx.Module):
 
     `x`, `t`, `J`: the point, its tangent and its Jacobian `[F_u F_p]` (the chord
     corrector's matrix for the next step); `record`: whether `x` is a new point of the
-    branch; `stop`: a `STOP`.
+    branch; `stop`: a `RESULTS`.
     """
 
     x: Float[Array, " N1"]
@@ -99,7 +99,7 @@ class Point(eqx.Module):
     sigma_min: Float[Array, ""]
     det_sign: Float[Array, ""]
     record: Bool[Array, ""]
-    stop: STOP
+    stop: RESULTS
 
 
 def _step(problem, alg, x, t, ds, bounds, start, normal0, J):
@@ -196,17 +196,17 @@ def _step(problem, alg, x, t, ds, bounds, start, normal0, J):
 
     outside = (xn[-1] < p_lo) | (xn[-1] > p_hi)
     finite0 = all_finite(problem.F(x))
-    stop_start = STOP.where(ok, STOP.running, STOP.initial_point_failed)
-    stop_start = STOP.where(~finite0, STOP.nonfinite, stop_start)
-    stop_start = STOP.where(ok & outside, STOP.p_bound, stop_start)
-    stop_arc = STOP.where(ok | past, STOP.running, STOP.step_too_small)
-    stop_arc = STOP.where(past, STOP.p_bound, stop_arc)
-    stop = STOP.where(start, stop_start, stop_arc)
+    stop_start = RESULTS.where(ok, RESULTS.successful, RESULTS.initial_point_failed)
+    stop_start = RESULTS.where(~finite0, RESULTS.nonfinite, stop_start)
+    stop_start = RESULTS.where(ok & outside, RESULTS.p_bound, stop_start)
+    stop_arc = RESULTS.where(ok | past, RESULTS.successful, RESULTS.step_too_small)
+    stop_arc = RESULTS.where(past, RESULTS.p_bound, stop_arc)
+    stop = RESULTS.where(start, stop_start, stop_arc)
     record = ok & jnp.where(start, ~outside, True)
-    stop = STOP.where(record & (stop == STOP.running) & problem.stop(xn), STOP.stop_condition, stop)
+    stop = RESULTS.where(record & (stop == RESULTS.successful) & problem.stop(xn), RESULTS.stop_condition, stop)
     if problem.stop_at_turn is not None:
         turned = record & ~start & (tn[-1] * t[-1] < 0)
-        stop = STOP.where(turned & (stop == STOP.running) & problem.stop_turn(xn), STOP.stop_condition, stop)
+        stop = RESULTS.where(turned & (stop == RESULTS.successful) & problem.stop_turn(xn), RESULTS.stop_condition, stop)
 
     ds_ok = c.ds
     easy = a.steps <= sc.easy_newton_steps

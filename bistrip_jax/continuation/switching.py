@@ -52,7 +52,7 @@ def switch_branch(
     - `p_bounds`, `callback`: as for `continue_branch`.
 
     **Returns:** the new `Branch` (its first point is the switched point). If the first
-    Newton fails, an empty branch with `result = STOP.initial_point_failed`. Check that
+    Newton fails, an empty branch with `result = RESULTS.initial_point_failed`. Check that
     the first point is off the old branch (e.g. its distance to `(u_bp, p_bp)` is about
     `|amplitude|`).
 

@@ -1,5 +1,5 @@
 """Statuses of the batched maps: the map layer of the result family
-(`solvers.RESULTS` <- `continuation.STOP` <- :class:`RESULTS`, as diffrax's
+(`solvers.RESULTS` <- `continuation.RESULTS` <- :class:`RESULTS`, as diffrax's
 `RESULTS(optx.RESULTS)`), one status per grid point (and per `n`, family), one message
 per status.
 
@@ -14,12 +14,12 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from ..continuation import STOP
+from ..continuation import branch as continuation_results
 
 
-class RESULTS(STOP):
+class RESULTS(continuation_results.RESULTS):
     """Why a map point has its value (or `NaN`).  Inherited from the continuation layer
-    (:class:`continuation.STOP`) and used by the window map where the branch stopped
+    (`continuation.RESULTS`) and used by the window map where the branch stopped
     before its fold: `p_bound`, `step_too_small`, `stop_condition` (for the ring: `beta`
     at the model's edge or `|mu|` past `MU_STOP`, discretisation too coarse), and
     `nonfinite` (also a non-finite test function or root of the numeric map)."""
@@ -27,7 +27,6 @@ class RESULTS(STOP):
     solved = "solved: the value is a converged root / located fold"
     no_bracket = ("no sign change of the mode test function within beta_n_bounds (no threshold "
                   "of this family there, or an even number of roots in one scan cell)")
-    not_converged = "the root finder did not converge within max_steps"
     padding = "padding point (not part of the grid; never in a returned map)"
     threshold_failed = ("the ridge threshold n = 2 was not found (see its numeric status), so no "
                         "branch was switched")

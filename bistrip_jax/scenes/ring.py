@@ -31,7 +31,7 @@ import numpy as np
 from .._export_cache import export_jit
 from ..base_state.params import RingParameters
 from ..continuation import (
-    STOP,
+    RESULTS,
     AbstractCorrector,
     Branch,
     ChordCorrector,
@@ -412,7 +412,7 @@ def covered_circle_multiplicity(u, p, args: RingArgs, tol: float = COVERED_CIRCL
 
 def end_reason(branch: Branch, mu_last: float, covered=(), args: RingArgs | None = None) -> str:
     """A specific reason for the end of a buckled branch (which stop condition fired)."""
-    if branch.result != STOP.stop_condition:
+    if branch.result != RESULTS.stop_condition:
         return branch.message
     tp = np.asarray(branch.tangents)[:, -1]
     turned = len(tp) >= 2 and tp[-1] * tp[-2] < 0
@@ -483,7 +483,7 @@ def follow_branch(bp: BranchPointInfo, params: RingParameters, shooting: Shootin
     pieces = [(problem, br)]
     mu_last = float(ShootingUnknowns.mu_of(br.u[-1]))
     room = algorithm.max_points - br.num_points + 1  # the hand-over point is computed again
-    if refine is not None and br.result == STOP.stop_condition and abs(mu_last) > MU_REFINE and room > 1:
+    if refine is not None and br.result == RESULTS.stop_condition and abs(mu_last) > MU_REFINE and room > 1:
         fine = ring_problem(params, refine, bp.family)
         offset = br.num_points - 1
         tick = None if callback is None else (lambda i, u, p: callback(offset + i, u, p))
