@@ -136,6 +136,7 @@ from .solvers import (  # noqa: E402
     NewtonOptions as NewtonOptions,
     RingSolution as RingSolution,
     Shooting as Shooting,
+    ShootingUnknowns as ShootingUnknowns,
     circle_guess as circle_guess,
     default_num_segments as default_num_segments,
     dense_states as dense_states,

@@ -304,6 +304,8 @@ def test_api_md_documents_the_flat_api():
         for n in sorted(entries.get(module.__name__, ())):
             if inspect.ismodule(getattr(module, n, None)):
                 continue  # a submodule: reached through its layer
+            if n == "RESULTS" and issubclass(getattr(module, n), bistrip_jax.RESULTS):
+                continue  # the result family: each layer's extends the top level's (the solvers')
             if n not in public or getattr(bistrip_jax, n) is not getattr(module, n):
                 not_flat.append(f"{module.__name__}.{n}")
     assert not not_flat, f"listed under a layer in docs/api.md but not `from bistrip_jax import` it: {not_flat}"
