@@ -1,8 +1,8 @@
 r"""The ridge branch's bistability window over `(Kr_bar, beta0)`: from the ridge
 threshold `n = 2` (where the ridge branch leaves the circle) to the first fold of that
 branch.  Between the two, for the default scene `[0.1775, 0.1956]` (paper: 0.177 and
-0.196, fig. `PhaseDiagram`), the circle and the buckled ring coexist.  No earlier work
-maps it.
+0.196, fig. `PhaseDiagram`), the circle and the buckled ring coexist.  The paper gives it
+for that scene; this module maps it over the parameters.
 
 Per grid point, all under `jax.vmap` with fixed shapes:
 
@@ -203,11 +203,11 @@ def window_map(Kr_bar, beta0, win: WindowSettings | None = None, thresholds=None
     (vmap over the devices, `lax.map` over each device's points); default `"vmap"`, except
     on the CPU backend, where the batched kernel (two or more points per device) deadlocked
     (jax 0.10.2: jaxlib's batched LAPACK kernels, the SVD of the switch and the LUs of the
-    Newton solves, waited on tasks of their own busy thread pool).  One OpenBLAS thread
-    seemed to cure it (the same run finished in 109 s), but the slow 2-device test hung
-    again in its batched 1-device run with `OPENBLAS_NUM_THREADS=1` (fifth session:
-    idle in `BlockUntilReady`), so the CPU default is `"serial"` again (``docs/maps.md``,
-    *CPU batching*).  Both give the same numbers (one per-point program).
+    Newton solves, waited on tasks of their own busy thread pool).  With one OpenBLAS
+    thread one such run finished (109 s), but the slow 2-device test hung in its batched
+    1-device run with `OPENBLAS_NUM_THREADS=1` too (idle in `BlockUntilReady`), so the
+    CPU default is `"serial"` (``docs/maps.md``, *CPU batching*).  Both give the same
+    numbers (one per-point program).
     """
     if batch is None:
         batch = "vmap" if batched_lapack_safe() else "serial"

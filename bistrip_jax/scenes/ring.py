@@ -86,7 +86,7 @@ def ring_residual(u, p, args: RingArgs):
     return shooting_residual(u, _with(args, p), args.shooting, args.family)
 
 
-#: |mu| above this: the discretisation no longer resolves the solution (mu = 0 on true
+#: |mu| above this: the discretisation does not resolve the solution (mu = 0 on true
 #: solutions, so mu measures the shooting's error); the branch stops with that reason
 MU_STOP = 1e-4
 

@@ -132,10 +132,10 @@ def frame_and_centreline(x, params: RingParameters, grid: EnergyGrid):
     `i = 0..N` (`F_0 = I`, `R_0 = 0`): `(N+1, 3, 3)`, `(N+1, 3)`.
 
     The chain of cell maps (:func:`_compose`) is one sequential `jax.lax.scan`: a small
-    loop.  A parallel prefix (`jax.lax.associative_scan`) was used while the stability
-    polish took its Hessians by autodiff through the chain; they now come from the chain
-    structure (:mod:`stability.lagrangian_derivatives`), and the prefix's ~3700 slices
-    made the polish's compilation 10.1 s against 6.0 s with scans, for 1.8 ms less a
+    loop.  The polish takes its Hessians from the chain structure
+    (:mod:`stability.lagrangian_derivatives`), not by autodiff through this chain, so a
+    parallel prefix (`jax.lax.associative_scan`) would buy little: measured, its ~3700
+    slices make the polish's compilation 10.1 s against 6.0 s with scans, for 1.8 ms less a
     polish (20.9 against 22.7 ms, ``docs/stability.md``)."""
     b, _, Om3 = cell_fields(x, grid)
     Om2 = omega_II_from_beta(b, params.kappa_g)

@@ -199,10 +199,10 @@ def _polish_batch(x0s, params, beta_ns, a_targets, grid, k, free_beta_n):
     `jax.lax.map`, one point after the other; `beta_ns`, `a_targets` `(B,)`): one
     compilation per chunk size, grid, `k` and mode.
 
-    On CPU the batched program deadlocked (eighth session, with
-    ``--xla_cpu_multi_thread_eigen=false`` set: `dgesdd` and `dgetrf`,
-    :func:`bistrip_jax._config.batched_lapack_safe`).  One point at a time was as fast as a
-    batch anyway (``docs/stability.md``)."""
+    On CPU the batched program deadlocked (jax 0.10.2, with
+    ``--xla_cpu_multi_thread_eigen=false`` set: `dgesdd` and `dgetrf` waiting in XLA's
+    pool, :func:`bistrip_jax._config.batched_lapack_safe`).  One point at a time measured
+    as fast as a batch (``docs/stability.md``)."""
     one = lambda x0, bn, a: _polish_core(x0, RingParameters(params.Kr_bar, params.beta0, bn), grid, k,
                                          free_beta_n, a)
     if x0s.shape[0] == 1:  # no vmap: it would turn the chord/Newton `cond` into running both
