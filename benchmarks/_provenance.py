@@ -2,6 +2,7 @@
 ``benchmarks/performance_page.py``.  Imported by the benchmark scripts, which run as
 ``python benchmarks/<name>.py`` (this folder is then on ``sys.path``)."""
 
+import json
 import os
 import platform
 import subprocess
@@ -35,3 +36,13 @@ def machine() -> str:
 def provenance() -> dict:
     """``{"commit": ..., "machine": ...}`` for a results file."""
     return {"commit": commit(), "machine": machine()}
+
+
+def write_record(path, rec: dict, **dumps_kwargs) -> Path:
+    """Add :func:`provenance` to the record `rec` (in place) and write it as indented JSON
+    to `path` (its folder created); `dumps_kwargs` go to `json.dumps`. Returns the path."""
+    out = Path(path)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    rec.update(provenance())
+    out.write_text(json.dumps(rec, indent=2, **dumps_kwargs) + "\n")
+    return out

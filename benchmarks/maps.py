@@ -22,13 +22,12 @@ Writes `benchmarks/results/maps.json` by default.
 import argparse
 import faulthandler
 import signal
-import json
 import platform
 import sys
 import time
 from pathlib import Path
 
-from _provenance import provenance  # noqa: E402  (benchmarks/ is on sys.path)
+from _provenance import write_record  # noqa: E402  (benchmarks/ is on sys.path)
 
 import os
 
@@ -164,11 +163,7 @@ def main(argv=None):
         w = rec["window"]
         print(f"window: cold {w['cold_s']:.1f} s, warm {w['warm_s_per_point']:.1f} s/point; "
               f"folds {w['fold']} ({w['status']})")
-    out = Path(a.out)
-    out.parent.mkdir(parents=True, exist_ok=True)
-    rec.update(provenance())
-    out.write_text(json.dumps(rec, indent=2) + "\n")
-    print(f"wrote {out}")
+    print(f"wrote {write_record(a.out, rec)}")
     return 0
 
 

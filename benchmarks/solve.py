@@ -30,13 +30,12 @@ Usage: ``python benchmarks/solve.py [--quick] [--repeats 3] [--out FILE]``; writ
 """
 
 import argparse
-import json
 import math
 import platform
 import time
 from pathlib import Path
 
-from _provenance import provenance  # noqa: E402  (benchmarks/ is on sys.path)
+from _provenance import write_record  # noqa: E402  (benchmarks/ is on sys.path)
 
 import os
 
@@ -342,11 +341,7 @@ def main(argv=None):
         "dtype": str(jnp.asarray(1.0).dtype),
     }
     print(format_table(rec))
-    out = Path(args.out)
-    out.parent.mkdir(parents=True, exist_ok=True)
-    rec.update(provenance())
-    out.write_text(json.dumps(rec, indent=2, default=float) + "\n")
-    print(f"\nwrote {out}")
+    print(f"\nwrote {write_record(args.out, rec, default=float)}")
     return rec
 
 

@@ -18,13 +18,12 @@ Writes `benchmarks/results/threshold_map.json` by default.
 """
 
 import argparse
-import json
 import platform
 import sys
 import time
 from pathlib import Path
 
-from _provenance import provenance  # noqa: E402  (benchmarks/ is on sys.path)
+from _provenance import write_record  # noqa: E402  (benchmarks/ is on sys.path)
 
 import os
 
@@ -162,11 +161,7 @@ def main(argv=None):
     for k, v in rows:
         print(f"  {k:<{w}s}  {v}")
 
-    out = Path(a.out)
-    out.parent.mkdir(parents=True, exist_ok=True)
-    rec.update(provenance())
-    out.write_text(json.dumps(rec, indent=2) + "\n")
-    print(f"wrote {out}")
+    print(f"wrote {write_record(a.out, rec)}")
     return 0
 
 

@@ -123,12 +123,19 @@ def test_pitchfork_branch_point_and_switch():
         assert abs(p[-1] - 0.5) < 1e-15
 
 
-def test_pitchfork_2d_branch_point_null_vectors():
-    problem = ContinuationProblem(pitchfork_2d)
+def _branch_point_at_origin(F):
+    """Follow `F` in 2-D from `(0, 0, p = -0.47)` up to `p = 0.5`: the problem, the
+    algorithm, the branch and its one branch point, which must be at the origin."""
+    problem = ContinuationProblem(F)
     alg = _alg(100, ds=0.05, ds_max=0.1)
     branch = continue_branch(problem, jnp.zeros(2), -0.47, alg, p_bounds=(-0.5, 0.5))
     (bp,) = branch.branch_points()
     assert abs(bp.p) < 1e-8 and np.max(np.abs(bp.u)) < 1e-8
+    return problem, alg, branch, bp
+
+
+def test_pitchfork_2d_branch_point_null_vectors():
+    problem, alg, _, bp = _branch_point_at_origin(pitchfork_2d)
     assert bp.null_dim == 1
     # F_u(0, 0) = [[0, 0], [0, 1]]: right null vector (1, 0), left null vector (1, 0)
     assert np.allclose(np.abs(bp.right_null_vectors[:, 0]), [1.0, 0.0], atol=1e-8)
@@ -145,11 +152,7 @@ def test_pitchfork_2d_branch_point_null_vectors():
 
 
 def test_o2_double_branch_point_reports_null_dim_2():
-    problem = ContinuationProblem(o2_pitchfork)
-    alg = _alg(100, ds=0.05, ds_max=0.1)
-    branch = continue_branch(problem, jnp.zeros(2), -0.47, alg, p_bounds=(-0.5, 0.5))
-    (bp,) = branch.branch_points()
-    assert abs(bp.p) < 1e-8 and np.max(np.abs(bp.u)) < 1e-8
+    _, _, branch, bp = _branch_point_at_origin(o2_pitchfork)
     assert bp.null_dim == 2
     assert bp.right_null_vectors.shape == (2, 2)
     # two eigenvalues cross together: the determinant keeps its sign (det = p**2), so only

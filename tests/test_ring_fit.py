@@ -435,22 +435,17 @@ def test_cli_fit_onset(tmp_path, capsys):
         float(lib.Kr_bar), rel=1e-8)
 
 
-def test_cli_fit_onset_errors(tmp_path):
-    opts = ["--out", str(tmp_path / "o")]
-    with pytest.raises(ValueError, match="data file not found"):
-        _cli(["fit", "onset", str(tmp_path / "nope.csv")] + opts)
-    (tmp_path / "empty.csv").write_text("")
-    with pytest.raises(ValueError, match="is empty"):
-        _cli(["fit", "onset", str(tmp_path / "empty.csv")] + opts)
-    (tmp_path / "cols.csv").write_text("beta,beta0\n0.1,0.5\n")
-    with pytest.raises(ValueError, match="lacks column"):
-        _cli(["fit", "onset", str(tmp_path / "cols.csv")] + opts)
-    (tmp_path / "both.csv").write_text("beta_n,beta0,gamma\n0.1,0.5,0.7\n0.2,0.6,0.9\n")
-    with pytest.raises(ValueError, match="exactly one of the columns beta0 and gamma"):
-        _cli(["fit", "onset", str(tmp_path / "both.csv")] + opts)
-    (tmp_path / "nan.csv").write_text("beta_n,beta0\n0.1,0.5\nnan,0.6\n")
-    with pytest.raises(ValueError, match="line 3: column 'beta_n' is nan"):
-        _cli(["fit", "onset", str(tmp_path / "nan.csv")] + opts)
-    (tmp_path / "one.csv").write_text("beta_n,beta0\n0.1,0.5\n")
-    with pytest.raises(ValueError, match="need at least 2 points"):
-        _cli(["fit", "onset", str(tmp_path / "one.csv")] + opts)
+@pytest.mark.parametrize("text, match", [
+    (None, "data file not found"),
+    ("", "is empty"),
+    ("beta,beta0\n0.1,0.5\n", "lacks column"),
+    ("beta_n,beta0,gamma\n0.1,0.5,0.7\n0.2,0.6,0.9\n", "exactly one of the columns beta0 and gamma"),
+    ("beta_n,beta0\n0.1,0.5\nnan,0.6\n", "line 3: column 'beta_n' is nan"),
+    ("beta_n,beta0\n0.1,0.5\n", "need at least 2 points"),
+])
+def test_cli_fit_onset_errors(tmp_path, text, match):
+    data = tmp_path / "data.csv"
+    if text is not None:
+        data.write_text(text)
+    with pytest.raises(ValueError, match=match):
+        _cli(["fit", "onset", str(data), "--out", str(tmp_path / "o")])

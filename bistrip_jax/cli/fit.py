@@ -161,31 +161,25 @@ def read_onset_csv(path) -> dict:
     return out
 
 
+def _fields(fit, convert, *names) -> dict:
+    """`{name: convert(fit.<name>)}` for each of `names`, in their order."""
+    return {k: convert(getattr(fit, k)) for k in names}
+
+
+def _as_list(x) -> list:
+    return np.asarray(x).tolist()
+
+
 def _fit_status(fit, args) -> dict:
     """The fields every fit summary shares: residual, noise estimate, outcome, data file."""
-    return {
-        "residual_norm": float(fit.residual_norm),
-        "sigma": float(fit.sigma),
-        "dof": int(fit.dof),
-        "converged": bool(fit.converged),
-        "reason": fit.reason,
-        "num_steps": int(fit.num_steps),
-        "data": str(args.data),
-    }
+    return {**_fields(fit, float, "residual_norm", "sigma"), "dof": int(fit.dof),
+            "converged": bool(fit.converged), "reason": fit.reason, "num_steps": int(fit.num_steps),
+            "data": str(args.data)}
 
 
 def _onset_summary(fit, args) -> dict:
-    return {
-        "Kr_bar": float(fit.Kr_bar),
-        "Kr_bar_se": float(fit.Kr_bar_se),
-        "log_Kr_bar": float(fit.log_Kr_bar),
-        "log_Kr_bar_se": float(fit.log_Kr_bar_se),
-        "n": int(args.n),
-        "beta0": np.asarray(fit.beta0).tolist(),
-        "beta_n_model": np.asarray(fit.beta_n_model).tolist(),
-        "residuals": np.asarray(fit.residuals).tolist(),
-        **_fit_status(fit, args),
-    }
+    return {**_fields(fit, float, "Kr_bar", "Kr_bar_se", "log_Kr_bar", "log_Kr_bar_se"), "n": int(args.n),
+            **_fields(fit, _as_list, "beta0", "beta_n_model", "residuals"), **_fit_status(fit, args)}
 
 
 def run_onset(args) -> int:
@@ -231,18 +225,9 @@ def read_pinch_csv(path) -> dict:
 
 
 def _summary(fit, args) -> dict:
-    d = {
-        "Kr_hat": float(fit.Kr_hat),
-        "Kr_hat_se": float(fit.Kr_hat_se),
-        "log_Kr_hat": float(fit.log_Kr_hat),
-        "log_Kr_hat_se": float(fit.log_Kr_hat_se),
-        "beta_n": float(fit.beta_n),
-        "beta_n_se": float(fit.beta_n_se),
-        "fit_beta_n": bool(fit.fit_beta_n),
-        "forces": np.asarray(fit.forces).tolist(),
-        "forces_se": np.asarray(fit.forces_se).tolist(),
-        **_fit_status(fit, args),
-    }
+    d = {**_fields(fit, float, "Kr_hat", "Kr_hat_se", "log_Kr_hat", "log_Kr_hat_se", "beta_n", "beta_n_se"),
+         "fit_beta_n": bool(fit.fit_beta_n), **_fields(fit, _as_list, "forces", "forces_se"),
+         **_fit_status(fit, args)}
     if args.r0 is not None and args.w is not None:
         scale = (args.r0 / args.w) ** 2
         d["r0"], d["w"] = args.r0, args.w

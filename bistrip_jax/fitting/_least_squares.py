@@ -80,6 +80,28 @@ class AbstractFit(eqx.Module):
         return next((m for m in self._failures() if m), self._singular)
 
 
+class AbstractKrBarFit(AbstractFit):
+    """The statistics of :class:`AbstractFit` and the fitted ring stiffness, shared by the
+    fits of `Kr_bar` (:class:`.OnsetFit`, :class:`.BranchFit`).
+
+    - `Kr_bar`, `Kr_bar_se`: estimate and standard error (delta method from the log).
+    - `log_Kr_bar`, `log_Kr_bar_se`: the fitted unknown and its standard error.
+    """
+
+    Kr_bar: Float[Array, ""]
+    Kr_bar_se: Float[Array, ""]
+    log_Kr_bar: Float[Array, ""]
+    log_Kr_bar_se: Float[Array, ""]
+
+
+def kr_bar_fields(log_Kr_bar, log_Kr_bar_se) -> dict:
+    """The fields of :class:`AbstractKrBarFit` from the fitted `log Kr_bar` and its
+    standard error: `Kr_bar = exp(log Kr_bar)`, `Kr_bar_se = Kr_bar log_Kr_bar_se`."""
+    log_Kr_bar = jnp.asarray(log_Kr_bar)
+    Kr = jnp.exp(log_Kr_bar)
+    return dict(Kr_bar=Kr, Kr_bar_se=Kr * log_Kr_bar_se, log_Kr_bar=log_Kr_bar, log_Kr_bar_se=log_Kr_bar_se)
+
+
 def fit_statistics(J, r, result, inner_ok, *, inf_errors_unless_ok: bool = False):
     """The fields of :class:`AbstractFit` (a dict, `num_steps` apart) and the standard
     errors `se` `(p,)` from the Jacobian `J` `(N, p)` and the residuals `r` `(N,)` at the

@@ -47,7 +47,7 @@ from ..solvers import NewtonOptions, Shooting, mode_guess
 from ..solvers.results import RESULTS
 from ..solvers.shooting import family_code
 from ..solvers.solve import _solve
-from ._least_squares import AbstractFit, callback_residuals, fit_statistics, levenberg_marquardt
+from ._least_squares import AbstractKrBarFit, callback_residuals, fit_statistics, kr_bar_fields, levenberg_marquardt
 from .ring_fit import _closed_form_coefficients
 
 __all__ = ["BranchFit", "fit_branch", "ridge_branch_points"]
@@ -136,7 +136,7 @@ def ridge_branch_points(
     return I, J, ok, new_nodes
 
 
-class BranchFit(AbstractFit):
+class BranchFit(AbstractKrBarFit):
     """Result of :func:`fit_branch`.
 
     - `Kr_bar`, `Kr_bar_se`, `log_Kr_bar`, `log_Kr_bar_se`: estimate and standard errors.
@@ -151,10 +151,6 @@ class BranchFit(AbstractFit):
       (static).
     """
 
-    Kr_bar: Float[Array, ""]
-    Kr_bar_se: Float[Array, ""]
-    log_Kr_bar: Float[Array, ""]
-    log_Kr_bar_se: Float[Array, ""]
     beta0: Float[Array, ""]
     beta0_se: Float[Array, ""]
     I_r_model: Float[Array, " m"]
@@ -314,9 +310,8 @@ def fit_branch(
     J = Jfull if fit_beta0 else Jfull[:, :1]
     r = jnp.asarray(I - I_r)
     se, stats = fit_statistics(jnp.asarray(J), r, result, bool(np.all(ok)), inf_errors_unless_ok=True)
-    Kr = jnp.exp(jnp.asarray(z[0]))
     return BranchFit(
-        Kr_bar=Kr, Kr_bar_se=Kr * se[0], log_Kr_bar=jnp.asarray(z[0]), log_Kr_bar_se=se[0],
+        **kr_bar_fields(z[0], se[0]),
         beta0=jnp.asarray(model.unpack(z)[1]),
         beta0_se=se[1] if fit_beta0 else jnp.zeros(()),
         I_r_model=jnp.asarray(I), jacobian=jnp.asarray(J), solves_ok=jnp.asarray(ok),

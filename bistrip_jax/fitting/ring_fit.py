@@ -75,7 +75,7 @@ from ..base_state.params import RingParameters
 from ..base_state.ring import beta0_from_gamma
 from ..model import state as st
 from ..stability.circle_modes import corotating_jacobian
-from ._least_squares import AbstractFit, callback_residuals, fit_statistics, levenberg_marquardt
+from ._least_squares import AbstractKrBarFit, callback_residuals, fit_statistics, kr_bar_fields, levenberg_marquardt
 
 __all__ = [
     "OnsetFit",
@@ -249,7 +249,7 @@ def ridge_onset(Kr_bar, beta0, n=2, *, guess_offset=0.0, derivatives=False):
     return out
 
 
-class OnsetFit(AbstractFit):
+class OnsetFit(AbstractKrBarFit):
     """Result of :func:`fit_onset` (angles in radians).
 
     - `Kr_bar`, `Kr_bar_se`: estimate and standard error (delta method from the log).
@@ -266,10 +266,6 @@ class OnsetFit(AbstractFit):
       `num_steps`, `dof` (`m - 1`).
     """
 
-    Kr_bar: Float[Array, ""]
-    Kr_bar_se: Float[Array, ""]
-    log_Kr_bar: Float[Array, ""]
-    log_Kr_bar_se: Float[Array, ""]
     beta0: Float[Array, " m"]
     beta_n_model: Float[Array, " m"]
     jacobian: Float[Array, "m 1"]
@@ -404,9 +400,8 @@ def fit_onset(
     r = jnp.asarray(b - beta_n)
     J = jnp.asarray(dlogK)[:, None]
     se, stats = fit_statistics(J, r, result, bool(np.all(ok)))
-    Kr = jnp.exp(z[0])
     return OnsetFit(
-        Kr_bar=Kr, Kr_bar_se=Kr * se[0], log_Kr_bar=z[0], log_Kr_bar_se=se[0], beta0=beta0_j,
+        **kr_bar_fields(z[0], se[0]), beta0=beta0_j,
         beta_n_model=jnp.asarray(b), jacobian=J, thresholds_ok=jnp.asarray(ok), n=n_j,
         num_steps=num_steps, **stats,
     )
