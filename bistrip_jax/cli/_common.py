@@ -110,6 +110,27 @@ def versions() -> dict:
     }
 
 
+def add_ring_parameters(parser) -> None:
+    """Add the ring's parameters `--Kr` (`args.Kr_bar`) and `--beta0`, defaults those of the
+    default scene (155, 0.535)."""
+    parser.add_argument("--Kr", dest="Kr_bar", type=float, default=155.0,
+                        help="dimensionless ridge stiffness Kr_bar > 0 (default 155)")
+    parser.add_argument("--beta0", type=float, default=0.535,
+                        help="ridge half-angle of the circular ring, in (0, pi/2) (default 0.535)")
+
+
+def count(name: str, value, minimum: int) -> int:
+    """The option `name`'s `value` as an `int` (an integer-valued float is accepted).
+
+    **Raises:** `ValueError` unless `value` is a finite integer `>= minimum`.
+    """
+    ok = (isinstance(value, (int, np.integer)) or float(value).is_integer()) and \
+        math.isfinite(value) and value >= minimum
+    if not ok:
+        raise ValueError(f"{name} must be an integer >= {minimum}, got {value!r}.")
+    return int(value)
+
+
 def number(text: str):
     """argparse ``type`` for a wavenumber: an ``int`` when the text is an integer, else a
     ``float`` -- so that ``--n 2.5`` reaches the library check and its message."""

@@ -182,6 +182,20 @@ def _onset_summary(fit, args) -> dict:
             **_fields(fit, _as_list, "beta0", "beta_n_model", "residuals"), **_fit_status(fit, args)}
 
 
+def _write_summary(out, target: str, summary: dict) -> None:
+    """Write `summary` to `out/<target>_fit.json`.
+
+    **Raises:** `ValueError` when the fit did not converge (the file stays, flagged).
+    """
+    _common.write_json(out / f"{target}_fit.json", summary)
+    if not summary["converged"]:
+        raise ValueError(
+            f"the {target} fit did not converge ({summary['reason']}) after "
+            f"{summary['num_steps']} steps; nothing is reported as a result (flagged "
+            f"output in {str(out)!r})."
+        )
+
+
 def run_onset(args) -> int:
     """Run ``bistrip fit onset``; return 0 on success.
 
@@ -192,13 +206,7 @@ def run_onset(args) -> int:
     fit = fit_onset(data["beta_n"], beta0=data.get("beta0"), gamma=data.get("gamma"), n=args.n)
     summary = _onset_summary(fit, args)
     out = _common.ensure_out_dir(args.out)
-    _common.write_json(out / "onset_fit.json", summary)
-    if not summary["converged"]:
-        raise ValueError(
-            f"the onset fit did not converge ({summary['reason']}) after "
-            f"{summary['num_steps']} steps; nothing is reported as a result (flagged "
-            f"output in {str(out)!r})."
-        )
+    _write_summary(out, "onset", summary)
     if args.json:
         _common.print_json(summary)
     else:
@@ -267,13 +275,7 @@ def run(args) -> int:
     fig = plot_pinch_fit(fit, data["theta0"], data["phi"])
     fig.savefig(out / "pinch_fit.png", dpi=120)
     close_figure(fig)
-    _common.write_json(out / "pinch_fit.json", summary)
-    if not summary["converged"]:
-        raise ValueError(
-            f"the pinch fit did not converge ({summary['reason']}) after "
-            f"{summary['num_steps']} steps; nothing is reported as a result (flagged "
-            f"output in {str(out)!r})."
-        )
+    _write_summary(out, "pinch", summary)
     if args.json:
         _common.print_json(summary)
     else:

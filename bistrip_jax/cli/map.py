@@ -104,22 +104,14 @@ def add_parser(subparsers):
     return p
 
 
-def _count(name, value, minimum):
-    ok = (isinstance(value, (int, np.integer)) or float(value).is_integer()) and \
-        math.isfinite(value) and value >= minimum
-    if not ok:
-        raise ValueError(f"{name} must be an integer >= {minimum}, got {value!r}.")
-    return int(value)
-
-
 def make_grid(Kr_min, Kr_max, num_Kr, beta0_min, beta0_max, num_beta0, n_max):
     """``(Kr_bar[K], beta0[B], n[N])``: log-spaced ``Kr_bar``, linear ``beta0``.
 
     **Raises:** `ValueError` naming the option for an empty, reversed or out-of-range grid.
     """
-    num_Kr = _count("--num-Kr", num_Kr, 2)
-    num_beta0 = _count("--num-beta0", num_beta0, 2)
-    n_max = _count("--n-max", n_max, 2)
+    num_Kr = _common.count("--num-Kr", num_Kr, 2)
+    num_beta0 = _common.count("--num-beta0", num_beta0, 2)
+    n_max = _common.count("--n-max", n_max, 2)
     for name, v in (("--Kr-min", Kr_min), ("--Kr-max", Kr_max)):
         if not (math.isfinite(v) and v > 0):
             raise ValueError(f"{name} must be finite and > 0 (Kr_bar > 0), got {v!r}.")
@@ -260,7 +252,7 @@ def run_numeric(args, out_dir, Kr_range, b0_range, n, dpi, store):
 
     Kr, b0, _ = make_grid(*Kr_range, args.numeric_num_Kr, *b0_range, args.numeric_num_beta0,
                           int(n[-1]))
-    tile = 256 if args.tile_size is None else _count("--tile-size", args.tile_size, 1)
+    tile = 256 if args.tile_size is None else _common.count("--tile-size", args.tile_size, 1)
     t0 = time.perf_counter()
     res = numeric_threshold_map(Kr, b0, n, tile_size=tile, store=store,
                                 on_tile=_tile_progress("numeric map tiles"))
@@ -295,8 +287,8 @@ def run_numeric(args, out_dir, Kr_range, b0_range, n, dpi, store):
 def run_window(args, out_dir, dpi, store):
     from ..plotting import plot_window_map
 
-    nK = _count("--window-num K", args.window_num[0], 1)
-    nB = _count("--window-num B", args.window_num[1], 1)
+    nK = _common.count("--window-num K", args.window_num[0], 1)
+    nB = _common.count("--window-num B", args.window_num[1], 1)
     (k0, k1), (b_lo, b_hi) = args.window_Kr, args.window_beta0
     for name, v in (("--window-Kr", k0), ("--window-Kr", k1)):
         if not (math.isfinite(v) and v > 0):
@@ -308,10 +300,10 @@ def run_window(args, out_dir, dpi, store):
         raise ValueError("--window-Kr and --window-beta0 need MAX > MIN for more than one point.")
     Kr = np.geomspace(k0, k1, nK) if nK > 1 else np.array([k0])
     b0 = np.linspace(b_lo, b_hi, nB) if nB > 1 else np.array([b_lo])
-    sh = Shooting(num_segments=_count("--segments", args.segments, 2),
-                  steps_per_segment=_count("--steps", args.steps, 1))
-    win = WindowSettings(shooting=sh, num_points=_count("--window-points", args.window_points, 2))
-    tile = 4 if args.tile_size is None else _count("--tile-size", args.tile_size, 1)
+    sh = Shooting(num_segments=_common.count("--segments", args.segments, 2),
+                  steps_per_segment=_common.count("--steps", args.steps, 1))
+    win = WindowSettings(shooting=sh, num_points=_common.count("--window-points", args.window_points, 2))
+    tile = 4 if args.tile_size is None else _common.count("--tile-size", args.tile_size, 1)
     t0 = time.perf_counter()
     res = window_map(Kr, b0, win, tile_size=tile, store=store,
                      on_tile=_tile_progress("window map tiles"))
@@ -350,7 +342,7 @@ def _summary(meta):
 
 
 def run(args) -> int:
-    dpi = _count("--dpi", args.dpi, 1)
+    dpi = _common.count("--dpi", args.dpi, 1)
     Kr, b0, n = make_grid(args.Kr_min, args.Kr_max, args.num_Kr, args.beta0_min,
                           args.beta0_max, args.num_beta0, args.n_max)
     t0 = time.perf_counter()
@@ -383,9 +375,9 @@ def run(args) -> int:
     if args.window:  # validate the window options before anything is written
         for name, v in (("--segments", args.segments), ("--steps", args.steps),
                         ("--window-points", args.window_points)):
-            _count(name, v, 2 if name != "--steps" else 1)
+            _common.count(name, v, 2 if name != "--steps" else 1)
     if args.tile_size is not None:
-        _count("--tile-size", args.tile_size, 1)
+        _common.count("--tile-size", args.tile_size, 1)
     if args.numeric:
         make_grid(args.Kr_min, args.Kr_max, args.numeric_num_Kr, args.beta0_min,
                   args.beta0_max, args.numeric_num_beta0, args.n_max)

@@ -49,10 +49,7 @@ def add_parser(subparsers):
         "Newton from the circle plus a small linear mode. Exit status 0: converged; 1: the "
         "solve failed (reported with the reason); 2: bad input.",
     )
-    p.add_argument("--Kr", dest="Kr_bar", type=float, default=155.0,
-                   help="dimensionless ridge stiffness Kr_bar > 0 (default 155)")
-    p.add_argument("--beta0", type=float, default=0.535,
-                   help="ridge half-angle of the circular ring, in (0, pi/2) (default 0.535)")
+    _common.add_ring_parameters(p)
     p.add_argument("--beta-n", dest="beta_n", type=float, default=0.18,
                    help="natural ridge half-angle beta_n (default 0.18: a buckled ridge "
                    "solution at the default scene)")
@@ -82,14 +79,6 @@ def add_parser(subparsers):
     return p
 
 
-def _count(name, value, minimum):
-    ok = (isinstance(value, int) or (math.isfinite(value) and float(value).is_integer())) \
-        and value >= minimum
-    if not ok:
-        raise ValueError(f"{name} must be an integer >= {minimum}, got {value!r}.")
-    return int(value)
-
-
 def _solver(name):
     import diffrax
 
@@ -107,11 +96,11 @@ def build_problem(args):
     if not (math.isfinite(args.width) and args.width > 0):
         raise ValueError(f"--width must be a finite number > 0, got {args.width!r}.")
     segments = (default_num_segments(args.Kr_bar) if args.segments is None
-                else _count("--segments", args.segments, 2))
+                else _common.count("--segments", args.segments, 2))
     shooting = Shooting(num_segments=segments,
-                        steps_per_segment=_count("--steps-per-segment", args.steps_per_segment, 1),
+                        steps_per_segment=_common.count("--steps-per-segment", args.steps_per_segment, 1),
                         solver=_solver(args.solver))
-    newton = NewtonOptions(max_steps=_count("--max-newton", args.max_newton, 1))
+    newton = NewtonOptions(max_steps=_common.count("--max-newton", args.max_newton, 1))
     seed = dict(seed=args.seed, n=int(args.n), amplitude=float(args.amplitude))
     return params, shooting, newton, seed
 

@@ -16,8 +16,6 @@ beside the closed forms): :func:`closed_form_report` builds the record both outp
 
 import math
 
-import numpy as np
-
 from .. import (
     centerline_threshold,
     curvature_class,
@@ -40,10 +38,7 @@ def add_parser(subparsers):
         description="Closed-form buckling thresholds beta_n of the circular ring, "
         "eq:RidgeModeCriterion and eq:centerlineModeCriterion (sec. 5).",
     )
-    p.add_argument("--Kr", dest="Kr_bar", type=float, default=155.0,
-                   help="dimensionless ridge stiffness Kr_bar > 0 (default 155)")
-    p.add_argument("--beta0", type=float, default=0.535,
-                   help="ridge half-angle of the circular ring, in (0, pi/2) (default 0.535)")
+    _common.add_ring_parameters(p)
     p.add_argument("--n", type=_common.number, default=2,
                    help="wavenumber, an integer >= 2 (default 2)")
     p.add_argument("--n-max", type=_common.number, default=None,
@@ -55,13 +50,6 @@ def add_parser(subparsers):
     return p
 
 
-def _check_n_max(n_max):
-    if (not isinstance(n_max, (int, np.integer)) and not float(n_max).is_integer()) \
-            or not math.isfinite(n_max) or n_max < 2:
-        raise ValueError(f"--n-max must be an integer >= 2, got {n_max!r}.")
-    return int(n_max)
-
-
 def closed_form_report(Kr_bar, beta0, n, n_max=None) -> dict:
     """Everything ``bistrip thresholds`` prints, as plain Python values.
 
@@ -71,7 +59,7 @@ def closed_form_report(Kr_bar, beta0, n, n_max=None) -> dict:
     ridge = float(ridge_threshold(Kr_bar, beta0, n))  # checks Kr_bar, beta0, n
     ctl = float(centerline_threshold(Kr_bar, beta0, n))
     n = int(n)
-    n_max = _check_n_max(max(DEFAULT_N_MAX, n) if n_max is None else n_max)
+    n_max = _common.count("--n-max", max(DEFAULT_N_MAX, n) if n_max is None else n_max, 2)
     trans = float(transition_beta_n(Kr_bar, beta0))
     tab = threshold_table(Kr_bar, beta0, n_max)
 
