@@ -119,6 +119,12 @@ def add_ring_parameters(parser) -> None:
                         help="ridge half-angle of the circular ring, in (0, pi/2) (default 0.535)")
 
 
+def add_count(parser, flag: str, default: int, help: str) -> None:
+    """Add the integer option `flag` (:func:`number`; checked with :func:`count` where it
+    is used) with its `default`, which the help ends with: `"<help> (default <default>)"`."""
+    parser.add_argument(flag, type=number, default=default, help=f"{help} (default {default})")
+
+
 def count(name: str, value, minimum: int) -> int:
     """The option `name`'s `value` as an `int` (an integer-valued float is accepted).
 

@@ -63,24 +63,19 @@ def add_parser(subparsers):
     )
     p.add_argument("--Kr-min", type=float, default=1.0, help="smallest Kr_bar (default 1)")
     p.add_argument("--Kr-max", type=float, default=1e4, help="largest Kr_bar (default 1e4)")
-    p.add_argument("--num-Kr", type=_common.number, default=200,
-                   help="Kr_bar grid points, log-spaced (default 200)")
+    _common.add_count(p, "--num-Kr", 200, "Kr_bar grid points, log-spaced")
     p.add_argument("--beta0-min", type=float, default=0.02, help="smallest beta0 (default 0.02)")
     p.add_argument("--beta0-max", type=float, default=1.5, help="largest beta0 (default 1.5)")
-    p.add_argument("--num-beta0", type=_common.number, default=200,
-                   help="beta0 grid points (default 200)")
-    p.add_argument("--n-max", type=_common.number, default=6,
-                   help="wavenumbers n = 2..N (default 6)")
+    _common.add_count(p, "--num-beta0", 200, "beta0 grid points")
+    _common.add_count(p, "--n-max", 6, "wavenumbers n = 2..N")
     p.add_argument("--out", default="out/map", help="output folder (default out/map)")
-    p.add_argument("--dpi", type=_common.number, default=150, help="PNG resolution (default 150)")
+    _common.add_count(p, "--dpi", 150, "PNG resolution")
     p.add_argument("--json", action="store_true", help="print a JSON summary object")
     g = p.add_argument_group("numeric thresholds (--numeric)")
     g.add_argument("--numeric", action="store_true",
                    help="also find the thresholds from the exact Jacobian (no closed form)")
-    g.add_argument("--numeric-num-Kr", type=_common.number, default=16,
-                   help="Kr_bar points of the numeric map, same range (default 16)")
-    g.add_argument("--numeric-num-beta0", type=_common.number, default=16,
-                   help="beta0 points of the numeric map, same range (default 16)")
+    _common.add_count(g, "--numeric-num-Kr", 16, "Kr_bar points of the numeric map, same range")
+    _common.add_count(g, "--numeric-num-beta0", 16, "beta0 points of the numeric map, same range")
     g = p.add_argument_group("ridge bistability window (--window)")
     g.add_argument("--window", action="store_true",
                    help="also map the ridge window n = 2: threshold to fold (continuation)")
@@ -90,12 +85,9 @@ def add_parser(subparsers):
                    metavar=("MIN", "MAX"), help="beta0 range (default 0.3 0.9)")
     g.add_argument("--window-num", type=_common.number, nargs=2, default=(4, 4),
                    metavar=("K", "B"), help="grid points in Kr_bar and beta0 (default 4 4)")
-    g.add_argument("--segments", type=_common.number, default=32,
-                   help="shooting segments of the window map (default 32)")
-    g.add_argument("--steps", type=_common.number, default=8,
-                   help="Tsit5 steps per segment (default 8)")
-    g.add_argument("--window-points", type=_common.number, default=16,
-                   help="continuation rows per point, the step budget (default 16)")
+    _common.add_count(g, "--segments", 32, "shooting segments of the window map")
+    _common.add_count(g, "--steps", 8, "Tsit5 steps per segment")
+    _common.add_count(g, "--window-points", 16, "continuation rows per point, the step budget")
     g = p.add_argument_group("tiles")
     g.add_argument("--tile-size", type=_common.number, default=None,
                    help="grid points per tile (default 256 numeric, 4 window)")
@@ -247,17 +239,36 @@ def _status_meta():
             for code, name in enumerate(status.NAMES)}
 
 
+def _tiled(compute, Kr, b0, arg, args, default_tile, store, desc):
+    """`compute(Kr, b0, arg, ...)`, a tiled map, with the tile size of `--tile-size`
+    (default `default_tile`), the tile `store` and a progress bar `desc`: the result
+    without its `"info"`, the info and the seconds it took."""
+    tile = default_tile if args.tile_size is None else _common.count("--tile-size", args.tile_size, 1)
+    t0 = time.perf_counter()
+    res = compute(Kr, b0, arg, tile_size=tile, store=store, on_tile=_tile_progress(desc))
+    seconds = time.perf_counter() - t0
+    return res, res.pop("info"), seconds
+
+
+def _tile_meta(info, store, seconds, **extra) -> dict:
+    """The record's keys shared by the tiled maps: statuses, tiles, tile folder, settings,
+    compute time, the `extra` keys and the versions."""
+    return {
+        "statuses": _status_meta(),
+        "tiles": {k: info[k] for k in ("num_tiles", "computed", "loaded", "tile_size",
+                                       "num_devices", "devices")},
+        "tile_dir": str(store.path(info["store_key"], 0).parent),
+        "settings": info["settings"], "compute_seconds": seconds, **extra,
+        "versions": _common.versions(),
+    }
+
+
 def run_numeric(args, out_dir, Kr_range, b0_range, n, dpi, store):
     from ..plotting import plot_numeric_map
 
     Kr, b0, _ = make_grid(*Kr_range, args.numeric_num_Kr, *b0_range, args.numeric_num_beta0,
                           int(n[-1]))
-    tile = 256 if args.tile_size is None else _common.count("--tile-size", args.tile_size, 1)
-    t0 = time.perf_counter()
-    res = numeric_threshold_map(Kr, b0, n, tile_size=tile, store=store,
-                                on_tile=_tile_progress("numeric map tiles"))
-    seconds = time.perf_counter() - t0
-    info = res.pop("info")
+    res, info, seconds = _tiled(numeric_threshold_map, Kr, b0, n, args, 256, store, "numeric map tiles")
     closed = compute_map(Kr, b0, n)
     data = {**res, "closed_ridge": closed["ridge"], "closed_centerline": closed["centerline"],
             "status_names": np.asarray(status.NAMES)}
@@ -274,12 +285,7 @@ def run_numeric(args, out_dir, Kr_range, b0_range, n, dpi, store):
         "grid": _grid_meta(Kr, b0, n),
         "counts": {fam: status.count_statuses(res[f"{fam}_status"]) for fam in ("ridge", "centerline")},
         "max_abs_diff_closed_form": diff,
-        "statuses": _status_meta(),
-        "tiles": {k: info[k] for k in ("num_tiles", "computed", "loaded", "tile_size",
-                                       "num_devices", "devices")},
-        "tile_dir": str(store.path(info["store_key"], 0).parent),
-        "settings": info["settings"], "compute_seconds": seconds,
-        "versions": _common.versions(),
+        **_tile_meta(info, store, seconds),
     }
     return _write_arrays(out_dir, "numeric_map", data, meta, plot_numeric_map, dpi)
 
@@ -303,12 +309,7 @@ def run_window(args, out_dir, dpi, store):
     sh = Shooting(num_segments=_common.count("--segments", args.segments, 2),
                   steps_per_segment=_common.count("--steps", args.steps, 1))
     win = WindowSettings(shooting=sh, num_points=_common.count("--window-points", args.window_points, 2))
-    tile = 4 if args.tile_size is None else _common.count("--tile-size", args.tile_size, 1)
-    t0 = time.perf_counter()
-    res = window_map(Kr, b0, win, tile_size=tile, store=store,
-                     on_tile=_tile_progress("window map tiles"))
-    seconds = time.perf_counter() - t0
-    info = res.pop("info")
+    res, info, seconds = _tiled(window_map, Kr, b0, win, args, 4, store, "window map tiles")
     data = {**res, "status_names": np.asarray(status.NAMES)}
     solved = res["status"] == status.to_code(status.RESULTS.solved)
     meta = {
@@ -323,13 +324,7 @@ def run_window(args, out_dir, dpi, store):
                   if solved.any() else None,
                   "width": [float(np.nanmin(res["width"])), float(np.nanmax(res["width"]))]
                   if solved.any() else None},
-        "statuses": _status_meta(),
-        "tiles": {k: info[k] for k in ("num_tiles", "computed", "loaded", "tile_size",
-                                       "num_devices", "devices")},
-        "tile_dir": str(store.path(info["store_key"], 0).parent),
-        "settings": info["settings"], "compute_seconds": seconds,
-        "seconds_per_point": seconds / (Kr.size * b0.size),
-        "versions": _common.versions(),
+        **_tile_meta(info, store, seconds, seconds_per_point=seconds / (Kr.size * b0.size)),
     }
     return _write_arrays(out_dir, "window_map", data, meta, plot_window_map, dpi)
 

@@ -56,26 +56,23 @@ def add_parser(subparsers):
     p.add_argument("--seed", choices=("ridge", "centerline", "none"), default="ridge",
                    help="guess: circle plus the linear ridge or centerline mode, or the bare "
                    "circle (default ridge)")
-    p.add_argument("--n", type=_common.number, default=2,
-                   help="wavenumber of the seed mode, an integer >= 2 (default 2)")
+    _common.add_count(p, "--n", 2, "wavenumber of the seed mode, an integer >= 2")
     p.add_argument("--amplitude", type=float, default=0.05,
                    help="amplitude of the seed mode; its sign picks the mode's sign "
                    "(default 0.05)")
     p.add_argument("--segments", type=_common.number, default=None,
                    help="shooting segments M (default: from Kr_bar, "
                    "solvers.default_num_segments)")
-    p.add_argument("--steps-per-segment", type=_common.number, default=8,
-                   help="fixed integration steps per segment (default 8)")
+    _common.add_count(p, "--steps-per-segment", 8, "fixed integration steps per segment")
     p.add_argument("--solver", choices=SOLVERS, default="tsit5",
                    help="diffrax solver (default tsit5)")
-    p.add_argument("--max-newton", type=_common.number, default=40,
-                   help="Newton iteration limit (default 40)")
+    _common.add_count(p, "--max-newton", 40, "Newton iteration limit")
     p.add_argument("--width", type=float, default=0.12,
                    help="flap width drawn in the picture, units r0 = 1 (default 0.12)")
     p.add_argument("--json", action="store_true", help="print one JSON object")
     p.add_argument("--out", default=None, metavar="DIR",
                    help="also write solution.npz, solution.json and solution.png into DIR")
-    p.add_argument("--dpi", type=_common.number, default=120, help="PNG resolution (default 120)")
+    _common.add_count(p, "--dpi", 120, "PNG resolution")
     return p
 
 

@@ -39,8 +39,7 @@ def add_parser(subparsers):
         "eq:RidgeModeCriterion and eq:centerlineModeCriterion (sec. 5).",
     )
     _common.add_ring_parameters(p)
-    p.add_argument("--n", type=_common.number, default=2,
-                   help="wavenumber, an integer >= 2 (default 2)")
+    _common.add_count(p, "--n", 2, "wavenumber, an integer >= 2")
     p.add_argument("--n-max", type=_common.number, default=None,
                    help=f"table for n = 2..N (default max({DEFAULT_N_MAX}, n))")
     p.add_argument("--json", action="store_true", help="print one JSON object")
