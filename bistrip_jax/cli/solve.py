@@ -49,45 +49,31 @@ def add_parser(subparsers):
         "Newton from the circle plus a small linear mode. Exit status 0: converged; 1: the "
         "solve failed (reported with the reason); 2: bad input.",
     )
-    p.add_argument("--Kr", dest="Kr_bar", type=float, default=155.0,
-                   help="dimensionless ridge stiffness Kr_bar > 0 (default 155)")
-    p.add_argument("--beta0", type=float, default=0.535,
-                   help="ridge half-angle of the circular ring, in (0, pi/2) (default 0.535)")
+    _common.add_ring_parameters(p)
     p.add_argument("--beta-n", dest="beta_n", type=float, default=0.18,
                    help="natural ridge half-angle beta_n (default 0.18: a buckled ridge "
                    "solution at the default scene)")
     p.add_argument("--seed", choices=("ridge", "centerline", "none"), default="ridge",
                    help="guess: circle plus the linear ridge or centerline mode, or the bare "
                    "circle (default ridge)")
-    p.add_argument("--n", type=_common.number, default=2,
-                   help="wavenumber of the seed mode, an integer >= 2 (default 2)")
+    _common.add_count(p, "--n", 2, "wavenumber of the seed mode, an integer >= 2")
     p.add_argument("--amplitude", type=float, default=0.05,
                    help="amplitude of the seed mode; its sign picks the mode's sign "
                    "(default 0.05)")
     p.add_argument("--segments", type=_common.number, default=None,
                    help="shooting segments M (default: from Kr_bar, "
                    "solvers.default_num_segments)")
-    p.add_argument("--steps-per-segment", type=_common.number, default=8,
-                   help="fixed integration steps per segment (default 8)")
+    _common.add_count(p, "--steps-per-segment", 8, "fixed integration steps per segment")
     p.add_argument("--solver", choices=SOLVERS, default="tsit5",
                    help="diffrax solver (default tsit5)")
-    p.add_argument("--max-newton", type=_common.number, default=40,
-                   help="Newton iteration limit (default 40)")
+    _common.add_count(p, "--max-newton", 40, "Newton iteration limit")
     p.add_argument("--width", type=float, default=0.12,
                    help="flap width drawn in the picture, units r0 = 1 (default 0.12)")
     p.add_argument("--json", action="store_true", help="print one JSON object")
     p.add_argument("--out", default=None, metavar="DIR",
                    help="also write solution.npz, solution.json and solution.png into DIR")
-    p.add_argument("--dpi", type=_common.number, default=120, help="PNG resolution (default 120)")
+    _common.add_count(p, "--dpi", 120, "PNG resolution")
     return p
-
-
-def _count(name, value, minimum):
-    ok = (isinstance(value, int) or (math.isfinite(value) and float(value).is_integer())) \
-        and value >= minimum
-    if not ok:
-        raise ValueError(f"{name} must be an integer >= {minimum}, got {value!r}.")
-    return int(value)
 
 
 def _solver(name):
@@ -107,11 +93,11 @@ def build_problem(args):
     if not (math.isfinite(args.width) and args.width > 0):
         raise ValueError(f"--width must be a finite number > 0, got {args.width!r}.")
     segments = (default_num_segments(args.Kr_bar) if args.segments is None
-                else _count("--segments", args.segments, 2))
+                else _common.count("--segments", args.segments, 2))
     shooting = Shooting(num_segments=segments,
-                        steps_per_segment=_count("--steps-per-segment", args.steps_per_segment, 1),
+                        steps_per_segment=_common.count("--steps-per-segment", args.steps_per_segment, 1),
                         solver=_solver(args.solver))
-    newton = NewtonOptions(max_steps=_count("--max-newton", args.max_newton, 1))
+    newton = NewtonOptions(max_steps=_common.count("--max-newton", args.max_newton, 1))
     seed = dict(seed=args.seed, n=int(args.n), amplitude=float(args.amplitude))
     return params, shooting, newton, seed
 
