@@ -41,10 +41,11 @@ if "xla_cpu_multi_thread_eigen" not in os.environ.get("XLA_FLAGS", ""):
     os.environ["XLA_FLAGS"] = (os.environ.get("XLA_FLAGS", "") + " --xla_cpu_multi_thread_eigen=false").strip()
 
 from ._config import check_x64, enable_x64  # noqa: E402
-from ._config import setup_compilation_cache as _setup_compilation_cache  # noqa: E402
+from ._config import cache_dir_from_env as cache_dir_from_env  # noqa: E402
+from ._config import setup_compilation_cache as setup_compilation_cache  # noqa: E402
 
 enable_x64()
-_setup_compilation_cache()
+setup_compilation_cache()
 
 from . import model  # noqa: E402
 

@@ -162,14 +162,6 @@ def test_no_import_cycles():
 CLI_ALLOWED = (TOP, f"{TOP}.plotting")
 CLI_PACKAGE = f"{TOP}.cli"
 
-#: CLI modules that still import inside the package, each with the reason; the entries go
-#: when their modules are rewritten against the public API
-CLI_KNOWN_EXCEPTIONS = {
-    # the persistent compilation cache set-up moves into the library (issue 16, item 6)
-    f"{TOP}.cli._common": "imports bistrip_jax._export_cache for the compilation cache",
-}
-
-
 def _cli_modules():
     return sorted(m for m in MODULES if m == CLI_PACKAGE or m.startswith(CLI_PACKAGE + "."))
 
@@ -192,18 +184,10 @@ def _cli_violations(name: str) -> list:
 def test_cli_imports_only_the_public_api_and_plotting():
     modules = _cli_modules()
     assert len(modules) >= 7, modules  # __init__, main, _common and the five commands
-    wrong = [v for m in modules if m not in CLI_KNOWN_EXCEPTIONS for v in _cli_violations(m)]
+    wrong = [v for m in modules for v in _cli_violations(m)]
     assert not wrong, ("CLI modules import the package only as `from .. import X` (the public "
                        "API), `from ..plotting import X` and other CLI modules:\n  "
                        + "\n  ".join(wrong))
-
-
-@pytest.mark.parametrize("name", sorted(CLI_KNOWN_EXCEPTIONS))
-def test_cli_known_exceptions_are_still_needed(name):
-    """An entry of `CLI_KNOWN_EXCEPTIONS` whose module imports only the public API is
-    stale: remove it."""
-    assert name in MODULES, f"{name} is no longer a module: remove it from CLI_KNOWN_EXCEPTIONS"
-    assert _cli_violations(name), f"{name} imports only the public API: remove it from CLI_KNOWN_EXCEPTIONS"
 
 
 def test_cli_check_sees_a_violation():

@@ -16,7 +16,7 @@ from pathlib import Path
 import numpy as np
 
 # the cache set-up is the library's (``import bistrip_jax`` runs it); named here for the commands
-from .._config import cache_dir_from_env, setup_compilation_cache  # noqa: F401
+from .. import cache_dir_from_env, setup_compilation_cache  # noqa: F401
 
 def to_jsonable(obj):
     """Convert NumPy/JAX scalars and arrays, tuples, NamedTuples and paths to plain JSON
