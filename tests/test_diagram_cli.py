@@ -109,6 +109,7 @@ def test_plot_marks_a_covered_circle_crossing_apart_from_folds():
         assert any("3-covered circle" in t.get_text() for t in ax.texts)
 
 
+@pytest.mark.slow  # two CLI runs of the default diagram in new processes: ~95 s on 2 cores
 def test_branches_on_two_threads_equal_one_thread(tmp_path):
     """The branches run on worker threads (`--workers`); each branch is computed by the
     same code on its own, so two threads must give the files of one thread bit for bit

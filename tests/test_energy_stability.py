@@ -39,6 +39,7 @@ def test_discrete_circle_is_a_closed_equilibrium_and_energy_matches_postprocess(
     assert abs(float(en.discrete_energy(x, p, g)) - e_ref) < 1e-10 * abs(e_ref)
 
 
+@pytest.mark.slow  # jax.hessian of the discrete Lagrangian at N = 17: ~40 s on 2 cores
 @pytest.mark.parametrize("num_cells", [17])  # odd: the roll by one cell has no symmetric twin
 def test_chain_derivatives_equal_autodiff(num_cells):
     """The Lagrangian's gradient, Hessian and closure Jacobian from the chain structure
@@ -138,6 +139,7 @@ def test_triply_covered_circle_changes_stability_at_its_closed_form_threshold():
     assert abs(errs[0] / errs[1] - 4.0) < 0.4, errs
 
 
+@pytest.mark.slow  # ~20 s on 2 cores
 def test_discrete_ridge_branch_index_changes_at_its_branch_point_and_its_fold():
     """The ridge branch n = 2 of the discrete problem alone (beta_n free, amplitude
     fixed), N = 64.  (1) Branch point: extrapolated to zero amplitude (quadratic fit of

@@ -156,6 +156,7 @@ def _located_circle_threshold(shooting, guess, half_width):
     return found.x, sv(found.x)
 
 
+@pytest.mark.slow  # ~16 s on 2 cores
 def test_wavenumber_20_threshold_converges_to_the_closed_form():
     """n = 20 (wavelength 0.31, 1.6 segments of 32): the shooting Jacobian's double point
     converges to the closed-form ridge threshold as the Tsit5 steps per segment double

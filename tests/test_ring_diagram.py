@@ -107,6 +107,7 @@ def test_diagram_through_the_library_resumes_from_its_store():
     assert s1 == s2
 
 
+@pytest.mark.slow  # a second diagram compiled: ~15 s on 2 cores
 def test_ctrl_c_stops_the_worker_at_its_next_point():
     """Ctrl-C (SIGINT to the main thread) once the branch has its first point: the call
     raises `KeyboardInterrupt`, the worker stops at its next point, nothing unfinished is

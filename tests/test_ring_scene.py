@@ -105,6 +105,7 @@ def test_appendix_B_symmetry_maps_a_solution_to_a_solution():
     assert np.max(np.abs(res[:-1])) < 1e-9, np.max(np.abs(res[:-1]))
 
 
+@pytest.mark.slow  # two discretisations compiled and continued: ~50 s on 2 cores
 def test_refinement_hands_the_branch_over_where_mu_grows():
     """`follow_branch(refine=...)`: the ridge branch on 32 x 4 Tsit5 steps, whose |mu|
     passes MU_REFINE a few points after the switch, continues on 32 x 8.  The refined

@@ -105,6 +105,7 @@ def test_integration_around_the_circle_closes_and_converges():
     assert gaps[1] < 1e-6 and gaps[0] / gaps[1] > 30, gaps
 
 
+@pytest.mark.slow  # the implicit solver compiled: ~20 s on 2 cores
 def test_kvaerno5_fixed_steps_match_dopri8_on_a_segment():
     """The implicit solver on fixed steps (its stage equations at IMPLICIT_STAGE_TOL):
     one segment off the circle, 64 Kvaerno5 steps against adaptive Dopri8 at rtol 1e-13.
@@ -193,6 +194,7 @@ def test_pieces_must_be_a_positive_integer(bad):
         Shooting(pieces=2).integrate(jnp.zeros(17), (1.0, jnp.zeros(3)), ts=jnp.zeros(2))
 
 
+@pytest.mark.slow  # ~20 s on 2 cores
 def test_dense_output_equals_diffrax_save_times_when_the_pieces_share_the_steps():
     """`Shooting.integrate_dense` (pieces integrated in turn, cacheable) gives the states
     of diffrax's `SaveAt(ts=...)` when the points divide the steps (same steps, 3e-14
