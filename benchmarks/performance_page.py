@@ -78,6 +78,15 @@ def first_solve(rec) -> list:
     ]
 
 
+def _reference(rec) -> str:
+    """The same benchmark on another commit, when the record holds one (`reference`)."""
+    ref = rec.get("reference")
+    if not ref:
+        return ""
+    return (f" The code of `{ref['commit']}`, {ref['how'].split(', ', 1)[1]}: cold {sec(ref['cold_s'])}, "
+            f"warm {sec(ref['warm_s'])}.")
+
+
 def diagram(rec) -> list:
     st = rec["settings"]
     phases = [(k, sec(rec["phases_cold_s"].get(k)), sec(v)) for k, v in rec["phases_warm_s"].items()]
@@ -95,7 +104,8 @@ def diagram(rec) -> list:
         "persistent cache, warm with the cache the cold run filled (every branch recomputed).",
         "",
         f"**Cold {sec(rec['cold_s'])}, warm {sec(rec['warm_s'])}** (targets {t['cold_s']:.0f} s and "
-        f"{t['warm_s']:.0f} s) for {rec['points']} points ({rec['points_per_s_warm']:.1f} points/s warm).",
+        f"{t['warm_s']:.0f} s) for {rec['points']} points ({rec['points_per_s_warm']:.1f} points/s warm)."
+        + _reference(rec),
         "",
         *table(("phase", "cold", "warm"), phases),
         "",
@@ -261,7 +271,9 @@ def headline(records: dict) -> str:
     if "diagram" in records:
         r = records["diagram"]
         rows.append(("the default diagram, `bistrip diagram --no-plots` (`benchmarks/diagram.py`)",
-                     f"cold {sec(r['cold_s'])}, warm {sec(r['warm_s'])} ({r['points']} points)", r))
+                     f"cold {sec(r['cold_s'])}, warm {sec(r['warm_s'])} ({r['points']} points)"
+                     + (f"; `{r['reference']['commit']}` right after it: cold {sec(r['reference']['cold_s'])}, "
+                        f"warm {sec(r['reference']['warm_s'])}" if r.get("reference") else ""), r))
     if "first_solve" in records:
         r = records["first_solve"]
         rows.append(("first `solve_ring` in a new process (`benchmarks/first_solve.py`)",
