@@ -126,6 +126,9 @@ def _resolve(location: str):
     assert m, location
     path, name = m.group(1), m.group(2)
     full = f"bistrip_jax.{path}"
+    layer, _, module_name = path.rpartition(".")
+    if layer and importlib.util.find_spec(f"bistrip_jax.{layer}._{module_name}") is not None:
+        full = f"bistrip_jax.{layer}._{module_name}"  # `layer.module` names a private `layer._module`
     try:
         module = importlib.import_module(full)
     except ModuleNotFoundError as e:

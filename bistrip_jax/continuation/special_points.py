@@ -11,9 +11,13 @@ time, against a few probes).  The search has two drivers over the same probe:
 
 - :func:`locate_fold` (traced, vmappable: :func:`first_fold` and the window map), by
   `optimistix.Bisection`;
-- a host loop of the continuation's own exported step in hyperplane mode
-  (:func:`find_special_points`, called by `continue_branch`), by Brent's method:
-  nothing new to compile on a large problem.
+- a host loop of the same step, exported and compiled once for the continuation
+  (:func:`find_special_points`, called by `continue_branch` and so by the diagram), by
+  Brent's method: nothing new to compile on a large problem.
+
+Both drivers find the zero of one function, `dp/ds` of :func:`fold_probe` (the
+continuation's step in start mode on a hyperplane across the branch), so a fold of the
+diagram and a fold of the window map are the same condition solved by the same probe.
 
 **Branch points** (`J = [F_u F_p]` loses rank). Test function: `sigma_min`, the smallest
 singular value of `J W^{-1/2}`, which vanishes at branch points but not at folds (where
@@ -56,9 +60,8 @@ from jaxtyping import Array, Bool, Float, Int
 from .._export_cache import export_jit
 from .algorithm import PseudoArclength
 from .branch import Branch, SpecialPoint, fold_mask
-from .correctors import newton_correct
-from .problem import ContinuationProblem, accepted, tangent, wdot, wnorm
-from .step import hyperplane_solve
+from .problem import ContinuationProblem, tangent, wdot
+from .step import _step, hyperplane_solve, no_jacobian
 
 
 class FoldPoint(eqx.Module):
@@ -79,24 +82,27 @@ class FoldPoint(eqx.Module):
     index: Int[Array, ""]
 
 
-def _bordered_tangent_p(problem, x, t_ref, w):
-    """`dp/ds` (unnormalised) at `x` from `[[F_x], [(W t_ref)^T]] t = e_{N+1}`."""
-    J = problem.jacobian(x)
-    A = jnp.concatenate([J, (w * t_ref)[None, :]], axis=0)
-    rhs = jnp.zeros(x.shape[0], dtype=x.dtype).at[-1].set(1.0)
-    t = jnp.linalg.solve(A, rhs)
-    return t[-1] / wnorm(w, t)
+def fold_probe(problem, algorithm, xa, ta, s):
+    """The probe of every fold search: the point of the branch on the hyperplane
+    `(W t_a)^T (x - x_a - s t_a) = 0` and its tangent, by the continuation's own step in
+    start mode (:func:`step._step`: Newton, then the bordered tangent oriented along `t_a`).
+
+    **Returns:** a `Point`; the fold is where `Point.t[-1]` (`dp/ds`) vanishes.
+    """
+    w = algorithm.weights_for(xa.shape[0], xa.dtype)
+    x0 = xa + s * ta
+    ds0 = jnp.asarray(algorithm.steps.ds, dtype=xa.dtype)
+    free = jnp.asarray([-jnp.inf, jnp.inf], dtype=xa.dtype)
+    return _step(problem, algorithm, x0, ta, ds0, free, jnp.array(True), w * ta, no_jacobian(x0))
 
 
 def locate_fold(problem, algorithm, xa, ta, xb, tb, *, atol, max_steps):
     """The fold between branch points `xa` and `xb` as the zero of `dp/ds` along the
     branch (traced; vmappable).
 
-    Each probe at arclength `s` solves the bordered pseudo-arclength system
-    `[F(x); (W t_a)^T (x - x_a - s t_a)] = 0` by Newton (`algorithm.newton`) and takes
-    `dp/ds` from the bordered system `[[F_x], [(W t_a)^T]] t = e`; `optimistix.Bisection`
-    finds the root in `s` in `[0, t_a^T W (x_b - x_a)]`, to `atol` (`p` near a fold is
-    `p* - c (s - s*)^2`: an error `e` in `s` costs `c e^2` in `p`).
+    Each probe at arclength `s` is :func:`fold_probe`; `optimistix.Bisection` finds the
+    root of its `dp/ds` in `s` in `[0, t_a^T W (x_b - x_a)]`, to `atol` (`p` near a fold
+    is `p* - c (s - s*)^2`: an error `e` in `s` costs `c e^2` in `p`).
 
     **Arguments:** `xa`, `xb`: consecutive branch points `(u, p)` that bracket the fold;
     `ta`, `tb`: their tangents; `atol`: bisection tolerance in `s`; `max_steps`:
@@ -111,22 +117,16 @@ def locate_fold(problem, algorithm, xa, ta, xb, tb, *, atol, max_steps):
     slope = (tpa - tpb) / S_safe
     slope = jnp.where(slope != 0, slope, 1.0)
 
-    def probe(s):
-        x0 = xa + s * ta
-        x, _, converged = newton_correct(problem, algorithm.newton, x0, w * ta, x0)
-        _, ok = accepted(algorithm.newton, x, problem.F(x), w * ta, x0, converged)
-        return x, ok
-
     def g(s, _):
-        x, ok = probe(s)
-        tp = _bordered_tangent_p(problem, x, ta, w)
-        return jnp.where(ok, -tp / slope, jnp.nan)
+        pt = fold_probe(problem, algorithm, xa, ta, s)
+        return jnp.where(pt.record, -pt.t[-1] / slope, jnp.nan)
 
     solver = optx.Bisection(rtol=0.0, atol=atol, flip=False)
     sol = optx.root_find(g, solver, 0.5 * S_safe, options=dict(lower=0.0, upper=S_safe),
                          max_steps=max_steps, throw=False)
-    x, ok = probe(sol.value)
-    ok = ok & (sol.result == optx.RESULTS.successful) & (S_len > 0) & jnp.all(jnp.isfinite(x))
+    pt = fold_probe(problem, algorithm, xa, ta, sol.value)
+    x = pt.x
+    ok = pt.record & (sol.result == optx.RESULTS.successful) & (S_len > 0) & jnp.all(jnp.isfinite(x))
     return x, ok
 
 
