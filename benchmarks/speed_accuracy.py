@@ -57,9 +57,9 @@ from scipy.optimize import minimize_scalar  # noqa: E402
 import bistrip_jax  # noqa: E402,F401  (float64 on)
 from bistrip_jax.analysis import ridge_threshold  # noqa: E402
 from bistrip_jax.base_state import RingParameters  # noqa: E402
-from bistrip_jax.scenes import ring  # noqa: E402
+from bistrip_jax.scenes import _ring as ring  # noqa: E402
 from bistrip_jax.solvers import Shooting, shooting_jacobian, solve_ring  # noqa: E402
-from bistrip_jax.solvers import postprocess  # noqa: E402
+from bistrip_jax.solvers import _postprocess as postprocess  # noqa: E402
 from bistrip_jax.solvers.shooting import circle_nodes, family_code, shooting_residual  # noqa: E402
 
 RESULTS = Path(__file__).resolve().parent / "results"

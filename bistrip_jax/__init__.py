@@ -25,7 +25,7 @@ if _blas_threads is None:
     os.environ["OPENBLAS_NUM_THREADS"] = "1"
 #: True when OpenBLAS runs one thread in this process: the variable was "1" already, or it
 #: was unset and is set here before NumPy's first import.  The window map batches its
-#: kernel on CPU only then (``maps/window.py``; ``docs/maps.md``, *CPU batching*).
+#: kernel on CPU only then (``maps/_window.py``; ``docs/maps.md``, *CPU batching*).
 SINGLE_THREAD_BLAS = _blas_threads == "1" or (_blas_threads is None and "numpy" not in sys.modules)
 
 #: XLA's CPU runtime runs a batched LAPACK call (LU, SVD of a `vmap`) on its intra-op Eigen

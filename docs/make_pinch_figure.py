@@ -1,7 +1,7 @@
 """Draw ``docs/figures/pinch_geometry.png``: the pinch-test geometry of ``docs/pinch.md``.
 
 Run from the repository root: ``.venv/bin/python docs/make_pinch_figure.py``.  The flap
-shapes are real equilibria of :mod:`bistrip_jax.scenes.pinch` (Kr_hat = 3, beta_n = 0.45,
+shapes are real equilibria of :mod:`bistrip_jax.scenes._pinch` (Kr_hat = 3, beta_n = 0.45,
 f_hat = 1.2).
 """
 
@@ -14,8 +14,8 @@ import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
 import bistrip_jax  # noqa: E402,F401
-from bistrip_jax.model.ridge import LinearRidge  # noqa: E402
-from bistrip_jax.scenes.pinch import pinch_shape, solve_pinch  # noqa: E402
+from bistrip_jax.model._ridge import LinearRidge  # noqa: E402
+from bistrip_jax.scenes._pinch import pinch_shape, solve_pinch  # noqa: E402
 
 Kr_hat, beta_n, f_hat = 3.0, 0.45, 1.2
 law = LinearRidge(Kr=Kr_hat, beta_n=beta_n)

@@ -19,7 +19,7 @@
 # The closed ring of sec. 7: the 17-dimensional ODE $X' = \Phi(X)$
 # (`eq:auto-differentialeq`) with the periodicity conditions `eq:auto-bcs`, solved by
 # multiple shooting and Newton (`solvers/`), then continued in the natural angle $\beta_n$
-# (`continuation/`, `scenes/ring.py`). Sizes here are small (32 segments x 8 Tsit5 steps)
+# (`continuation/`, `scenes/_ring.py`). Sizes here are small (32 segments x 8 Tsit5 steps)
 # so that the notebook runs in about a minute; `bistrip diagram` runs the full job.
 
 # %%
@@ -33,8 +33,8 @@ import numpy as np
 import bistrip_jax  # turns on float64
 from bistrip_jax.analysis import ridge_threshold
 from bistrip_jax.base_state import RingParameters
-from bistrip_jax.plotting.surfaces import plot_solution_3d
-from bistrip_jax.scenes import ring
+from bistrip_jax.plotting import plot_solution_3d
+from bistrip_jax.scenes import MU_STOP, circle_bifurcations, default_algorithm, follow_branch
 from bistrip_jax.solvers import Shooting, solution_derivatives, solve_ring
 
 Kr_bar, beta0 = 155.0, 0.535           # the paper's default scene
@@ -93,13 +93,13 @@ print(f"finite difference in beta_n: {fd:.6f}  (implicit: {float(d['I_r'][2]):.6
 
 # %%
 p0 = RingParameters(Kr_bar, beta0, beta0)
-bps = ring.circle_bifurcations(p0, shooting, (0.0, 0.7), ns=(2,))
+bps = circle_bifurcations(p0, shooting, (0.0, 0.7), ns=(2,))
 for bp in bps:
     print(f"{bp.family:10s} n={bp.n} at beta_n = {bp.beta_n:.10f}  (null dimension {bp.null_dim})")
 bp = next(b for b in bps if b.family == "ridge")
-alg = ring.default_algorithm(shooting, detection=dict(branch_points=False), max_points=20)
+alg = default_algorithm(shooting, detection=dict(branch_points=False), max_points=20)
 t0 = time.time()
-br = ring.follow_branch(bp, p0, shooting, alg)
+br = follow_branch(bp, p0, shooting, alg)
 print(f"{len(br.beta_n)} points in {time.time() - t0:.0f} s; folds {br.folds}; end: {br.end_reason}")
 
 # %%
@@ -112,7 +112,7 @@ axs[0].axhline(0.0, color="0.6", lw=2, label="circle")
 axs[0].set(xlabel=r"$\beta_n$", ylabel=r"$I_r$", title="ridge branch and its fold")
 axs[0].legend()
 axs[1].semilogy(br.beta_n, np.abs(br.mu) + 1e-17, "o-", ms=3)
-axs[1].axhline(ring.MU_STOP, color="r", lw=0.8, ls=":")
+axs[1].axhline(MU_STOP, color="r", lw=0.8, ls=":")
 axs[1].set(xlabel=r"$\beta_n$", ylabel=r"$|\mu|$", title="the built-in check grows past the fold")
 plt.tight_layout()
 

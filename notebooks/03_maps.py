@@ -32,7 +32,7 @@ import numpy as np
 import bistrip_jax  # turns on float64
 from bistrip_jax import maps
 from bistrip_jax.analysis import threshold_map
-from bistrip_jax.plotting.threshold_map import plot_numeric_map
+from bistrip_jax.plotting import plot_numeric_map
 
 Kr = np.array([50.0, 155.0, 500.0])
 b0 = np.array([0.3, 0.535, 0.9])

@@ -28,7 +28,7 @@ import optimistix as optx
 import bistrip_jax  # float64
 from bistrip_jax.scenes import pinch_curve, pinch_linear_response
 from bistrip_jax.fitting import fit_pinch, kr_bar_from_kr_hat
-from bistrip_jax.plotting.pinch import plot_pinch_fit
+from bistrip_jax.plotting import plot_pinch_fit
 
 # %% [markdown]
 # ## Synthetic data: `Kr_hat = 20`, `beta_n = 0.5`, 10 loads, noise 1e-3 rad

@@ -479,7 +479,7 @@ def test_a_fold_search_cut_short_accepts_its_best_probe_only_when_p_is_pinned():
     ends of the bracket."""
     from types import SimpleNamespace
 
-    from bistrip_jax.continuation import special_points as sp
+    from bistrip_jax.continuation import _special_points as sp
 
     c, s_star = 2e-2, 0.05  # p'' and the turn, as at the ring's covered circle (2.6e-3 / 0.12)
 

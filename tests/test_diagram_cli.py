@@ -96,7 +96,7 @@ def test_bad_input_exit_2(capsys):
 def test_plot_marks_a_covered_circle_crossing_apart_from_folds():
     """A branch that passes through the m-covered circle is marked there (a diamond at
     I = 0, on both panels), not with the fold's cross."""
-    from bistrip_jax.plotting.diagram import plot_diagram
+    from bistrip_jax.plotting._diagram import plot_diagram
 
     bn = np.linspace(0.55, 1.26, 8)
     b = dict(beta_n=bn, I_r=0.01 * np.ones(8), I_c=np.linspace(0.0, 1.0, 8), family="centerline", n=2,

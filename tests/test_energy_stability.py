@@ -9,10 +9,10 @@ import pytest
 
 from bistrip_jax import analysis
 from bistrip_jax.base_state import RingParameters
-from bistrip_jax.solvers.postprocess import solution_states
-from bistrip_jax.stability import energy as en
-from bistrip_jax.stability import equilibrium as eq
-from bistrip_jax.stability import kkt
+from bistrip_jax.solvers._postprocess import solution_states
+from bistrip_jax.stability import _energy as en
+from bistrip_jax.stability import _equilibrium as eq
+from bistrip_jax.stability import _kkt as kkt
 
 from .helpers import DEFAULT_SCENE
 
@@ -26,7 +26,7 @@ def test_discrete_circle_is_a_closed_equilibrium_and_energy_matches_postprocess(
     (the grid's symmetry; residual at round-off); its discrete energy equals the
     solvers' energy of the same state (one density, eq:bendingEnergy3 + U_r)."""
     from bistrip_jax.base_state import circular_state
-    from bistrip_jax.solvers import postprocess
+    from bistrip_jax.solvers import _postprocess as postprocess
 
     p = RingParameters(K, B0, 0.3)
     g = en.EnergyGrid(32)
@@ -47,7 +47,7 @@ def test_chain_derivatives_equal_autodiff(num_cells):
     the chain of cell maps, at a random state far from equilibrium (an odd grid too): both
     routes are exact, so they agree to round-off (1e-12 relative: the matrices' entries
     are O(1/h), sums of O(N) terms)."""
-    from bistrip_jax.stability import lagrangian_derivatives as ld
+    from bistrip_jax.stability import _lagrangian_derivatives as ld
 
     p = RingParameters(K, B0, 0.3)
     g = en.EnergyGrid(num_cells)
@@ -184,7 +184,7 @@ def test_plot_diagram_draws_unstable_parts_dashed():
     (points 3..5); the circle dashed outside its stable interval, solid inside.  Without
     `stability` the old call draws the branch in one solid line."""
     from bistrip_jax.plotting import close_figure
-    from bistrip_jax.plotting.diagram import plot_diagram
+    from bistrip_jax.plotting._diagram import plot_diagram
 
     bn = np.array([0.18, 0.185, 0.19, 0.195, 0.19, 0.185])
     b = dict(beta_n=bn, I_r=np.linspace(0.05, 0.5, 6), I_c=np.zeros(6), family="ridge", n=2,
@@ -225,7 +225,7 @@ def test_ridge_branch_of_the_shooting_solver_changes_stability_at_its_fold(capsy
       lies on (1 iff dbeta_n/da > 0), and its distance to the shooting fold must be within
       twice the grid's own shift of beta_n.
     """
-    from bistrip_jax.scenes import ring
+    from bistrip_jax.scenes import _ring as ring
     from bistrip_jax.solvers import Shooting
 
     sh = Shooting(num_segments=32, steps_per_segment=8)

@@ -14,7 +14,7 @@ from scipy.optimize import minimize_scalar
 from bistrip_jax import analysis, model
 from bistrip_jax.base_state import RingParameters, circular_state
 from bistrip_jax.model import state as st
-from bistrip_jax.scenes import ring
+from bistrip_jax.scenes import _ring as ring
 from bistrip_jax.solvers import RESULTS, Shooting, phi, solve_ring
 from bistrip_jax.solvers import shooting_jacobian
 from bistrip_jax.solvers.shooting import (
@@ -128,7 +128,7 @@ def test_stiff_ridge_beyond_the_dense_jacobian_is_refused_before_compiling():
 
 def test_sigma_to_zero_is_an_error_in_phi_not_a_nan():
     """The checked right-hand side raises at sigma -> 0 (beta = 0) and at cos(beta) -> 0
-    rather than returning inf/NaN (eqx.error_if, solvers/rhs.py)."""
+    rather than returning inf/NaN (eqx.error_if, solvers/_rhs.py)."""
     import equinox as eqx
 
     X = np.asarray(circular_state(0.0, 155.0, 0.535, 0.3))

@@ -247,7 +247,7 @@ def test_window_map_default_scene_matches_single_branch(capsys):
     threshold is -0.0009) is flagged threshold_failed with NaN."""
     from bistrip_jax.base_state import RingParameters
     from bistrip_jax.maps import WindowSettings, window_map
-    from bistrip_jax.scenes import ring
+    from bistrip_jax.scenes import _ring as ring
     from bistrip_jax.solvers import Shooting
 
     sh = Shooting(num_segments=32, steps_per_segment=8)
@@ -334,7 +334,7 @@ def test_serial_sharding_two_devices_equals_one_device(tmp_path):
     to the 1-device run (same per-point program), roots equal to `a**(1/3)` (Newton
     stops at a relative residual 1e-13, so the root is within ~4e-14 relative; 1e-12
     allows for round-off) and 5 points (odd: padded to 6) all returned."""
-    from bistrip_jax.maps.sharding import sharded_vmap
+    from bistrip_jax.maps._sharding import sharded_vmap
 
     scope = {}
     exec(_TOY_KERNEL, scope)  # noqa: S102  (the same source runs in the subprocess)
@@ -343,7 +343,7 @@ def test_serial_sharding_two_devices_equals_one_device(tmp_path):
     one, nd = sharded_vmap(scope["toy_kernel"], (a, b), 4.0, serial=True)
     assert nd == 1
     two = run_on_two_devices(_TOY_KERNEL + textwrap.dedent(f"""
-        from bistrip_jax.maps.sharding import sharded_vmap
+        from bistrip_jax.maps._sharding import sharded_vmap
         out, nd = sharded_vmap(toy_kernel, (np.array({a.tolist()}), np.array({b.tolist()})),
                                4.0, serial=True)
         np.savez(sys.argv[1], num_devices=nd, **out)
@@ -378,7 +378,7 @@ def test_window_map_two_devices_equals_one_device(tmp_path, capsys):
 
     from bistrip_jax.base_state import RingParameters
     from bistrip_jax.maps import WindowSettings, window_map
-    from bistrip_jax.scenes import ring
+    from bistrip_jax.scenes import _ring as ring
     from bistrip_jax.solvers import Shooting
 
     sh = Shooting(num_segments=16, steps_per_segment=8)

@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from bistrip_jax import model
-from bistrip_jax.model import bistrip, strip
+from bistrip_jax.model import _bistrip as bistrip, _strip as strip
 
 from .helpers import random_bistrip_states
 

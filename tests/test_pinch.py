@@ -1,7 +1,7 @@
 """Pinch test (sec. 6.2): scene, fit, plot, CLI.
 
 Closed forms used below are derived in ``docs/pinch.md`` and in the module docstring of
-``bistrip_jax.scenes.pinch``; ``theta_n = pi/2 - beta_n`` is the rest angle.
+``bistrip_jax.scenes._pinch``; ``theta_n = pi/2 - beta_n`` is the rest angle.
 """
 
 import argparse
@@ -20,7 +20,7 @@ from scipy import integrate, optimize
 import bistrip_jax  # noqa: F401  (float64)
 from bistrip_jax.cli import fit as cli_fit
 from bistrip_jax.fitting import fit_pinch, kr_bar_from_kr_hat, pinch_fit_objective
-from bistrip_jax.model.ridge import LinearRidge
+from bistrip_jax.model._ridge import LinearRidge
 from bistrip_jax.scenes import (
     PinchShooting,
     pinch_curve,
@@ -366,7 +366,7 @@ def test_cli_non_converged_fit_is_an_error(tmp_path, monkeypatch):
     real_fit = fit_pinch(th, ph, beta_n=0.5)
     failed = eqx.tree_at(lambda f: (f.converged, f.result), real_fit,
                          (jnp.asarray(False), optx.RESULTS.nonlinear_max_steps_reached))
-    import bistrip_jax.fitting.pinch_fit as pinch_fit_module
+    import bistrip_jax.fitting._pinch_fit as pinch_fit_module
 
     monkeypatch.setattr(pinch_fit_module, "fit_pinch", lambda *a, **k: failed)
     with pytest.raises(ValueError, match="did not converge .*maximum number of steps"):

@@ -9,8 +9,8 @@ import pytest
 
 from bistrip_jax import analysis
 from bistrip_jax.base_state import RingParameters
-from bistrip_jax.scenes.ring import RingBranch
-from bistrip_jax.scenes.ring_diagram import (
+from bistrip_jax.scenes._ring import RingBranch
+from bistrip_jax.scenes._ring_diagram import (
     DiagramSettings,
     MemoryStore,
     RingBranchStability,

@@ -1,5 +1,5 @@
-"""Flap surfaces of a ring solution (``scenes/ring_geometry.py``) and their picture
-(``plotting/surfaces.py``)."""
+"""Flap surfaces of a ring solution (``scenes/_ring_geometry.py``) and their picture
+(``plotting/_surfaces.py``)."""
 
 import math
 
@@ -11,7 +11,7 @@ import pytest
 from bistrip_jax.base_state import circular_state
 from bistrip_jax.model import flap_frame, flap_strains, omega_II_from_beta
 from bistrip_jax.model import state as st
-from bistrip_jax.scenes.ring_geometry import (
+from bistrip_jax.scenes._ring_geometry import (
     bisecting_frame,
     curvature_form,
     flap_rulings,
@@ -151,7 +151,7 @@ def test_bad_input_messages():
 
 
 def test_plot_solution_3d_draws_both_flaps_equal_aspect():
-    from bistrip_jax.plotting.surfaces import plot_solution_3d
+    from bistrip_jax.plotting._surfaces import plot_solution_3d
 
     _, X = _circle(DEFAULT_SCENE, K=32)
     fig = plot_solution_3d((np.asarray(X), math.cos(DEFAULT_SCENE["beta0"])), width=0.12)

@@ -7,7 +7,7 @@ from bistrip_jax import analysis
 from bistrip_jax.base_state import RingParameters
 from bistrip_jax.continuation import ChordCorrector
 from bistrip_jax.model import state as st
-from bistrip_jax.scenes import ring
+from bistrip_jax.scenes import _ring as ring
 from bistrip_jax.solvers import Shooting
 from bistrip_jax.solvers.shooting import circle_nodes, family_code, shooting_residual
 

@@ -19,7 +19,7 @@ from bistrip_jax.solvers import (
     solution_derivatives,
     solve_ring,
 )
-from bistrip_jax.solvers import solve as solve_module
+from bistrip_jax.solvers import _solve as solve_module
 from bistrip_jax.solvers.shooting import (
     FREE0,
     ShootingUnknowns,

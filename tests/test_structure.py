@@ -140,7 +140,7 @@ def test_graph_sees_the_imports():
     assert len(graph) > 50, sorted(graph)
     assert sum(map(len, graph.values())) > 150, sum(map(len, graph.values()))
     # `from .shooting import ...` at module level, and a submodule named in `from pkg import`
-    assert "bistrip_jax.solvers.shooting" in graph["bistrip_jax.solvers.solve"]
+    assert "bistrip_jax.solvers.shooting" in graph["bistrip_jax.solvers._solve"]
     assert "bistrip_jax.cli._common" in graph["bistrip_jax.cli.solve"]
     # the finder reports a cycle it is given
     toy = {"a": {"b": 1}, "b": {"c": 1}, "c": {"a": 1}, "d": {"a": 1}}

@@ -1,6 +1,6 @@
 """Closed-form analysis of the circular ring: buckling thresholds, any n >= 2 (sec. 5)."""
 
-from .thresholds import (
+from ._thresholds import (
     BETA_N_MAX,
     FirstInstability,
     ThresholdTable,

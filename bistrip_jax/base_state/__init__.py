@@ -1,6 +1,6 @@
 """Circular ring: beta0, r0, prestress, the 17-component circular state (sec. 4)."""
 
-from .ring import (
+from ._ring import (
     beta0_from_gamma,
     circular_state,
     curvature_class,
@@ -13,4 +13,4 @@ from .ring import (
     ridge_moment_circular,
     transition_beta_n,
 )
-from .params import RING_LENGTH, RingParameters
+from ._params import RING_LENGTH, RingParameters

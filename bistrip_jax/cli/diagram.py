@@ -1,10 +1,10 @@
 r"""``bistrip diagram``: the main job, the bifurcation diagram of the closed ring
 (fig. `PhaseDiagram`, sec. 7).
 
-The diagram itself is :func:`bistrip_jax.scenes.ring_diagram.ring_diagram` (the circle's
+The diagram itself is :func:`bistrip_jax.scenes._ring_diagram.ring_diagram` (the circle's
 bifurcation points, every branch with its folds, the stability of every point, the
 circle's stable interval, worker threads, resume); this command turns the options into
-its :class:`~bistrip_jax.scenes.ring_diagram.DiagramSettings`, gives it a store on disk
+its :class:`~bistrip_jax.scenes._ring_diagram.DiagramSettings`, gives it a store on disk
 and progress bars, and draws and prints the result.
 
 Files in ``--out``: ``branches/<family>_n<n>.npz`` and ``.csv`` (one per finished branch,

@@ -2,7 +2,7 @@ r"""``bistrip map``: the closed-form threshold map over ``(Kr_bar, beta0)`` (sec
 
 One jitted call of :func:`bistrip_jax.analysis.threshold_map` evaluates both families
 for ``n = 2..n-max`` on the whole grid (``Kr_bar`` log-spaced, ``beta0`` linear); the
-figure comes from :mod:`bistrip_jax.plotting.threshold_map`.  Writes, in ``--out``:
+figure comes from :mod:`bistrip_jax.plotting._threshold_map`.  Writes, in ``--out``:
 
 * ``threshold_map.png`` -- the figure;
 * ``threshold_map.npz`` -- ``Kr_bar[K]``, ``beta0[B]``, ``n[N]``, ``ridge[K,B,N]``,
@@ -281,7 +281,7 @@ def run_numeric(args, out_dir, Kr_range, b0_range, n, dpi, store):
         "command": "bistrip map --numeric", "argv": sys.argv[1:],
         "method": "exact co-rotating Jacobian of the full ODE, det(A - i n I) scanned, "
                   "bracketed and bisected (optimistix), family from the null vector; "
-                  "bistrip_jax.maps.numeric",
+                  "bistrip_jax.maps._numeric",
         "grid": _grid_meta(Kr, b0, n),
         "counts": {fam: status.count_statuses(res[f"{fam}_status"]) for fam in ("ridge", "centerline")},
         "max_abs_diff_closed_form": diff,
@@ -316,7 +316,7 @@ def run_window(args, out_dir, dpi, store):
         "command": "bistrip map --window", "argv": sys.argv[1:],
         "method": "ridge threshold n = 2 (exact Jacobian), branch switch along the null "
                   "vector, fixed-shape pseudo-arclength continuation under vmap, fold as the "
-                  "zero of dp/ds by bordered solves (bisection); bistrip_jax.maps.window",
+                  "zero of dp/ds by bordered solves (bisection); bistrip_jax.maps._window",
         "grid": _grid_meta(Kr, b0),
         "counts": status.count_statuses(res["status"]),
         "threshold_counts": status.count_statuses(res["threshold_status"]),

@@ -10,7 +10,7 @@ of the solve (on a cold compilation cache it includes the ~25 s compile).
 
 ``--out DIR`` also writes ``solution.npz`` (``s[K]``, ``X[K,17]``, ``nodes[M,17]`` and the
 scalars), ``solution.json`` (the report plus versions) and ``solution.png`` (the ridge and
-both flaps in 3-D, :func:`bistrip_jax.plotting.surfaces.plot_solution_3d`; skipped when the
+both flaps in 3-D, :func:`bistrip_jax.plotting._surfaces.plot_solution_3d`; skipped when the
 solution is not finite).
 
 Exit status: 0 when the solve converged; **1 when it failed** (the report is still printed,

@@ -12,13 +12,13 @@ Modules, each importing only those before it: `problem` (the residual and the al
 `switching`.
 """
 
-from .algorithm import Detection, NewtonSettings, PseudoArclength, StepControl
-from .branch import RESULTS, Branch, SpecialPoint, count_sign_changes, fold_mask
-from .correctors import AbstractCorrector, ChordCorrector, NewtonCorrector
-from .problem import ContinuationProblem
-from .pseudo_arclength import continue_branch, continue_branch_fixed
-from .special_points import FoldPoint, find_special_points, first_fold, locate_fold
-from .switching import switch_branch
+from ._algorithm import Detection, NewtonSettings, PseudoArclength, StepControl
+from ._branch import RESULTS, Branch, SpecialPoint, count_sign_changes, fold_mask
+from ._correctors import AbstractCorrector, ChordCorrector, NewtonCorrector
+from ._problem import ContinuationProblem
+from ._pseudo_arclength import continue_branch, continue_branch_fixed
+from ._special_points import FoldPoint, find_special_points, first_fold, locate_fold
+from ._switching import switch_branch
 
 __all__ = [
     "RESULTS",

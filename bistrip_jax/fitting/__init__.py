@@ -1,16 +1,16 @@
 """Fitting model parameters to measurements (``DESIGN.md``, sec. 6.2).
 
-- :mod:`bistrip_jax.fitting.pinch_fit`: the ridge stiffness `Kr_hat` from pinch-test
+- :mod:`bistrip_jax.fitting._pinch_fit`: the ridge stiffness `Kr_hat` from pinch-test
   angles with unknown loads.
-- :mod:`bistrip_jax.fitting.ring_fit`: `Kr_bar` from observed ridge buckling onsets of the
+- :mod:`bistrip_jax.fitting._ring_fit`: `Kr_bar` from observed ridge buckling onsets of the
   ring (thresholds from the exact Jacobian of the full ODE).
-- :mod:`bistrip_jax.fitting.ring_branch_fit`: `Kr_bar` (and `beta0`) from `I_r` on the
+- :mod:`bistrip_jax.fitting._ring_branch_fit`: `Kr_bar` (and `beta0`) from `I_r` on the
   ridge branch, through the shooting solver.
 """
 
-from .pinch_fit import PinchFit, fit_pinch, kr_bar_from_kr_hat, pinch_fit_objective
-from .ring_branch_fit import BranchFit, fit_branch, ridge_branch_points
-from .ring_fit import (
+from ._pinch_fit import PinchFit, fit_pinch, kr_bar_from_kr_hat, pinch_fit_objective
+from ._ring_branch_fit import BranchFit, fit_branch, ridge_branch_points
+from ._ring_fit import (
     OnsetFit,
     fit_onset,
     onset_fit_objective,

@@ -6,11 +6,11 @@ tile store).  See ``docs/maps.md``.
 """
 
 from . import status
-from .numeric import NumericThresholds, numeric_threshold_map, point_thresholds_loop
+from ._numeric import NumericThresholds, numeric_threshold_map, point_thresholds_loop
 from .status import RESULTS
-from .sharding import make_mesh, sharded_vmap
-from .tiles import fingerprint, run_tiles
-from .window import WindowSettings, window_map, window_point
+from ._sharding import make_mesh, sharded_vmap
+from ._tiles import fingerprint, run_tiles
+from ._window import WindowSettings, window_map, window_point
 
 __all__ = [
     "NumericThresholds",

@@ -14,7 +14,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from ..continuation import branch as continuation_results
+from ..continuation import _branch as continuation_results
 
 
 class RESULTS(continuation_results.RESULTS):

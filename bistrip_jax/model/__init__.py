@@ -1,6 +1,6 @@
 """Model layer: single strip (sec. 2), bistrip (sec. 3), nearly circular law (sec. 3.7)."""
 
-from .bistrip import (
+from ._bistrip import (
     AveragedModuli,
     BistripStress,
     averaged_moduli,
@@ -10,13 +10,13 @@ from .bistrip import (
     omega_II_from_beta,
     sigma,
 )
-from .nearly_circular import (
+from ._nearly_circular import (
     M_II_nearly_circular,
     M_III_nearly_circular,
     lambda_plus_nearly_circular,
 )
-from .ridge import AbstractRidgeLaw, LinearRidge, linear_ridge_moment
-from .strip import (
+from ._ridge import AbstractRidgeLaw, LinearRidge, linear_ridge_moment
+from ._strip import (
     developability_multiplier,
     gauss_constraint,
     geodesic_constraint,

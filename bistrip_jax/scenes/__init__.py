@@ -1,16 +1,16 @@
 """Scenes: a physical set-up plus the cheapest accurate model for it (``DESIGN.md``).
 
-- :mod:`bistrip_jax.scenes.pinch`: the pinch test of sec. 6.2 (two planar elastica flaps
+- :mod:`bistrip_jax.scenes._pinch`: the pinch test of sec. 6.2 (two planar elastica flaps
   joined by the elastic ridge hinge).
-- :mod:`bistrip_jax.scenes.ring`: the closed ring of sec. 7 as a continuation problem in
+- :mod:`bistrip_jax.scenes._ring`: the closed ring of sec. 7 as a continuation problem in
   `beta_n`: the circle's bifurcations, its buckled branches and their folds.
-- :mod:`bistrip_jax.scenes.ring_diagram`: the bifurcation diagram of the ring as one call
+- :mod:`bistrip_jax.scenes._ring_diagram`: the bifurcation diagram of the ring as one call
   (`ring_diagram`): every branch, its special points and stability, resumable through a store.
-- :mod:`bistrip_jax.scenes.ring_geometry`: the ridge and both flaps of a ring state as
+- :mod:`bistrip_jax.scenes._ring_geometry`: the ridge and both flaps of a ring state as
   surfaces in 3-D (for pictures).
 """
 
-from .pinch import (
+from ._pinch import (
     PinchShooting,
     PinchSolution,
     pinch_curve,
@@ -19,7 +19,7 @@ from .pinch import (
     pinch_shape,
     solve_pinch,
 )
-from .ring import (
+from ._ring import (
     MU_REFINE,
     MU_STOP,
     BranchPointInfo,
@@ -37,7 +37,7 @@ from .ring import (
     ring_residual,
     solution_states,
 )
-from .ring_diagram import (
+from ._ring_diagram import (
     DIAGRAM_SOLVERS,
     DiagramSettings,
     DiagramStore,
@@ -47,5 +47,5 @@ from .ring_diagram import (
     diagram_shootings,
     ring_diagram,
 )
-from .ring_geometry import bisecting_frame, curvature_form, flap_rulings, flap_surfaces
+from ._ring_geometry import bisecting_frame, curvature_form, flap_rulings, flap_surfaces
 

@@ -1,9 +1,9 @@
 """Non-linear solver: the 17-dim ODE (sec. 7), multiple shooting, Newton."""
 
-from .results import RESULTS
-from .rhs import phi, phi_unchecked
+from ._results import RESULTS
+from ._rhs import phi, phi_unchecked
 from .shooting import Shooting, ShootingUnknowns, default_num_segments, shooting_jacobian, shooting_residual
-from .solve import (
+from ._solve import (
     NewtonOptions,
     RingSolution,
     circle_guess,
@@ -11,4 +11,4 @@ from .solve import (
     solution_derivatives,
     solve_ring,
 )
-from .postprocess import dense_states, energy_density, indicators, total_energy
+from ._postprocess import dense_states, energy_density, indicators, total_energy

@@ -33,10 +33,10 @@ import jax.numpy as jnp
 import numpy as np
 from jax.flatten_util import ravel_pytree
 
-from ..base_state.params import RING_LENGTH, RingParameters
-from ..base_state.ring import circular_state
+from ..base_state._params import RING_LENGTH, RingParameters
+from ..base_state._ring import circular_state
 from ..model import state as st
-from .rhs import phi_unchecked
+from ._rhs import phi_unchecked
 
 Family = Literal["ridge", "centerline", "none"]
 

@@ -1,15 +1,15 @@
 """Stability of equilibria: the circle's Fourier modes from the exact Jacobian, and the
 second variation of the discrete energy at equilibria of the ring."""
 
-from .circle_modes import (
+from ._circle_modes import (
     corotating_jacobian,
     mode_family,
     mode_test_function,
     numeric_threshold,
     numeric_thresholds,
 )
-from .energy import EnergyGrid, circle_unknowns, closure, discrete_energy
-from .equilibrium import (
+from ._energy import EnergyGrid, circle_unknowns, closure, discrete_energy
+from ._equilibrium import (
     BranchStability,
     PointStability,
     branch_points_stability,
@@ -20,4 +20,4 @@ from .equilibrium import (
     point_stability,
     sample_state,
 )
-from .kkt import SecondVariation, kkt_residual, second_variation
+from ._kkt import SecondVariation, kkt_residual, second_variation

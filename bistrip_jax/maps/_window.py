@@ -43,15 +43,15 @@ import jax.numpy as jnp
 import numpy as np
 
 from .._config import batched_lapack_safe
-from ..base_state.params import RingParameters
+from ..base_state._params import RingParameters
 from ..continuation import NewtonCorrector, PseudoArclength, continue_branch_fixed, fold_mask, locate_fold
-from ..continuation.problem import wdot, wnorm
+from ..continuation._problem import wdot, wnorm
 from ..model import state as st
-from ..scenes.ring import default_algorithm, ring_problem
+from ..scenes._ring import default_algorithm, ring_problem
 from ..solvers.shooting import Shooting, ShootingUnknowns, circle_unknowns, join_point, null_vector, split_point
 from .status import RESULTS, to_code
-from .numeric import NumericThresholds, _checked, numeric_threshold_map
-from .tiles import fingerprint, run_tiles
+from ._numeric import NumericThresholds, _checked, numeric_threshold_map
+from ._tiles import fingerprint, run_tiles
 
 
 class WindowSettings(eqx.Module):

@@ -11,7 +11,7 @@ import jax.numpy as jnp
 import numpy as np
 from jaxtyping import Array, Float
 
-from .correctors import AbstractCorrector, NewtonCorrector
+from ._correctors import AbstractCorrector, NewtonCorrector
 
 
 def _check_positive(owner, module, names):

@@ -19,11 +19,11 @@ import optimistix as optx
 
 from .._export_cache import export_jit
 from .._config import check_x64
-from ..base_state.params import RingParameters
+from ..base_state._params import RingParameters
 from ..model import lambda_plus_nearly_circular, omega_II_from_beta
 from ..model import state as st
-from . import postprocess
-from .results import RESULTS
+from . import _postprocess as postprocess
+from ._results import RESULTS
 from .shooting import (
     FAMILIES,
     Family,

@@ -1,5 +1,5 @@
 r"""3-D picture of a ring solution: the ridge $R(s)$ and both flaps as ruled surfaces
-(sec. 3.1-3.2).  The geometry is :func:`bistrip_jax.scenes.ring_geometry.flap_surfaces`;
+(sec. 3.1-3.2).  The geometry is :func:`bistrip_jax.scenes._ring_geometry.flap_surfaces`;
 this module only draws it.  The figure is returned, never saved (saving is the CLI's job),
 and is built with :class:`matplotlib.figure.Figure` (no pyplot), so any backend works.
 """
@@ -7,7 +7,7 @@ and is built with :class:`matplotlib.figure.Figure` (no pyplot), so any backend 
 import matplotlib.figure
 import numpy as np
 
-from ..scenes.ring_geometry import DEFAULT_WIDTH, flap_surfaces
+from ..scenes._ring_geometry import DEFAULT_WIDTH, flap_surfaces
 
 __all__ = ["plot_solution_3d", "solution_arrays"]
 

@@ -24,7 +24,7 @@ discretisation, called through a host callback
 (:func:`bistrip_jax.fitting._least_squares.callback_residuals`).
 
 Standard errors: `sigma**2 (J^T J)**-1`, `sigma**2 = RSS / (m - p)`, delta method for
-`Kr_bar` (as in :mod:`bistrip_jax.fitting.pinch_fit`).  Near the fold of the branch
+`Kr_bar` (as in :mod:`bistrip_jax.fitting._pinch_fit`).  Near the fold of the branch
 (`beta_n ~ 0.196` for the default scene) the implicit derivatives blow up: keep the data
 away from it.
 """
@@ -41,14 +41,14 @@ from jaxtyping import Array, ArrayLike, Float
 
 from .._config import check_x64
 from .._validation import check_beta0, check_n, check_positive
-from ..base_state.params import RingParameters
+from ..base_state._params import RingParameters
 from ..model import state as st
 from ..solvers import NewtonOptions, Shooting, mode_guess
-from ..solvers.results import RESULTS
+from ..solvers._results import RESULTS
 from ..solvers.shooting import family_code
-from ..solvers.solve import _solve
+from ..solvers._solve import _solve
 from ._least_squares import AbstractKrBarFit, callback_residuals, fit_statistics, kr_bar_fields, levenberg_marquardt
-from .ring_fit import _closed_form_coefficients
+from ._ring_fit import _closed_form_coefficients
 
 __all__ = ["BranchFit", "fit_branch", "ridge_branch_points"]
 

@@ -2,7 +2,7 @@ r"""Simplified constitutive law for nearly circular configurations, sec. 3.7."""
 
 import jax.numpy as jnp
 
-from .ridge import AbstractRidgeLaw
+from ._ridge import AbstractRidgeLaw
 
 
 def lambda_plus_nearly_circular(Omega_II, beta, beta_pp, kappa_g, ridge: AbstractRidgeLaw, B=1.0):

@@ -38,13 +38,13 @@ from scipy.optimize import brentq
 from .._config import batched_lapack_safe
 from .._export_cache import export_jit
 from .._validation import check_beta0, check_Kr_bar
-from ..base_state.params import RING_LENGTH, RingParameters
+from ..base_state._params import RING_LENGTH, RingParameters
 from ..model import state as st
-from ..solvers.postprocess import solution_states
+from ..solvers._postprocess import solution_states
 from ..solvers.shooting import Shooting
-from . import energy as en
-from .kkt import SHIFT_ATOL, kkt_residual, multipliers, second_variation, shift_direction
-from .lagrangian_derivatives import lagrangian_gradient_and_closure
+from . import _energy as en
+from ._kkt import SHIFT_ATOL, kkt_residual, multipliers, second_variation, shift_direction
+from ._lagrangian_derivatives import lagrangian_gradient_and_closure
 
 #: Newton's polish: accepted when max|KKT residual| (stationarity / h, and closure) is below
 POLISH_TOL = 1e-8

@@ -11,11 +11,11 @@ import jax.numpy as jnp
 import numpy as np
 
 from .._config import check_x64
-from .algorithm import PseudoArclength
-from .branch import RESULTS, Branch, branch_from_rows
-from .problem import ContinuationProblem
-from .special_points import find_special_points
-from .step import Point, _step, no_jacobian, step
+from ._algorithm import PseudoArclength
+from ._branch import RESULTS, Branch, branch_from_rows
+from ._problem import ContinuationProblem
+from ._special_points import find_special_points
+from ._step import Point, _step, no_jacobian, step
 
 
 def _prepare(problem, u0, p0, alg, direction, p_bounds, tangent0):

@@ -11,7 +11,7 @@ import equinox as eqx
 import numpy as np
 from jaxtyping import Array, Bool, Float, Int
 
-from ..solvers import results as solver_results
+from ..solvers import _results as solver_results
 
 
 class RESULTS(solver_results.RESULTS):

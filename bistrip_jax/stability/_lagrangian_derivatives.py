@@ -38,8 +38,8 @@ import jax.numpy as jnp
 
 from ..model import omega_II_from_beta
 from ..model import state as st
-from ..solvers.postprocess import energy_density
-from . import energy as en
+from ..solvers._postprocess import energy_density
+from . import _energy as en
 
 
 #: a cell's local variables `q = (beta, beta', Omega_III)` (:func:`_local_variables`)

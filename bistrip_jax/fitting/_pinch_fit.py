@@ -2,7 +2,7 @@ r"""Fit of the ridge stiffness to pinch-test measurements, sec. 6.2.
 
 The paper measured, for several unknown-to-the-model loads, the dihedral variable
 `theta0 = pi/2 - beta` and the tip angle `phi` (geometry in
-:mod:`bistrip_jax.scenes.pinch` and `docs/pinch.md`), and read `Kr_hat = w**2 Kr / B` off
+:mod:`bistrip_jax.scenes._pinch` and `docs/pinch.md`), and read `Kr_hat = w**2 Kr / B` off
 the simulated curve `f -> (theta0(Kr_hat, f), phi(Kr_hat, f))` the points lay on.  Here the
 same idea is a least-squares problem: the loads `f_i` are nuisance unknowns, one per point,
 and
@@ -34,8 +34,8 @@ from jaxtyping import Array, ArrayLike, Float
 
 from .._config import check_x64
 from .._validation import check_finite, check_positive
-from ..model.ridge import LinearRidge
-from ..scenes.pinch import PinchShooting, _outputs, _solve
+from ..model._ridge import LinearRidge
+from ..scenes._pinch import PinchShooting, _outputs, _solve
 from ._least_squares import AbstractFit, fit_statistics
 
 __all__ = ["PinchFit", "fit_pinch", "pinch_fit_objective", "kr_bar_from_kr_hat"]
@@ -256,7 +256,7 @@ def _initial_guess(theta0, phi, beta_n, forces_init, Kr_hat_init):
        load whose cantilever tip angle gives the measured `phi_i` (interpolated in a table
        over `_GUESS_FORCES`).
     2. Hinge: the exact identity `Q_hat_r = f X(1)` (module docstring of
-       :mod:`bistrip_jax.scenes.pinch`) gives the hinge moment of each point; a linear
+       :mod:`bistrip_jax.scenes._pinch`) gives the hinge moment of each point; a linear
        regression of it against the turning angle `pi - 2 theta0` gives `Kr_hat` (slope)
        and, when unknown, `beta_n` (intercept `-2 Kr_hat beta_n`).
     """
@@ -308,7 +308,7 @@ def fit_pinch(
     r"""Fit `Kr_hat` (and optionally `beta_n`) to pinch measurements, sec. 6.2.
 
     The loads are unknown (module docstring); the measured angles are `theta0 = pi/2 - beta`
-    and `phi` (geometry in :mod:`bistrip_jax.scenes.pinch`).
+    and `phi` (geometry in :mod:`bistrip_jax.scenes._pinch`).
 
     **Arguments:**
 
@@ -318,7 +318,7 @@ def fit_pinch(
     - `fit_beta_n`: also fit `beta_n`.
     - `Kr_hat_init`: initial `Kr_hat` (default: from the small-load closed form).
     - `forces_init`: initial loads `f_hat` (default: from `phi - 2 theta0`).
-    - `solver`: the :class:`~bistrip_jax.scenes.pinch.PinchShooting` for each equilibrium.
+    - `solver`: the :class:`~bistrip_jax.scenes._pinch.PinchShooting` for each equilibrium.
     - `rtol`, `atol`, `max_steps`: Levenberg--Marquardt settings.
 
     **Returns:** a :class:`PinchFit`.  A fit that did not converge comes back with

@@ -54,9 +54,9 @@ from .._validation import check_n
 from ..base_state import RingParameters, transition_beta_n
 from ..solvers import Shooting
 from ..stability import branch_stability, circle_stable_interval
-from ..stability.energy import EnergyGrid, circle_unknowns
-from ..stability.equilibrium import branch_points_stability
-from .ring import (
+from ..stability._energy import EnergyGrid, circle_unknowns
+from ..stability._equilibrium import branch_points_stability
+from ._ring import (
     MU_REFINE,
     BranchPointInfo,
     RingBranch,

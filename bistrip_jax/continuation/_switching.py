@@ -18,10 +18,10 @@ tangent oriented along `sign(amplitude) d`.
 import jax.numpy as jnp
 import numpy as np
 
-from .branch import Branch
-from .problem import ContinuationProblem, wdot, wnorm
-from .algorithm import PseudoArclength
-from .pseudo_arclength import continue_branch
+from ._branch import Branch
+from ._problem import ContinuationProblem, wdot, wnorm
+from ._algorithm import PseudoArclength
+from ._pseudo_arclength import continue_branch
 
 
 def switch_branch(

@@ -6,7 +6,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from .._export_cache import export_jit
-from ..base_state.params import RING_LENGTH, RingParameters
+from ..base_state._params import RING_LENGTH, RingParameters
 from ..model import flap_strains, omega_II_from_beta, sadowsky_energy_density
 from ..model import state as st
 from .shooting import Shooting, ode_args

@@ -17,7 +17,7 @@ import lineax as lx
 import optimistix as optx
 from equinox import AbstractClassVar
 
-from .problem import all_finite
+from ._problem import all_finite
 
 
 def _root_find(fn, y0, newton, method, max_steps):

@@ -19,9 +19,9 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from ..base_state.params import RING_LENGTH, RingParameters
-from .energy import EnergyGrid, closure, discrete_energy, join, lagrangian, split
-from .lagrangian_derivatives import closure_jacobian, lagrangian_derivatives
+from ..base_state._params import RING_LENGTH, RingParameters
+from ._energy import EnergyGrid, closure, discrete_energy, join, lagrangian, split
+from ._lagrangian_derivatives import closure_jacobian, lagrangian_derivatives
 
 #: an eigenvalue counts as negative below -UNSTABLE_RTOL * max|eigenvalue| (module doc
 #: of `stability.equilibrium`): the largest eigenvalue grows like 1/h^2, round-off on the

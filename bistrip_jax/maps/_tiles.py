@@ -20,7 +20,7 @@ import json
 import jax
 import numpy as np
 
-from .sharding import make_mesh, padded_size, sharded_vmap
+from ._sharding import make_mesh, padded_size, sharded_vmap
 
 
 def fingerprint(settings: dict, *arrays) -> str:

@@ -1,5 +1,5 @@
 r"""The two flaps of a ring solution as surfaces in space (sec. 3.1-3.2): pure geometry,
-no plotting, so that it is testable without matplotlib (``plotting/surfaces.py`` draws it).
+no plotting, so that it is testable without matplotlib (``plotting/_surfaces.py`` draws it).
 
 Each flap $\epsilon = \pm$ is a developable surface attached to the ridge $R(s)$.  In its
 material frame $(d_1, d_2, d_3)^{(\epsilon)}$ (`eq:RotationBisectingFrame`, computed by

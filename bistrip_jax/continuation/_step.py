@@ -29,8 +29,8 @@ import jax.numpy as jnp
 from jaxtyping import Array, Bool, Float, Int
 
 from .._export_cache import export_jit
-from .branch import RESULTS
-from .problem import accepted, all_finite, branch_test_functions, tangent, wnorm
+from ._branch import RESULTS
+from ._problem import accepted, all_finite, branch_test_functions, tangent, wnorm
 
 
 class StepMode(eqx.Enumeration):

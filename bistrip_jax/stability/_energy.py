@@ -35,11 +35,11 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from ..base_state.params import RING_LENGTH, RingParameters
-from ..base_state.ring import circular_state
+from ..base_state._params import RING_LENGTH, RingParameters
+from ..base_state._ring import circular_state
 from ..model import omega_II_from_beta
 from ..model import state as st
-from ..solvers.postprocess import energy_density
+from ..solvers._postprocess import energy_density
 
 
 class EnergyGrid(eqx.Module):

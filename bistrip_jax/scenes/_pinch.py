@@ -13,7 +13,7 @@ are carried by a length `w` of ridge (a per-unit-length quantity times `w`).
 
 - `Kr_hat = w**2 Kr / B` (the paper's $\hat K_r$; `Kr_bar = (r0 / w)**2 Kr_hat`),
 - the natural half ridge angle `beta_n` (or, for a non-linear hinge, the whole law
-  $\hat Q_r = w^2 Q_r / B$ given as an :class:`~bistrip_jax.model.ridge.AbstractRidgeLaw` in
+  $\hat Q_r = w^2 Q_r / B$ given as an :class:`~bistrip_jax.model._ridge.AbstractRidgeLaw` in
   these units; `LinearRidge(Kr=Kr_hat, beta_n=beta_n)` is the linear law),
 
 and the load is `f_hat = f w**2 / B`, with `f` the pinching force on a ridge length `w`
@@ -92,7 +92,7 @@ from jaxtyping import Array, ArrayLike, Float
 
 from .._config import check_x64
 from .._validation import check_beta_n, check_finite, check_positive
-from ..model.ridge import AbstractRidgeLaw, LinearRidge
+from ..model._ridge import AbstractRidgeLaw, LinearRidge
 
 __all__ = [
     "PinchShooting",

@@ -29,7 +29,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from .._export_cache import export_jit
-from ..base_state.params import RingParameters
+from ..base_state._params import RingParameters
 from ..continuation import (
     RESULTS,
     AbstractCorrector,
@@ -44,8 +44,8 @@ from ..continuation import (
     switch_branch,
 )
 from ..model import state as st
-from ..solvers import postprocess
-from ..solvers.postprocess import solution_states as solution_states
+from ..solvers import _postprocess as postprocess
+from ..solvers._postprocess import solution_states as solution_states
 from ..solvers.shooting import (
     Shooting,
     ShootingUnknowns,

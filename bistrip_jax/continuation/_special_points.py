@@ -58,10 +58,10 @@ from scipy.optimize import brentq
 from jaxtyping import Array, Bool, Float, Int
 
 from .._export_cache import export_jit
-from .algorithm import PseudoArclength
-from .branch import Branch, SpecialPoint, fold_mask
-from .problem import ContinuationProblem, tangent, wdot
-from .step import _step, hyperplane_solve, no_jacobian
+from ._algorithm import PseudoArclength
+from ._branch import Branch, SpecialPoint, fold_mask
+from ._problem import ContinuationProblem, tangent, wdot
+from ._step import _step, hyperplane_solve, no_jacobian
 
 
 class FoldPoint(eqx.Module):

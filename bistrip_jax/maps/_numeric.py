@@ -35,11 +35,11 @@ import numpy as np
 import optimistix as optx
 
 from .._validation import check_beta0, check_Kr_bar, check_n
-from ..base_state.params import RingParameters
+from ..base_state._params import RingParameters
 from ..model import state as st
-from ..stability.circle_modes import corotating_jacobian
+from ..stability._circle_modes import corotating_jacobian
 from .status import RESULTS, to_code
-from .tiles import fingerprint, run_tiles
+from ._tiles import fingerprint, run_tiles
 
 
 class NumericThresholds(eqx.Module):

@@ -10,8 +10,8 @@ import matplotlib.figure
 import numpy as np
 import optimistix as optx
 
-from ..fitting.pinch_fit import PinchFit
-from ..scenes.pinch import pinch_curve
+from ..fitting._pinch_fit import PinchFit
+from ..scenes._pinch import pinch_curve
 
 __all__ = ["plot_pinch_fit", "plot_pinch_curves"]
 
@@ -64,7 +64,7 @@ def plot_pinch_fit(
 
     The fitted curve spans the fitted loads (with a 20 % margin) at the fitted `beta_n`.
 
-    **Arguments:** `fit`: a :class:`~bistrip_jax.fitting.pinch_fit.PinchFit`; `theta0`,
+    **Arguments:** `fit`: a :class:`~bistrip_jax.fitting._pinch_fit.PinchFit`; `theta0`,
     `phi`: the data, radians; `other_Kr_hat`: `Kr_hat` values for context curves (default
     `fit.Kr_hat` times 0.1, 0.3, 3, 10); `num_forces`: points per curve; `ax`: optional Axes.
 

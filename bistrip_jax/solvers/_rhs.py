@@ -22,7 +22,7 @@ import jax.numpy as jnp
 
 from ..model import constitutive_law, omega_II_from_beta
 from ..model import state as st
-from ..model.ridge import AbstractRidgeLaw
+from ..model._ridge import AbstractRidgeLaw
 
 #: |sigma| below this is treated as the edge of the model's domain (sec. 4.2)
 SIGMA_MIN = 1e-6

@@ -27,10 +27,10 @@ import numpy as np
 from scipy.optimize import brentq
 
 from .._export_cache import export_jit
-from ..base_state.params import RingParameters
-from ..base_state.ring import circular_state
+from ..base_state._params import RingParameters
+from ..base_state._ring import circular_state
 from ..model import state as st
-from ..solvers.rhs import phi_unchecked
+from ..solvers._rhs import phi_unchecked
 
 _E_Y = jnp.array([0.0, 1.0, 0.0])
 _CENTRE = jnp.array([0.0, 0.0, -1.0])

@@ -11,7 +11,7 @@ solved with :class:`optimistix.LevenbergMarquardt` (`Kr_bar` fitted as `log Kr_b
 positive by construction).
 
 **The threshold is not the closed form.**  `beta_n^*` is the root in `beta_n` of the
-real test function of :mod:`bistrip_jax.stability.circle_modes`,
+real test function of :mod:`bistrip_jax.stability._circle_modes`,
 
     T(beta_n) = Im det(A(beta_n) - i n I) / S,   S = prod_k |row_k(A(beta_c) - i n I)|,
 
@@ -70,11 +70,11 @@ from .._validation import (
     check_n,
     check_positive,
 )
-from ..analysis.thresholds import threshold_map
-from ..base_state.params import RingParameters
-from ..base_state.ring import beta0_from_gamma
+from ..analysis._thresholds import threshold_map
+from ..base_state._params import RingParameters
+from ..base_state._ring import beta0_from_gamma
 from ..model import state as st
-from ..stability.circle_modes import corotating_jacobian
+from ..stability._circle_modes import corotating_jacobian
 from ._least_squares import AbstractKrBarFit, callback_residuals, fit_statistics, kr_bar_fields, levenberg_marquardt
 
 __all__ = [

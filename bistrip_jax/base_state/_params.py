@@ -7,7 +7,7 @@ import jax.numpy as jnp
 from jaxtyping import Array, Float
 
 from .._validation import check_beta0, check_beta_n, check_Kr_bar
-from ..model.ridge import LinearRidge
+from ..model._ridge import LinearRidge
 
 RING_LENGTH = 2.0 * math.pi
 
