@@ -311,3 +311,22 @@ def test_batched_points_equal_one_at_a_time_in_every_mode():
         eq.branch_points_stability(x0s, p, bns, g, 3, chunk_size=0)
     with pytest.raises(ValueError, match="x0s"):
         eq.branch_points_stability(x0s[:, :5], p, bns, g, 3)
+
+
+@pytest.mark.parametrize("K", [512, 64, 63])
+def test_interpolation_matrix_is_the_sum_over_the_frequencies(K):
+    """The closed-form periodic sinc equals the sum over the `K` frequencies (Nyquist as a
+    cosine) to round-off of that sum (~K * 1e-16), is exact at the samples, and reproduces
+    a trigonometric polynomial of degree < K/2 at arbitrary points."""
+    L = 2 * np.pi
+    t = np.concatenate([en.EnergyGrid(128).nodes, en.EnergyGrid(128).midpoints, [0.0, L * 3 / K]])
+    d = t[:, None] - np.arange(K)[None, :] * (L / K)
+    W = np.zeros_like(d)
+    for k in np.fft.fftfreq(K, d=1.0 / K):
+        W += np.cos(k * d)
+    W /= K
+    A = eq.interpolation_matrix(K, t)
+    assert np.max(np.abs(A - W)) < 50 * K * 2.2e-16
+    np.testing.assert_allclose(eq.interpolation_matrix(K, np.arange(K) * (L / K)), np.eye(K), atol=1e-13)
+    f = lambda s: 0.3 + np.cos(3 * s) - 0.2 * np.sin((K // 2 - 1) * s)
+    np.testing.assert_allclose(A @ f(np.arange(K) * (L / K)), f(t), atol=1e-12)

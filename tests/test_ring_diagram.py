@@ -83,6 +83,8 @@ def test_diagram_through_the_library_resumes_from_its_store():
     assert sorted(rec.closed) == ["ridge_n2", "ridge_n2_stability"]
     assert stab.num_unstable.shape == (4,) and stab.eigenvalues.shape == (4, 4)
     np.testing.assert_array_equal(stab.stable, (stab.num_unstable == 0) & stab.polished)
+    np.testing.assert_array_equal(stab.abs_mu, np.abs(b.mu))
+    np.testing.assert_array_equal(stab.resolved, stab.polished & (np.abs(b.mu) <= 1e-6))
     # the pieces in the store, under the settings they were computed with
     assert sorted(store.pieces) == ["ridge_n2", "ridge_n2_stability"]
     assert store.pieces["ridge_n2"][1]["settings"] == settings.record(PARAMS)

@@ -11,8 +11,9 @@ Files in ``--out``: ``branches/<family>_n<n>.npz`` and ``.csv`` (one per finishe
 written as soon as it is finished, ``.json`` last: an interrupted run keeps them and a
 rerun with the same settings resumes from them), ``branches/<name>_stability.npz`` (the
 stability of every point, ``--stability-grid`` cells of the discrete energy,
-``docs/stability.md``; resumable too), ``diagram.png`` (stable parts solid, unstable
-dashed), ``beta_profiles_*.png``, ``solution_*.png`` (3-D pictures), ``diagram.json``
+``docs/stability.md``; resumable too) and ``.csv`` (:data:`STABILITY_CSV_COLUMNS`, one row
+per point: its count, whether polished and resolved), ``diagram.png`` (stable parts solid, unstable
+dashed, unresolved verdicts marked by grey squares), ``beta_profiles_*.png``, ``solution_*.png`` (3-D pictures), ``diagram.json``
 (parameters, tolerances, versions, special points).
 
 ``--json`` prints that summary with, per branch, ``family, n, bifurcation, folds,
@@ -34,6 +35,9 @@ from . import _common
 
 #: the columns of ``branches/<name>.csv``
 CSV_COLUMNS = ("beta_n", "I_r", "I_c", "energy", "beta_min", "mu", "refined")
+#: the columns of ``branches/<name>_stability.csv`` (one row per point of the branch, in its
+#: order; `resolved` 0: the verdict is unresolved, ``docs/stability.md``)
+STABILITY_CSV_COLUMNS = ("num_unstable", "stable", "polished", "resolved", "abs_mu", "lowest_eigenvalue")
 
 
 def add_parser(subparsers):
@@ -100,6 +104,12 @@ class DirectoryStore:
                 w.writerow(CSV_COLUMNS)
                 for row in zip(*(arrays[c] for c in CSV_COLUMNS)):
                     w.writerow([f"{x:.12g}" for x in row[:-1]] + [int(row[-1])])
+        elif all(c in arrays for c in STABILITY_CSV_COLUMNS[:-1]) and "eigenvalues" in arrays:
+            with open(self.folder / f"{name}.csv", "w", newline="") as f:
+                w = csv.writer(f)
+                w.writerow(STABILITY_CSV_COLUMNS)
+                for row in zip(*(arrays[c] for c in STABILITY_CSV_COLUMNS[:-1]), arrays["eigenvalues"]):
+                    w.writerow([int(x) for x in row[:4]] + [f"{row[4]:.6g}", f"{row[5][0]:.12g}"])
         _common.write_json(self.folder / f"{name}.json", meta)  # written last: marks the piece finished
 
 

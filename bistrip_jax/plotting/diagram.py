@@ -51,7 +51,8 @@ def _plot_circle(ax, beta_n_range, interval):
             ax.plot([u, v], [0, 0], "--", **kw)
 
 
-def plot_diagram(branches, thresholds, beta_n_range, transition=None, title=None, stability=None):
+def plot_diagram(branches, thresholds, beta_n_range, transition=None, title=None, stability=None,
+                 unresolved=None):
     r"""$I_r$ and $I_c$ (`eq:auto-buckling-indicators`) against $\beta_n$: circular branch
     (grey, both zero), buckled branches, bifurcation points (circles) and folds (crosses).
 
@@ -65,17 +66,21 @@ def plot_diagram(branches, thresholds, beta_n_range, transition=None, title=None
     `"circle"` -> `(lo, hi)`, the circle's stable interval
     (`stability.circle_stable_interval`).  Branches with an entry are drawn solid where
     stable and dashed where unstable (fig. `PhaseDiagram`(b)), the others as before
-    (solid for `n = 2`, dashed otherwise).
+    (solid for `n = 2`, dashed otherwise).  `unresolved` (optional): mapping branch name ->
+    boolean array, one per point, true where the stability verdict is unresolved
+    (`scenes.ring_diagram.resolved_points`): those points are marked by grey open squares.
 
     **Returns:** the figure.
 
-    **Raises:** `ValueError` when a `stable` array does not match its branch's length.
+    **Raises:** `ValueError` when a `stable` or `unresolved` array does not match its
+    branch's length.
     """
-    stability = dict(stability or {})
-    for name, st in stability.items():
-        if name != "circle" and name in branches and len(np.asarray(st)) != len(_get(branches[name], "beta_n")):
-            raise ValueError(f"stability[{name!r}] has {len(np.asarray(st))} values for "
-                             f"{len(_get(branches[name], 'beta_n'))} points of that branch.")
+    stability, unresolved = dict(stability or {}), dict(unresolved or {})
+    for label, arrays in (("stability", stability), ("unresolved", unresolved)):
+        for name, st in arrays.items():
+            if name != "circle" and name in branches and len(np.asarray(st)) != len(_get(branches[name], "beta_n")):
+                raise ValueError(f"{label}[{name!r}] has {len(np.asarray(st))} values for "
+                                 f"{len(_get(branches[name], 'beta_n'))} points of that branch.")
     ensure_backend()
     import matplotlib.pyplot as plt
 
@@ -96,6 +101,9 @@ def plot_diagram(branches, thresholds, beta_n_range, transition=None, title=None
             else:
                 style = "-" if n == 2 else "--"
                 ax.plot(bn, y, style, color=color, lw=1.6, label=f"{family} n={n}")
+            mark = np.asarray(unresolved.get(name, np.zeros(len(bn), bool)), dtype=bool)
+            if mark.any():
+                ax.plot(bn[mark], y[mark], "s", mfc="none", mec="0.45", ms=5, zorder=3)
             for f in _get(b, "folds"):
                 i = int(np.argmin(np.abs(bn - f)))
                 ax.plot([f], [y[i]], "kx", ms=8)
@@ -114,6 +122,8 @@ def plot_diagram(branches, thresholds, beta_n_range, transition=None, title=None
     if stability:
         axes[0].plot([], [], "k-", lw=1, label="stable")
         axes[0].plot([], [], "k--", lw=1, label="unstable")
+    if any(np.asarray(m, dtype=bool).any() for m in unresolved.values()):
+        axes[0].plot([], [], "s", mfc="none", mec="0.45", ms=5, label="stability unresolved")
     axes[0].legend(fontsize=8, loc="upper right")
     fig.suptitle(title or "bifurcation diagram (o: bifurcation from the circle, x: fold, "
                  "diamond: crossing of a covered circle)")
@@ -123,7 +133,7 @@ def plot_diagram(branches, thresholds, beta_n_range, transition=None, title=None
 
 def plot_ring_diagram(diagram):
     r""":func:`plot_diagram` of a :class:`scenes.ring_diagram.RingDiagram`: every branch,
-    drawn by stability where it was computed, the circle's bifurcation points and stable
+    drawn by stability where it was computed (its unresolved verdicts marked), the circle's bifurcation points and stable
     interval, the over/undercurved transition; `beta_n` from the lower bound of the
     continuation to a little past the last point, bifurcation and `beta0`.
 
@@ -134,6 +144,8 @@ def plot_ring_diagram(diagram):
     ends += [float(bp.beta_n) for bp in diagram.bifurcations] + [float(diagram.params.beta0)]
     stable = {b.name: np.asarray(st.stable, dtype=bool) for b, st in zip(diagram.branches, diagram.stability)
               if st is not None}
+    unresolved = {b.name: ~np.asarray(st.resolved, dtype=bool) for b, st in zip(diagram.branches, diagram.stability)
+                  if st is not None}
     if diagram.circle_stable_interval is not None:
         stable["circle"] = tuple(diagram.circle_stable_interval)
     p = diagram.params
@@ -141,7 +153,7 @@ def plot_ring_diagram(diagram):
     return plot_diagram({b.name: b for b in diagram.branches}, thresholds, (lo, min(hi, max(ends) + 0.05)),
                         transition=diagram.transition,
                         title=rf"$\bar K_r = {float(p.Kr_bar):g}$, $\beta_0 = {float(p.beta0):g}$",
-                        stability=stable or None)
+                        stability=stable or None, unresolved=unresolved)
 
 
 def plot_beta_profiles(s, beta, beta_n, count=6, title=None):

@@ -188,15 +188,40 @@ class DiagramSettings(eqx.Module):
                     amplitude=float(self.amplitude))
 
     def stability_record(self, params: RingParameters) -> dict:
-        """:meth:`record` with the `stability_grid`: the settings of a stored stability."""
-        return dict(self.record(params), stability_grid=int(self.stability_grid))
+        """:meth:`record` with the `stability_grid` and the `|mu|` bound of a resolved
+        verdict (:data:`STABILITY_MU_TOL`): the settings of a stored stability."""
+        return dict(self.record(params), stability_grid=int(self.stability_grid), resolved_mu=STABILITY_MU_TOL)
+
+
+#: a point's stability verdict is **unresolved** (reported, never counted as a change of
+#: stability) where its polish failed or where the branch's `|mu|` exceeds this: the
+#: shooting discretisation that computed the point does not resolve it to the level at
+#: which the continuation hands a branch over to the refined one (:data:`MU_REFINE`;
+#: ``docs/stability.md``, *Unresolved verdicts*)
+STABILITY_MU_TOL = MU_REFINE
+
+
+def resolved_points(polished, mu, mu_tol: float = STABILITY_MU_TOL) -> np.ndarray:
+    """Which points' stability verdicts the numerics support: `polished & (|mu| <= mu_tol)`
+    (:data:`STABILITY_MU_TOL`), a boolean array.
+
+    **Raises:** `ValueError` when the lengths differ or `mu_tol` is not a number > 0.
+    """
+    polished, mu = np.asarray(polished, dtype=bool), np.asarray(mu, dtype=float)
+    if polished.shape != mu.shape:
+        raise ValueError(f"polished and mu must have the same shape, got {polished.shape} and {mu.shape}.")
+    if not (math.isfinite(float(mu_tol)) and mu_tol > 0):
+        raise ValueError(f"mu_tol must be a finite number > 0, got {mu_tol!r}.")
+    return polished & (np.abs(mu) <= mu_tol)
 
 
 class RingBranchStability(eqx.Module):
     """The stability of every point of one branch (read-only NumPy arrays, first axis the
     branch's points; :class:`stability.BranchStability` has their meaning):
     `num_unstable`, `stable`, `polished`, `eigenvalues` `(P, STABILITY_K)`, `kkt_sampled`,
-    `kkt`, `shift_rayleigh`, `beta_n_shift`."""
+    `kkt`, `shift_rayleigh`, `beta_n_shift`; `abs_mu` (the branch's `|mu|` at each point)
+    and `resolved` (:func:`resolved_points`: the verdicts the numerics support; the
+    others are *unresolved*, and their counts are not stability changes)."""
 
     num_unstable: np.ndarray = eqx.field(converter=_frozen)
     stable: np.ndarray = eqx.field(converter=_frozen)
@@ -206,14 +231,17 @@ class RingBranchStability(eqx.Module):
     kkt: np.ndarray = eqx.field(converter=_frozen)
     shift_rayleigh: np.ndarray = eqx.field(converter=_frozen)
     beta_n_shift: np.ndarray = eqx.field(converter=_frozen)
+    abs_mu: np.ndarray = eqx.field(converter=_frozen)
+    resolved: np.ndarray = eqx.field(converter=_frozen)
 
     #: the arrays of :meth:`to_record`
     ARRAYS = ("num_unstable", "stable", "polished", "eigenvalues", "kkt_sampled", "kkt", "shift_rayleigh",
-              "beta_n_shift")
+              "beta_n_shift", "abs_mu", "resolved")
 
     def to_record(self):
-        """`(arrays, meta)`: the :data:`ARRAYS` and `{"num_points"}`."""
-        return {k: getattr(self, k) for k in self.ARRAYS}, dict(num_points=len(self.num_unstable))
+        """`(arrays, meta)`: the :data:`ARRAYS` and `{"num_points", "num_unresolved"}`."""
+        return ({k: getattr(self, k) for k in self.ARRAYS},
+                dict(num_points=len(self.num_unstable), num_unresolved=int(np.sum(~self.resolved))))
 
     @classmethod
     def from_record(cls, arrays, meta=None) -> "RingBranchStability":
@@ -227,14 +255,19 @@ class RingBranchStability(eqx.Module):
         return cls(**{k: arrays[k] for k in cls.ARRAYS})
 
     def summary(self, beta_n) -> dict:
-        """Where the number of unstable directions changes along the branch of points
-        `beta_n` (between which points), and the points whose polish failed (their
-        verdict is unknown), JSON-able."""
+        """JSON-able: the number of unstable directions per point (`num_unstable`) and
+        whether it is `resolved`; where it changes along the branch of points `beta_n`,
+        between consecutive *resolved* points (an unresolved point between them is
+        skipped: its count is not a verdict); the unresolved and the unpolished points
+        (their `beta_n`) and how many are unresolved."""
         num, bn = self.num_unstable, np.asarray(beta_n)
-        changes = [dict(between=[float(bn[i]), float(bn[i + 1])], unstable_before=int(num[i]),
-                        unstable_after=int(num[i + 1]))
-                   for i in range(len(num) - 1) if num[i] != num[i + 1]]
-        return dict(num_unstable=[int(x) for x in num], changes=changes,
+        ok = np.flatnonzero(self.resolved)
+        changes = [dict(between=[float(bn[i]), float(bn[j])], unstable_before=int(num[i]),
+                        unstable_after=int(num[j]))
+                   for i, j in zip(ok[:-1], ok[1:]) if num[i] != num[j]]
+        return dict(num_unstable=[int(x) for x in num], resolved=[bool(x) for x in self.resolved],
+                    changes=changes, num_unresolved=int(np.sum(~self.resolved)),
+                    unresolved_points=[float(x) for x in bn[~self.resolved]],
                     unpolished_points=[float(x) for x in bn[~np.asarray(self.polished, dtype=bool)]])
 
 
@@ -249,14 +282,16 @@ def _stability_of_points(branch: RingBranch, params, settings: DiagramSettings, 
             continue
         r = branch_stability(branch.u[idx], branch.beta_n[idx], params, shooting, settings.grid, k=STABILITY_K,
                              on_chunk=on_chunk)
-        for f in RingBranchStability.ARRAYS:
+        for f in RingBranchStability.ARRAYS[:-2]:  # abs_mu and resolved: from the branch, below
             v = np.asarray(getattr(r, f))
             if f not in data:
                 data[f] = np.zeros((len(refined),) + v.shape[1:], v.dtype)
             data[f][idx] = v
     if not data:  # a branch without points
         r = branch_stability(branch.u, branch.beta_n, params, settings.shooting, settings.grid, k=STABILITY_K)
-        data = {f: np.asarray(getattr(r, f)) for f in RingBranchStability.ARRAYS}
+        data = {f: np.asarray(getattr(r, f)) for f in RingBranchStability.ARRAYS if hasattr(r, f)}
+    data["abs_mu"] = np.abs(np.asarray(branch.mu, dtype=float))
+    data["resolved"] = resolved_points(data["polished"], branch.mu)
     return RingBranchStability(**data)
 
 

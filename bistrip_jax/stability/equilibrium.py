@@ -62,16 +62,19 @@ def _interpolation_matrices(K: int, N: int):
 def interpolation_matrix(K: int, targets, length=RING_LENGTH) -> np.ndarray:
     r"""Trigonometric interpolation from `K` uniform periodic samples at $s_j = jL/K$ to
     the points `targets`: `(len(targets), K)` (the Nyquist term as a cosine, so that the
-    interpolant is real and exact at the samples)."""
+    interpolant is real and exact at the samples).
+
+    The weights are the periodic sinc in closed form, $x = 2\pi(t - s_j)/L$:
+    $\frac1K\sum_{|k|<K/2} e^{ikx} + \frac1K\cos\frac{Kx}2 = \frac1K\sin\frac{Kx}2\cot\frac x2$
+    for even `K`, $\frac1K\sin\frac{Kx}2/\sin\frac x2$ for odd `K`, and 1 at $x = 0$
+    (equal to the sum over the `K` frequencies to ~1e-14, ``tests``).
+    """
     t = np.asarray(targets, dtype=float)[:, None]
-    sj = np.arange(K)[None, :] * (length / K)
-    k = np.fft.fftfreq(K, d=1.0 / K)
-    w = 2.0 * np.pi / length
-    d = t - sj
-    W = np.zeros((t.shape[0], K))
-    for kk in k:  # the imaginary parts cancel between +k and -k; Nyquist listed once
-        W += np.cos(kk * w * d)
-    return W / K
+    x = (2.0 * np.pi / length) * (t - np.arange(K)[None, :] * (length / K))
+    half = np.sin(0.5 * x)
+    at_sample = half == 0.0  # |x| < 2 pi: only where a target is a sample
+    num = np.sin(0.5 * K * x) * (np.cos(0.5 * x) if K % 2 == 0 else 1.0)
+    return np.where(at_sample, 1.0, num / (K * np.where(at_sample, 1.0, half)))
 
 
 def sample_state(s, X, grid: en.EnergyGrid):
