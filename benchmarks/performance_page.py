@@ -87,25 +87,56 @@ def _reference(rec) -> str:
             f"warm {sec(ref['warm_s'])}.")
 
 
+def _auto_table(rec) -> list:
+    """The runs beside AUTO-07p (wall time, ratio to AUTO NTST = 50, ridge fold and its
+    error), or a line saying why AUTO was not run."""
+    auto = rec.get("auto") or {}
+    ratios = rec.get("ratios_to_auto_ntst50") or {}
+    ref = rec.get("reference_fold")
+    err = (lambda e: "-" if e is None else f"{e:.1e}")
+    fold = (lambda f: "-" if f is None else f"{f:.10f}")
+    if not auto.get("available"):
+        return [f"AUTO-07p not run: {auto.get('why', 'no record')}.", ""]
+    base = auto["runs"][0]["total_s"]
+    rows = [(f"AUTO-07p NTST = {r['ntst']} (no stability, no plots)", sec(r["total_s"]),
+             f"{r['total_s'] / base:.2f}", fold(r["fold"]), err(r.get("fold_error"))) for r in auto["runs"]]
+    for label, key, t in (("`bistrip diagram` warm, stability and plots", "warm", rec["warm_s"]),
+                          ("`bistrip diagram` warm, `--no-plots`", "warm_no_plots", rec.get("warm_no_plots_s")),
+                          ("`bistrip diagram` cold, stability and plots", "cold", rec["cold_s"])):
+        rows.append((label, sec(t), "-" if ratios.get(key) is None else f"{ratios[key]:.2f}", fold(rec.get("fold")),
+                     err(rec.get("fold_error"))))
+    t = rec["targets"]
+    load = rec.get("load_average") or {}
+    return [
+        *table(("run", "wall", "/ AUTO NTST = 50", "ridge fold", "fold error"), rows),
+        "",
+        f"AUTO's times are its `TIMING ... TOTAL` line (the continuation runs, without its start-up); "
+        f"ours the whole process. Reference fold: {ref['source'] if ref else 'none'}. Targets: warm "
+        f"<= {t['warm_ratio']:g}x and cold <= {t['cold_ratio']:g}x AUTO NTST = 50. Load average "
+        f"{load.get('before')} before, {load.get('after')} after (a shared machine).",
+        "",
+    ]
+
+
 def diagram(rec) -> list:
     st = rec["settings"]
     phases = [(k, sec(rec["phases_cold_s"].get(k)), sec(v)) for k, v in rec["phases_warm_s"].items()]
     branches = [(f"{b['family']}, n = {b['n']}", f"{b['bifurcation']:.10f}",
                  ", ".join(f"{f:.10f}" for f in b["folds"]) or "none", b["num_points"], b["end_reason"])
                 for b in rec["branches"]]
-    t = rec["targets"]
     return [
-        "## The default diagram",
+        "## The default diagram, beside AUTO-07p",
         "",
-        f"`bistrip diagram --no-plots` on the default scene (`Kr_bar = {st['Kr_bar']}`, "
+        f"`bistrip diagram` on the default scene (`Kr_bar = {st['Kr_bar']}`, "
         f"`beta0 = {st['beta0']}`; {st['segments']} segments x {st['steps_per_segment']} {st['solver']} "
         f"steps, refined to {st['refine_steps_per_segment']} steps where `|mu|` passes {st['refine_mu']:g}; "
         f"{rec['workers']} worker threads), each run a separate process: cold with a new "
-        "persistent cache, warm with the cache the cold run filled (every branch recomputed).",
+        "persistent cache, warm with the cache the cold run filled (every branch recomputed); "
+        "AUTO-07p on the same BVP (`../shared/peers/auto`) in the same run.",
         "",
-        f"**Cold {sec(rec['cold_s'])}, warm {sec(rec['warm_s'])}** (targets {t['cold_s']:.0f} s and "
-        f"{t['warm_s']:.0f} s) for {rec['points']} points ({rec['points_per_s_warm']:.1f} points/s warm)."
-        + _reference(rec),
+        *_auto_table(rec),
+        f"**Cold {sec(rec['cold_s'])}, warm {sec(rec['warm_s'])}** for {rec['points']} points "
+        f"({rec['points_per_s_warm']:.1f} points/s warm)." + _reference(rec),
         "",
         *table(("phase", "cold", "warm"), phases),
         "",
@@ -270,8 +301,11 @@ def headline(records: dict) -> str:
     rows = []
     if "diagram" in records:
         r = records["diagram"]
-        rows.append(("the default diagram, `bistrip diagram --no-plots` (`benchmarks/diagram.py`)",
+        ratios = r.get("ratios_to_auto_ntst50")
+        rows.append(("the default diagram, `bistrip diagram` (`benchmarks/diagram.py`)",
                      f"cold {sec(r['cold_s'])}, warm {sec(r['warm_s'])} ({r['points']} points)"
+                     + (f"; {ratios['cold']:.1f}x and {ratios['warm']:.1f}x AUTO-07p NTST = 50 "
+                        f"({sec(r['auto']['runs'][0]['total_s'])}) in the same run" if ratios else "")
                      + (f"; `{r['reference']['commit']}` right after it: cold {sec(r['reference']['cold_s'])}, "
                         f"warm {sec(r['reference']['warm_s'])}" if r.get("reference") else ""), r))
     if "first_solve" in records:

@@ -206,6 +206,7 @@ from .stability import (  # noqa: E402
 from .scenes import (  # noqa: E402
     MU_REFINE as MU_REFINE,
     MU_STOP as MU_STOP,
+    STABILITY_MU_TOL as STABILITY_MU_TOL,
     DIAGRAM_SOLVERS as DIAGRAM_SOLVERS,
     BranchPointInfo as BranchPointInfo,
     CoveredCircle as CoveredCircle,
@@ -233,6 +234,7 @@ from .scenes import (  # noqa: E402
     pinch_curve as pinch_curve,
     pinch_linear_response as pinch_linear_response,
     pinch_outputs as pinch_outputs,
+    resolved_points as resolved_points,
     pinch_shape as pinch_shape,
     ring_diagram as ring_diagram,
     ring_problem as ring_problem,

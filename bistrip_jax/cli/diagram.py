@@ -12,13 +12,15 @@ written as soon as it is finished, ``.json`` last: an interrupted run keeps them
 rerun with the same settings resumes from them), ``branches/<name>_stability.npz`` (the
 stability of every point, ``--stability-grid`` cells of the discrete energy,
 ``docs/stability.md``; resumable too) and ``.csv`` (:data:`STABILITY_CSV_COLUMNS`, one row
-per point: its count, whether polished and resolved), ``diagram.png`` (stable parts solid, unstable
-dashed, unresolved verdicts marked by grey squares), ``beta_profiles_*.png``, ``solution_*.png`` (3-D pictures), ``diagram.json``
-(parameters, tolerances, versions, special points).
+per point: its count, whether polished and resolved), ``diagram.png`` (stable parts solid,
+unstable dashed, unresolved verdicts marked by grey squares), ``beta_profiles_*.png``,
+``solution_*.png`` (3-D pictures), ``diagram.json`` (parameters, tolerances, versions,
+special points).
 
 ``--json`` prints that summary with, per branch, ``family, n, bifurcation, folds,
-covered_circles, end_reason, stability`` (unstable directions per point and where they
-change), and the circle's stable interval.
+covered_circles, end_reason, stability`` (unstable directions per point, whether each is
+resolved, where the count changes between resolved points, how many are unresolved), and
+the circle's stable interval.
 """
 
 import csv

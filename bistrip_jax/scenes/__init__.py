@@ -39,12 +39,14 @@ from .ring import (
 )
 from .ring_diagram import (
     DIAGRAM_SOLVERS,
+    STABILITY_MU_TOL,
     DiagramSettings,
     DiagramStore,
     MemoryStore,
     RingBranchStability,
     RingDiagram,
     diagram_shootings,
+    resolved_points,
     ring_diagram,
 )
 from .ring_geometry import bisecting_frame, curvature_form, flap_rulings, flap_surfaces

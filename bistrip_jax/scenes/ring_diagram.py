@@ -54,6 +54,7 @@ from .._validation import check_n
 from ..base_state import RingParameters, transition_beta_n
 from ..solvers import Shooting
 from ..stability import branch_stability, circle_stable_interval
+from .._export_cache import export_jit
 from ..stability.energy import EnergyGrid, circle_unknowns
 from ..stability.equilibrium import branch_points_stability
 from .ring import (
@@ -68,6 +69,10 @@ from .ring import (
 )
 
 FAMILIES = ("ridge", "centerline")
+
+#: the circle on the energy grid as one program (the stability warm-up's starting point;
+#: op by op it would load ~25 small programs in a new process)
+_circle_unknowns = export_jit(circle_unknowns)
 
 #: the ODE solvers of the segments, by name
 DIAGRAM_SOLVERS = {"tsit5": diffrax.Tsit5, "dopri8": diffrax.Dopri8}
@@ -557,7 +562,7 @@ class _Job:
         if self.cancel.is_set():
             return
         grid = self.settings.grid
-        x0 = np.asarray(circle_unknowns(self.params, grid))[None]
+        x0 = np.asarray(_circle_unknowns(self.params, grid))[None]
         branch_points_stability(x0, self.params, np.asarray([float(self.params.beta_n)]), grid, k=STABILITY_K,
                                 mode="beta_n")
 

@@ -40,7 +40,7 @@ from .._export_cache import export_jit
 from .._validation import check_beta0, check_Kr_bar
 from ..base_state.params import RING_LENGTH, RingParameters
 from ..model import state as st
-from ..solvers.postprocess import solution_states
+from ..solvers.postprocess import dense_states
 from ..solvers.shooting import Shooting
 from . import energy as en
 from .kkt import SHIFT_ATOL, kkt_residual, multipliers, second_variation, shift_direction
@@ -291,6 +291,20 @@ def _chunked(x0s, params, beta_ns, a_targets, grid, k, free_beta_n, chunk_size, 
     return PointStability(*(np.concatenate(c) for c in zip(*out)))
 
 
+@export_jit
+def _amplitudes(x0s, grid):
+    """:func:`_amplitude` of each row of `x0s` `(P, 2N)`, as one program."""
+    return jax.vmap(lambda x: _amplitude(x, grid))(x0s)
+
+
+@export_jit
+def _point_states(u, beta_n, params, shooting: Shooting, points_per_segment: int):
+    """:func:`solvers.postprocess.solution_states` of one point as one program (the
+    unpacking of `u` included: op by op it loads ~25 small programs in a new process)."""
+    p = RingParameters(params.Kr_bar, params.beta0, beta_n)
+    return dense_states(shooting, shooting.unpack(u, p).nodes, p, points_per_segment)
+
+
 def branch_points_stability(x0s, params: RingParameters, beta_ns, grid: en.EnergyGrid, k: int = 6,
                             mode: str = "auto", chunk_size: int = CHUNK_SIZE, on_chunk=None) -> PointStability:
     r""":func:`point_stability` of `P` sampled states `x0s` `(P, 2N)` at `beta_ns` `(P,)`
@@ -315,7 +329,7 @@ def branch_points_stability(x0s, params: RingParameters, beta_ns, grid: en.Energ
         raise ValueError(f"chunk_size must be an integer >= 1, got {chunk_size!r}.")
     if P == 0:
         raise ValueError("x0s holds no point.")
-    a = np.asarray(jax.vmap(lambda x: _amplitude(x, grid))(jnp.asarray(x0s)))
+    a = np.asarray(_amplitudes(jnp.asarray(x0s), grid))
     out = _chunked(x0s, params, beta_ns, a, grid, k, mode == "amplitude", chunk_size, on_chunk)
     failed = np.flatnonzero(~out.polished) if mode == "auto" else np.zeros((0,), int)
     if failed.size:
@@ -345,8 +359,8 @@ def branch_stability(u, beta_n, params: RingParameters, shooting: Shooting,
                                z.astype(bool), z, z, z.astype(int), z.astype(bool))
     x0s = []
     for ui, bi in zip(u, beta_n):
-        s, X = solution_states(ui, bi, params, shooting, points_per_segment)
-        x0s.append(np.asarray(sample_state(s, X, grid)))
+        s, X = _point_states(jnp.asarray(ui), jnp.asarray(float(bi)), params, shooting, points_per_segment)
+        x0s.append(np.asarray(sample_state(np.asarray(s), np.asarray(X), grid)))
     r = branch_points_stability(np.stack(x0s), params, beta_n, grid, k, mode, chunk_size, on_chunk)
     num, pol = r.num_unstable, r.polished
     return BranchStability(beta_n, num, r.eigenvalues, r.kkt_sampled, r.kkt, r.phase_force, pol,
