@@ -133,9 +133,10 @@ def plot_diagram(branches, thresholds, beta_n_range, transition=None, title=None
 
 def plot_ring_diagram(diagram):
     r""":func:`plot_diagram` of a :class:`scenes.ring_diagram.RingDiagram`: every branch,
-    drawn by stability where it was computed (its unresolved verdicts marked), the circle's bifurcation points and stable
-    interval, the over/undercurved transition; `beta_n` from the lower bound of the
-    continuation to a little past the last point, bifurcation and `beta0`.
+    drawn by stability where it was computed (its unresolved verdicts marked), the
+    circle's bifurcation points and stable interval, the over/undercurved transition;
+    `beta_n` from the lower bound of the continuation to a little past the last point,
+    bifurcation and `beta0`.
 
     **Returns:** the figure.
     """

@@ -56,7 +56,7 @@ from ..solvers import Shooting
 from ..stability import branch_stability, circle_stable_interval
 from .._export_cache import export_jit
 from ..stability.energy import EnergyGrid, circle_unknowns
-from ..stability.equilibrium import branch_points_stability
+from ..stability.equilibrium import branch_points_stability, dense_point_states
 from .ring import (
     MU_REFINE,
     BranchPointInfo,
@@ -65,7 +65,6 @@ from .ring import (
     circle_bifurcations,
     default_algorithm,
     follow_branch,
-    solution_states,
 )
 
 FAMILIES = ("ridge", "centerline")
@@ -355,9 +354,10 @@ class RingDiagram(eqx.Module):
 
     def point_states(self, branch: RingBranch, k: int, points_per_segment: int = 16):
         """`(s, X)` of point `k` of `branch` on a fine grid, with the discretisation that
-        computed it (:func:`scenes.ring.solution_states`)."""
+        computed it (:func:`scenes.ring.solution_states`, as one program:
+        :func:`stability.equilibrium.dense_point_states`)."""
         shooting = self.settings.refine if bool(branch.refined[k]) else self.settings.shooting
-        return solution_states(branch.u[k], float(branch.beta_n[k]), self.params, shooting, points_per_segment)
+        return dense_point_states(branch.u[k], float(branch.beta_n[k]), self.params, shooting, points_per_segment)
 
     def summary(self) -> dict:
         """A JSON-able summary: the parameters, the circle's branch points, per branch its

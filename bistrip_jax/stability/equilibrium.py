@@ -299,10 +299,20 @@ def _amplitudes(x0s, grid):
 
 @export_jit
 def _point_states(u, beta_n, params, shooting: Shooting, points_per_segment: int):
-    """:func:`solvers.postprocess.solution_states` of one point as one program (the
-    unpacking of `u` included: op by op it loads ~25 small programs in a new process)."""
     p = RingParameters(params.Kr_bar, params.beta0, beta_n)
     return dense_states(shooting, shooting.unpack(u, p).nodes, p, points_per_segment)
+
+
+def dense_point_states(u, beta_n, params: RingParameters, shooting: Shooting, points_per_segment: int = 16):
+    """:func:`solvers.postprocess.solution_states` of one point `(u, beta_n)` as one
+    exported program, the unpacking of `u` included (op by op it loads ~25 small programs
+    in a new process); the same numbers bit for bit.
+
+    **Returns:** `(s (K,), X (K, 17))`, host (NumPy) arrays.
+    """
+    s, X = _point_states(jnp.asarray(u, dtype=float), jnp.asarray(float(beta_n)), params, shooting,
+                         points_per_segment)
+    return np.asarray(s), np.asarray(X)
 
 
 def branch_points_stability(x0s, params: RingParameters, beta_ns, grid: en.EnergyGrid, k: int = 6,
@@ -359,8 +369,8 @@ def branch_stability(u, beta_n, params: RingParameters, shooting: Shooting,
                                z.astype(bool), z, z, z.astype(int), z.astype(bool))
     x0s = []
     for ui, bi in zip(u, beta_n):
-        s, X = _point_states(jnp.asarray(ui), jnp.asarray(float(bi)), params, shooting, points_per_segment)
-        x0s.append(np.asarray(sample_state(np.asarray(s), np.asarray(X), grid)))
+        s, X = dense_point_states(ui, bi, params, shooting, points_per_segment)
+        x0s.append(np.asarray(sample_state(s, X, grid)))
     r = branch_points_stability(np.stack(x0s), params, beta_n, grid, k, mode, chunk_size, on_chunk)
     num, pol = r.num_unstable, r.polished
     return BranchStability(beta_n, num, r.eigenvalues, r.kkt_sampled, r.kkt, r.phase_force, pol,
