@@ -75,7 +75,7 @@ def test_plot_marks_the_unresolved_points():
         plot_diagram({"ridge_n3": b}, [], (-0.2, 0.3), unresolved={"ridge_n3": bad[:2]})
 
 
-@pytest.mark.slow  # the n = 3 ridge branch of the default CLI settings and its stability: ~60 s on 2 cores
+@pytest.mark.slow  # the n = 3 ridge branch and its stability: ~80 s on 2 cores (592 s at load average ~18)
 def test_n3_ridge_branch_changes_stability_only_at_its_fold():
     """`bistrip diagram --n 3` on the default scene: past its fold the ridge n = 3 branch
     runs with |mu| up to ~5e-5 and its raw counts flip 2 -> 0 -> 2 -> 1 -> 0 -> 2 between
