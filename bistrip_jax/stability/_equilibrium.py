@@ -40,7 +40,7 @@ from .._export_cache import export_jit
 from .._validation import check_beta0, check_Kr_bar
 from ..base_state._params import RING_LENGTH, RingParameters
 from ..model import state as st
-from ..solvers._postprocess import solution_states
+from ..solvers._postprocess import dense_states
 from ..solvers.shooting import Shooting
 from . import _energy as en
 from ._kkt import SHIFT_ATOL, kkt_residual, multipliers, second_variation, shift_direction
@@ -62,16 +62,19 @@ def _interpolation_matrices(K: int, N: int):
 def interpolation_matrix(K: int, targets, length=RING_LENGTH) -> np.ndarray:
     r"""Trigonometric interpolation from `K` uniform periodic samples at $s_j = jL/K$ to
     the points `targets`: `(len(targets), K)` (the Nyquist term as a cosine, so that the
-    interpolant is real and exact at the samples)."""
+    interpolant is real and exact at the samples).
+
+    The weights are the periodic sinc in closed form, $x = 2\pi(t - s_j)/L$:
+    $\frac1K\sum_{|k|<K/2} e^{ikx} + \frac1K\cos\frac{Kx}2 = \frac1K\sin\frac{Kx}2\cot\frac x2$
+    for even `K`, $\frac1K\sin\frac{Kx}2/\sin\frac x2$ for odd `K`, and 1 at $x = 0$
+    (equal to the sum over the `K` frequencies to ~1e-14, ``tests``).
+    """
     t = np.asarray(targets, dtype=float)[:, None]
-    sj = np.arange(K)[None, :] * (length / K)
-    k = np.fft.fftfreq(K, d=1.0 / K)
-    w = 2.0 * np.pi / length
-    d = t - sj
-    W = np.zeros((t.shape[0], K))
-    for kk in k:  # the imaginary parts cancel between +k and -k; Nyquist listed once
-        W += np.cos(kk * w * d)
-    return W / K
+    x = (2.0 * np.pi / length) * (t - np.arange(K)[None, :] * (length / K))
+    half = np.sin(0.5 * x)
+    at_sample = half == 0.0  # |x| < 2 pi: only where a target is a sample
+    num = np.sin(0.5 * K * x) * (np.cos(0.5 * x) if K % 2 == 0 else 1.0)
+    return np.where(at_sample, 1.0, num / (K * np.where(at_sample, 1.0, half)))
 
 
 def sample_state(s, X, grid: en.EnergyGrid):
@@ -288,6 +291,30 @@ def _chunked(x0s, params, beta_ns, a_targets, grid, k, free_beta_n, chunk_size, 
     return PointStability(*(np.concatenate(c) for c in zip(*out)))
 
 
+@export_jit
+def _amplitudes(x0s, grid):
+    """:func:`_amplitude` of each row of `x0s` `(P, 2N)`, as one program."""
+    return jax.vmap(lambda x: _amplitude(x, grid))(x0s)
+
+
+@export_jit
+def _point_states(u, beta_n, params, shooting: Shooting, points_per_segment: int):
+    p = RingParameters(params.Kr_bar, params.beta0, beta_n)
+    return dense_states(shooting, shooting.unpack(u, p).nodes, p, points_per_segment)
+
+
+def dense_point_states(u, beta_n, params: RingParameters, shooting: Shooting, points_per_segment: int = 16):
+    """:func:`solvers.postprocess.solution_states` of one point `(u, beta_n)` as one
+    exported program, the unpacking of `u` included (op by op it loads ~25 small programs
+    in a new process); the same numbers bit for bit.
+
+    **Returns:** `(s (K,), X (K, 17))`, host (NumPy) arrays.
+    """
+    s, X = _point_states(jnp.asarray(u, dtype=float), jnp.asarray(float(beta_n)), params, shooting,
+                         points_per_segment)
+    return np.asarray(s), np.asarray(X)
+
+
 def branch_points_stability(x0s, params: RingParameters, beta_ns, grid: en.EnergyGrid, k: int = 6,
                             mode: str = "auto", chunk_size: int = CHUNK_SIZE, on_chunk=None) -> PointStability:
     r""":func:`point_stability` of `P` sampled states `x0s` `(P, 2N)` at `beta_ns` `(P,)`
@@ -312,7 +339,7 @@ def branch_points_stability(x0s, params: RingParameters, beta_ns, grid: en.Energ
         raise ValueError(f"chunk_size must be an integer >= 1, got {chunk_size!r}.")
     if P == 0:
         raise ValueError("x0s holds no point.")
-    a = np.asarray(jax.vmap(lambda x: _amplitude(x, grid))(jnp.asarray(x0s)))
+    a = np.asarray(_amplitudes(jnp.asarray(x0s), grid))
     out = _chunked(x0s, params, beta_ns, a, grid, k, mode == "amplitude", chunk_size, on_chunk)
     failed = np.flatnonzero(~out.polished) if mode == "auto" else np.zeros((0,), int)
     if failed.size:
@@ -342,7 +369,7 @@ def branch_stability(u, beta_n, params: RingParameters, shooting: Shooting,
                                z.astype(bool), z, z, z.astype(int), z.astype(bool))
     x0s = []
     for ui, bi in zip(u, beta_n):
-        s, X = solution_states(ui, bi, params, shooting, points_per_segment)
+        s, X = dense_point_states(ui, bi, params, shooting, points_per_segment)
         x0s.append(np.asarray(sample_state(s, X, grid)))
     r = branch_points_stability(np.stack(x0s), params, beta_n, grid, k, mode, chunk_size, on_chunk)
     num, pol = r.num_unstable, r.polished
