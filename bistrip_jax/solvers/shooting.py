@@ -252,7 +252,7 @@ class Shooting(eqx.Module):
             sol = diffrax.diffeqsolve(
                 term, self.solver, 0.0, h, h / self.steps_per_segment,
                 Y, args=args, stepsize_controller=diffrax.ConstantStepSize(), saveat=diffrax.SaveAt(t1=True),
-                max_steps=self.steps_per_segment + 2, throw=False,
+                adjoint=diffrax.ForwardMode(), max_steps=self.steps_per_segment + 2, throw=False,
             )
             ok = sol.result == diffrax.RESULTS.successful
             return jnp.where(ok, sol.ys[0][-1], jnp.nan), jnp.where(ok, sol.ys[1][-1], jnp.nan)
