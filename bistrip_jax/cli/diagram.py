@@ -154,7 +154,7 @@ def run(args) -> int:
     folder = _common.ensure_out_dir(out / "branches")
     t0 = time.time()
     diagram = ring_diagram(params, settings, store=DirectoryStore(folder), progress=_Bars(t0), log=_common.info)
-    summary = diagram.summary()
+    summary = diagram.summary(criticality=True)
     files = {"branches": str(folder)}
     if not args.no_plots:
         t_plots = time.time()

@@ -17,7 +17,9 @@ beside the closed forms): :func:`closed_form_report` builds the record both outp
 import math
 
 from .. import (
+    RingParameters,
     centerline_threshold,
+    circle_criticality,
     curvature_class,
     is_admissible,
     numeric_threshold,
@@ -45,7 +47,9 @@ def add_parser(subparsers):
     p.add_argument("--json", action="store_true", help="print one JSON object")
     p.add_argument("--numeric", action="store_true",
                    help="also find the thresholds from the exact Jacobian of the full ODE about the "
-                        "circle, without the closed forms (keys ridge_numeric, centerline_numeric)")
+                        "circle, without the closed forms (keys ridge_numeric, centerline_numeric), and "
+                        "the criticality of each (ridge_a2, ridge_criticality, centerline_a2, "
+                        "centerline_criticality)")
     return p
 
 
@@ -138,11 +142,24 @@ def format_report(r: dict) -> str:
 def numeric_report(Kr_bar, beta0, n) -> dict:
     """Thresholds of wavenumber `n` from the co-rotating Jacobian of the full ODE
     (:func:`bistrip_jax.stability.numeric_thresholds`), scanned over the admissible
-    range `|beta_n| <= pi/2`; `None` where a family has no threshold there."""
+    range `|beta_n| <= pi/2`; `None` where a family has no threshold there.  With each
+    threshold, its criticality (:func:`bistrip_jax.circle_criticality`, ``docs/criticality.md``):
+    `<family>_a2` and `<family>_criticality` (`"subcritical"` / `"supercritical"`), `None`
+    without a threshold or where the shooting discretisation is too large for a dense
+    Jacobian (`criticality_note` says why)."""
     out = {}
     for fam in ("ridge", "centerline"):
         v = numeric_threshold(Kr_bar, beta0, int(n), fam)
         out[f"{fam}_numeric"] = None if not math.isfinite(v) else v
+        out[f"{fam}_a2"] = out[f"{fam}_criticality"] = None
+        if out[f"{fam}_numeric"] is None:
+            continue
+        try:
+            c = circle_criticality(RingParameters(Kr_bar, beta0, beta0), fam, int(n))
+        except ValueError as e:  # a discretisation too large for a dense Jacobian (stiff ridges)
+            out["criticality_note"] = str(e)
+            continue
+        out[f"{fam}_a2"], out[f"{fam}_criticality"] = float(c.a2), c.criticality
     return out
 
 
@@ -158,5 +175,7 @@ def run(args) -> int:
             print(f"\n  from the exact Jacobian of the full ODE (no closed form), n = {int(args.n)}:")
             for fam in ("ridge", "centerline"):
                 v = report[f"{fam}_numeric"]
-                print(f"    {fam:10s} beta_n = " + ("none in |beta_n| <= pi/2" if v is None else f"{v:.10f}"))
+                a2 = report[f"{fam}_a2"]
+                crit = "" if a2 is None else f"   a2 = {a2:+.6g} ({report[f'{fam}_criticality']})"
+                print(f"    {fam:10s} beta_n = " + ("none in |beta_n| <= pi/2" if v is None else f"{v:.10f}") + crit)
     return 0

@@ -4,12 +4,21 @@
   joined by the elastic ridge hinge).
 - :mod:`bistrip_jax.scenes.ring`: the closed ring of sec. 7 as a continuation problem in
   `beta_n`: the circle's bifurcations, its buckled branches and their folds.
+- :mod:`bistrip_jax.scenes.criticality`: the criticality of every circle bifurcation
+  (the coefficient `a2` of its reduced bifurcation equation) and where it changes sign.
 - :mod:`bistrip_jax.scenes.ring_diagram`: the bifurcation diagram of the ring as one call
   (`ring_diagram`): every branch, its special points and stability, resumable through a store.
 - :mod:`bistrip_jax.scenes.ring_geometry`: the ridge and both flaps of a ring state as
   surfaces in 3-D (for pictures).
 """
 
+from .criticality import (
+    Criticality,
+    circle_criticality,
+    default_criticality_shooting,
+    degenerate_point,
+    mode_amplitude,
+)
 from .pinch import (
     PinchShooting,
     PinchSolution,

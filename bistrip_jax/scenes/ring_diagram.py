@@ -56,6 +56,7 @@ from ..solvers import Shooting
 from ..stability import branch_stability, circle_stable_interval
 from ..stability.energy import EnergyGrid, circle_unknowns
 from ..stability.equilibrium import branch_points_stability
+from .criticality import circle_criticality
 from .ring import (
     MU_REFINE,
     BranchPointInfo,
@@ -319,22 +320,27 @@ class RingDiagram(eqx.Module):
         shooting = self.settings.refine if bool(branch.refined[k]) else self.settings.shooting
         return solution_states(branch.u[k], float(branch.beta_n[k]), self.params, shooting, points_per_segment)
 
-    def summary(self) -> dict:
+    def summary(self, criticality: bool = False) -> dict:
         """A JSON-able summary: the parameters, the circle's branch points, per branch its
         `family, n, bifurcation, folds, covered_circles, end_reason, num_points,
         beta_n_range, max_abs_mu` and `stability` (:meth:`RingBranchStability.summary`),
         the circle's stable interval, the settings (:meth:`DiagramSettings.record`), the
-        workers, the Newton tolerances, the wall time and the timings."""
+        workers, the Newton tolerances, the wall time and the timings.  With
+        `criticality`, per branch also `a2` and `criticality` of its branch point
+        (:func:`scenes.criticality.circle_criticality` on `settings.shooting`; the branches
+        are not touched)."""
         branches = []
         for b, stab in zip(self.branches, self.stability):
             meta = b.to_record()[1]
             empty = len(b.beta_n) == 0
+            crit = circle_criticality(self.params, b.family, b.n, self.settings.shooting) if criticality else None
+            crit = {} if crit is None else dict(a2=float(crit.a2), criticality=crit.criticality)
             branches.append(dict(
                 {k: meta[k] for k in ("family", "n", "bifurcation", "folds", "covered_circles", "end_reason",
                                       "num_points")},
                 beta_n_range=None if empty else [float(np.min(b.beta_n)), float(np.max(b.beta_n))],
                 max_abs_mu=None if empty else float(np.max(np.abs(b.mu))),
-                stability=None if stab is None else stab.summary(b.beta_n)))
+                stability=None if stab is None else stab.summary(b.beta_n), **crit))
         interval = self.circle_stable_interval
         return dict(
             Kr_bar=float(self.params.Kr_bar), beta0=float(self.params.beta0), transition=self.transition,

@@ -1,0 +1,169 @@
+"""Criticality of the circle's bifurcations (``scenes/criticality.py``, ``docs/criticality.md``):
+the sign convention, the amplitude, input checks (fast); `a2` against the curvature of
+computed branches, against central differences, the degenerate point and the CLI (slow:
+the reduction's program compiles in 140-170 s on 2 cores)."""
+
+import json
+import math
+
+import diffrax
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+from bistrip_jax import (
+    Criticality,
+    RingParameters,
+    Shooting,
+    analysis,
+    circle_bifurcations,
+    circle_criticality,
+    default_algorithm,
+    degenerate_point,
+    follow_branch,
+    mode_amplitude,
+)
+from bistrip_jax.cli.main import main
+from bistrip_jax.model import state as st
+from bistrip_jax.solvers.shooting import circle_nodes
+
+PARAMS = RingParameters(155.0, 0.535, 0.535)
+SHOOTING = Shooting(num_segments=32, steps_per_segment=8, solver=diffrax.Dopri8())
+
+
+def _crit(family, a2):
+    z = jnp.asarray(0.0)
+    return Criticality(family=family, n=2, beta_n_crit=z, a2=jnp.asarray(a2), a1=z, quadratic=z, transversality=z,
+                       singular_ratio=z, singularity_offset=z)
+
+
+def test_sign_convention():
+    """Subcritical = the branch leaves on the side where the circle's mode is stable: above a
+    ridge threshold (a2 > 0), below a centerline one (a2 < 0)."""
+    assert _crit("ridge", 1.0).criticality == "subcritical"
+    assert _crit("ridge", -1.0).criticality == "supercritical"
+    assert _crit("centerline", -1.0).criticality == "subcritical"
+    assert _crit("centerline", 1.0).criticality == "supercritical"
+    assert _crit("ridge", 0.0).criticality == "degenerate"
+    with pytest.raises(ValueError, match="concrete"):
+        jax.jit(lambda a: _crit("ridge", a).criticality)(1.0)
+
+
+def test_mode_amplitude_of_a_known_mode():
+    """A on the circle plus `A0 cos(n s + 0.3)` in beta (ridge) or in Omega_III (centerline)
+    at the nodes is A0 (the DFT of the nodes is exact for a pure mode)."""
+    s = np.arange(SHOOTING.num_segments) * SHOOTING.segment_length
+    nodes = np.asarray(circle_nodes(PARAMS, SHOOTING))
+    for family, field, n in (("ridge", st.BETA, 2), ("centerline", st.OMEGA_III, 3)):
+        x = nodes.copy()
+        x[:, field] += 0.0123 * np.cos(n * s + 0.3)
+        u = SHOOTING.pack(jnp.asarray(x), PARAMS)
+        assert abs(float(mode_amplitude(u, PARAMS, SHOOTING, family, n)) - 0.0123) < 1e-15
+        assert float(mode_amplitude(u, PARAMS, SHOOTING, family, n + 1)) < 1e-15
+        np.testing.assert_allclose(mode_amplitude(jnp.stack([u, u]), PARAMS, SHOOTING, family, n), 0.0123, atol=1e-15)
+
+
+def test_bad_input():
+    with pytest.raises(ValueError, match="family"):
+        circle_criticality(PARAMS, "none", 2, SHOOTING)
+    with pytest.raises(ValueError, match="n"):
+        circle_criticality(PARAMS, "ridge", 1, SHOOTING)
+    with pytest.raises(ValueError, match="beta0"):
+        circle_criticality(RingParameters(155.0, 2.0, 0.5), "ridge", 2, SHOOTING)
+    with pytest.raises(ValueError, match="vary"):
+        degenerate_point(PARAMS, "ridge", 2, vary="gamma", bracket=(0.1, 0.2))
+    with pytest.raises(ValueError, match="bracket"):
+        degenerate_point(PARAMS, "ridge", 2, vary="beta0", bracket=(0.3, 0.2))
+    with pytest.raises(ValueError, match="beta0"):
+        degenerate_point(PARAMS, "ridge", 2, vary="beta0", bracket=(0.3, 1.7))
+
+
+# -- slow: the reduction compiled once per test process ------------------------------------
+
+def _branch_fit(params, family, shooting, max_A):
+    """`(a2_fit, beta_c_fit, criticality)`: least squares of `beta_n = beta_c + a2 A^2 + a4 A^4
+    + a6 A^6` over the points of a computed branch with `A <= max_A` (A: mode_amplitude)."""
+    (bp,) = circle_bifurcations(params, shooting, (-0.5, 1.5), ns=(2,), families=(family,))
+    algorithm = default_algorithm(shooting, max_points=14, detection=dict(branch_points=False),
+                                  steps=dict(ds=0.004, ds_max=0.004))
+    br = follow_branch(bp, params, shooting, algorithm, amplitude=0.004)
+    A = np.asarray(mode_amplitude(jnp.asarray(br.u), params, shooting, family, 2))
+    keep = A <= max_A
+    assert keep.sum() >= 6, A
+    X = np.stack([np.ones(keep.sum()), A[keep] ** 2, A[keep] ** 4, A[keep] ** 6], axis=1)
+    coef = np.linalg.lstsq(X, br.beta_n[keep], rcond=None)[0]
+    return coef[1], coef[0], bp, br, A
+
+
+@pytest.mark.slow  # the reduction's compile (~150 s) and two short branches
+@pytest.mark.parametrize("scene", [(155.0, 0.535), (80.0, 0.8)])
+def test_a2_is_the_curvature_of_the_computed_branch(scene):
+    """a2 equals the A^2 coefficient fitted on computed points of the branch (continuation
+    from the branch point, A measured by mode_amplitude), to 1e-3 relative, and its sign is
+    the branch's direction; the quadratic coefficient vanishes (pitchfork) and the closed-form
+    threshold is the shooting system's singular point.  Default scene: ridge subcritical
+    (fold 0.1956 above the threshold), centerline supercritical."""
+    params = RingParameters(scene[0], scene[1], scene[1])
+    for family in ("ridge", "centerline"):
+        c = circle_criticality(params, family, 2, SHOOTING)
+        a2_fit, bc_fit, bp, br, A = _branch_fit(params, family, SHOOTING, max_A=0.05)
+        # the fit's own error: the branch points hold beta_n to ~1e-10 (Newton at 1e-8 on a
+        # residual whose beta_n-derivative is O(1)), over beta_n - beta_c ~ 1e-3: 1e-7, and
+        # the truncated A^8 term: a8 A^8 / (a2 A^2) ~ (0.05)^6 = 2e-8
+        assert abs(a2_fit - float(c.a2)) <= 1e-3 * abs(float(c.a2)), (family, a2_fit, float(c.a2))
+        assert abs(bc_fit - float(c.beta_n_crit)) < 1e-8 and abs(bp.beta_n - float(c.beta_n_crit)) < 1e-9
+        # the branch leaves on the side of sign(a2)
+        assert np.all(np.sign(br.beta_n[A > 1e-3] - float(c.beta_n_crit)) == np.sign(float(c.a2)))
+        assert abs(float(c.a1)) < 1e-10 and abs(float(c.quadratic)) < 1e-12
+        assert abs(float(c.singularity_offset)) < 1e-12 and float(c.singular_ratio) < 1e-14
+    if scene == (155.0, 0.535):
+        assert circle_criticality(params, "ridge", 2, SHOOTING).criticality == "subcritical"
+        assert circle_criticality(params, "centerline", 2, SHOOTING).criticality == "supercritical"
+
+
+@pytest.mark.slow  # the jacfwd program's compile
+def test_jacfwd_of_a2_equals_central_differences():
+    """d a2 / d(Kr_bar, beta0) by jax.jacfwd against central differences with steps h = 1e-3
+    (Kr_bar) and 1e-5 (beta0): their truncation error a2''' h^2 / 6 and round-off 1e-13 / h
+    (a2 is computed to ~1e-13, its closed-form threshold to 1e-16) are both below 1e-6
+    relative."""
+    f = lambda x: circle_criticality(RingParameters(x[0], x[1], x[1]), "ridge", 2, SHOOTING).a2
+    x = jnp.array([155.0, 0.535])
+    d = np.asarray(jax.jacfwd(f)(x))
+    for i, h in enumerate((1e-3, 1e-5)):
+        e = np.zeros(2)
+        e[i] = h
+        fd = (float(f(x + e)) - float(f(x - e))) / (2 * h)
+        assert abs(d[i] - fd) <= 1e-6 * abs(fd), (i, d[i], fd)
+
+
+@pytest.mark.slow
+def test_degenerate_point_has_a2_zero_and_a_sign_change():
+    """Varying beta0 at Kr_bar = 155: a2 = 0 at the point found, opposite signs on either
+    side, and `beta_n` its ridge threshold; a bracket without a sign change raises."""
+    d = degenerate_point(PARAMS, "ridge", 2, vary="beta0", bracket=DEGENERATE_BRACKET, shooting=SHOOTING)
+    assert d["Kr_bar"] == 155.0 and set(d) == {"Kr_bar", "beta0", "beta_n"}
+    a2 = lambda b0: float(circle_criticality(RingParameters(155.0, b0, b0), "ridge", 2, SHOOTING).a2)
+    assert abs(a2(d["beta0"])) < 1e-9
+    assert a2(d["beta0"] - 1e-3) * a2(d["beta0"] + 1e-3) < 0
+    assert abs(d["beta_n"] - float(analysis.ridge_threshold(155.0, d["beta0"], 2))) < 1e-15
+    with pytest.raises(ValueError, match="no sign change"):
+        degenerate_point(PARAMS, "ridge", 2, vary="beta0", bracket=(0.5, 0.55), shooting=SHOOTING)
+
+
+#: contains the ridge n = 2 degenerate point at Kr_bar = 155 (docs/criticality.md)
+DEGENERATE_BRACKET = (0.05, 1.5)
+
+
+@pytest.mark.slow
+def test_cli_thresholds_numeric_reports_the_criticality(capsys):
+    """`bistrip thresholds --numeric --json`: ridge_a2, centerline_a2 and their criticality,
+    equal to the library's (the CLI's default discretisation is the diagram's at Kr_bar = 155)."""
+    assert main(["thresholds", "--Kr", "155", "--beta0", "0.535", "--n", "2", "--numeric", "--json"]) == 0
+    r = json.loads(capsys.readouterr().out)
+    for fam in ("ridge", "centerline"):
+        c = circle_criticality(PARAMS, fam, 2)
+        assert r[f"{fam}_a2"] == float(c.a2) and r[f"{fam}_criticality"] == c.criticality
+        assert math.isclose(r[f"{fam}_numeric"], float(c.beta_n_crit), abs_tol=1e-9)
+    assert (r["ridge_criticality"], r["centerline_criticality"]) == ("subcritical", "supercritical")
