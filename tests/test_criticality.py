@@ -14,6 +14,8 @@ import pytest
 
 from bistrip_jax import (
     Criticality,
+    DiagramSettings,
+    MemoryStore,
     RingParameters,
     Shooting,
     analysis,
@@ -23,10 +25,12 @@ from bistrip_jax import (
     degenerate_point,
     follow_branch,
     mode_amplitude,
+    ring_diagram,
 )
 from bistrip_jax.cli.main import main
 from bistrip_jax.model import state as st
-from bistrip_jax.solvers.shooting import circle_nodes
+from bistrip_jax.scenes.criticality import _end_states, _ends_rows
+from bistrip_jax.solvers.shooting import circle_nodes, circle_unknowns, shooting_residual, state_scale
 
 PARAMS = RingParameters(155.0, 0.535, 0.535)
 SHOOTING = Shooting(num_segments=32, steps_per_segment=8, solver=diffrax.Dopri8())
@@ -97,13 +101,14 @@ def _branch_fit(params, family, shooting, max_A):
 
 
 @pytest.mark.slow  # the reduction's compile (~150 s) and two short branches
-@pytest.mark.parametrize("scene", [(155.0, 0.535), (80.0, 0.8)])
+@pytest.mark.parametrize("scene", [(155.0, 0.535), (155.0, 0.2)])
 def test_a2_is_the_curvature_of_the_computed_branch(scene):
     """a2 equals the A^2 coefficient fitted on computed points of the branch (continuation
     from the branch point, A measured by mode_amplitude), to 1e-3 relative, and its sign is
     the branch's direction; the quadratic coefficient vanishes (pitchfork) and the closed-form
     threshold is the shooting system's singular point.  Default scene: ridge subcritical
-    (fold 0.1956 above the threshold), centerline supercritical."""
+    (fold 0.1956 above the threshold), centerline supercritical; at beta0 = 0.2 both
+    supercritical (the ridge branch leaves downwards, below the degenerate point 0.2721)."""
     params = RingParameters(scene[0], scene[1], scene[1])
     for family in ("ridge", "centerline"):
         c = circle_criticality(params, family, 2, SHOOTING)
@@ -117,9 +122,9 @@ def test_a2_is_the_curvature_of_the_computed_branch(scene):
         assert np.all(np.sign(br.beta_n[A > 1e-3] - float(c.beta_n_crit)) == np.sign(float(c.a2)))
         assert abs(float(c.a1)) < 1e-10 and abs(float(c.quadratic)) < 1e-12
         assert abs(float(c.singularity_offset)) < 1e-12 and float(c.singular_ratio) < 1e-14
-    if scene == (155.0, 0.535):
-        assert circle_criticality(params, "ridge", 2, SHOOTING).criticality == "subcritical"
-        assert circle_criticality(params, "centerline", 2, SHOOTING).criticality == "supercritical"
+    expected = "subcritical" if scene == (155.0, 0.535) else "supercritical"
+    assert circle_criticality(params, "ridge", 2, SHOOTING).criticality == expected
+    assert circle_criticality(params, "centerline", 2, SHOOTING).criticality == "supercritical"
 
 
 @pytest.mark.slow  # the jacfwd program's compile
@@ -144,6 +149,7 @@ def test_degenerate_point_has_a2_zero_and_a_sign_change():
     side, and `beta_n` its ridge threshold; a bracket without a sign change raises."""
     d = degenerate_point(PARAMS, "ridge", 2, vary="beta0", bracket=DEGENERATE_BRACKET, shooting=SHOOTING)
     assert d["Kr_bar"] == 155.0 and set(d) == {"Kr_bar", "beta0", "beta_n"}
+    assert abs(d["beta0"] - 0.27214) < 1e-5  # the value of docs/criticality.md
     a2 = lambda b0: float(circle_criticality(RingParameters(155.0, b0, b0), "ridge", 2, SHOOTING).a2)
     assert abs(a2(d["beta0"])) < 1e-9
     assert a2(d["beta0"] - 1e-3) * a2(d["beta0"] + 1e-3) < 0
@@ -152,8 +158,8 @@ def test_degenerate_point_has_a2_zero_and_a_sign_change():
         degenerate_point(PARAMS, "ridge", 2, vary="beta0", bracket=(0.5, 0.55), shooting=SHOOTING)
 
 
-#: contains the ridge n = 2 degenerate point at Kr_bar = 155 (docs/criticality.md)
-DEGENERATE_BRACKET = (0.05, 1.5)
+#: contains the ridge n = 2 degenerate point at Kr_bar = 155, beta0 = 0.27214 (docs/criticality.md)
+DEGENERATE_BRACKET = (0.2, 0.3)
 
 
 @pytest.mark.slow
@@ -167,3 +173,39 @@ def test_cli_thresholds_numeric_reports_the_criticality(capsys):
         assert r[f"{fam}_a2"] == float(c.a2) and r[f"{fam}_criticality"] == c.criticality
         assert math.isclose(r[f"{fam}_numeric"], float(c.beta_n_crit), abs_tol=1e-9)
     assert (r["ridge_criticality"], r["centerline_criticality"]) == ("subcritical", "supercritical")
+
+
+@pytest.mark.slow  # a second-order program through the shooting residual's custom_jvp
+def test_second_derivative_rows_equal_the_residual_route():
+    """The reduction differentiates the segments' end states and applies the residual's rows
+    to them (`_ends_rows`); the same second derivative through `shooting_residual` (nested
+    `jax.jvp` over its flow's custom_jvp) agrees to round-off, off the circle too."""
+    params = PARAMS.replace(beta_n=0.3)
+    z = circle_unknowns(params, SHOOTING)[0]
+    v = jax.random.normal(jax.random.PRNGKey(0), z.shape) * 1e-2
+    z = z + v  # off the circle
+
+    def d2(f):
+        return jax.jvp(lambda y: jax.jvp(f, (y,), (v,))[1], (z,), (v,))[1]
+
+    via_residual = d2(lambda y: shooting_residual(y, params, SHOOTING, "ridge"))
+    via_rows = _ends_rows(d2(lambda y: _end_states(y, params, SHOOTING)), state_scale(params))
+    np.testing.assert_allclose(via_rows, via_residual, rtol=0, atol=1e-12 * float(jnp.max(jnp.abs(via_residual))))
+
+
+@pytest.mark.slow  # a short diagram and the reduction's compile
+def test_diagram_summary_records_the_criticality_and_leaves_the_branch():
+    """`RingDiagram.summary(criticality=True)` adds `a2` and `criticality` per branch, equal
+    to `circle_criticality` on the diagram's discretisation; the stored branch is unchanged."""
+    settings = DiagramSettings(families=("ridge",), shooting=SHOOTING, refine=None, max_points=3, stability_grid=0)
+    store = MemoryStore()
+    d = ring_diagram(PARAMS, settings, store=store)
+    before = {k: np.array(v) for k, v in store.pieces["ridge_n2"][0].items()}
+    plain, full = d.summary(), d.summary(criticality=True)
+    (b,) = full["branches"]
+    c = circle_criticality(PARAMS, "ridge", 2, SHOOTING)
+    assert b["a2"] == float(c.a2) and b["criticality"] == "subcritical"
+    assert "a2" not in plain["branches"][0]
+    assert {k: v for k, v in b.items() if k not in ("a2", "criticality")} == plain["branches"][0]
+    for k, v in store.pieces["ridge_n2"][0].items():
+        np.testing.assert_array_equal(v, before[k], err_msg=k)
