@@ -44,6 +44,7 @@ def test_test_function_changes_sign_only_at_thresholds():
     assert np.sign(f[0]) != np.sign(f[1]) and np.sign(f[-1]) != np.sign(f[-2])
 
 
+@pytest.mark.slow  # --numeric also compiles the criticality reduction: 150-185 s on 2 cores
 def test_cli_thresholds_numeric(capsys):
     """`bistrip thresholds --numeric --json` adds ridge_numeric and centerline_numeric,
     equal to the closed forms (1e-9: Brent tolerance and determinant round-off)."""
