@@ -208,8 +208,8 @@ class Criticality(eqx.Module):
     - `family`, `n`: the branch point; `beta_n_crit`: its closed-form threshold.
     - `a2`: the coefficient of $\beta_n - \beta_{n,c} = a_2 A^2 + O(A^4)$, `A` of
       :func:`mode_amplitude`.
-    - `a1`: the quadratic term's coefficient $\beta_n - \beta_{n,c} = a_1 A + \dots$, zero by
-      symmetry (a check; round-off: ~1e-15); `quadratic`:
+    - `a1`: the coefficient of the linear term, $\beta_n - \beta_{n,c} = a_1 A + a_2 A^2 + \dots$
+      (from $F_{zz}[\varphi,\varphi]$), zero by symmetry (a check; measured ~1e-15); `quadratic`:
       $\langle\psi, F_{zz}[\varphi,\varphi]\rangle$ over the norms of $\psi$, $\varphi$
       (twice) and $F_{zz}[\varphi,\varphi]$.
     - `transversality`: $\langle\psi, L_1\varphi\rangle / (|\psi||\varphi|)$ (nonzero at a
