@@ -127,7 +127,7 @@ def test_a2_is_the_curvature_of_the_computed_branch(scene):
     assert circle_criticality(params, "centerline", 2, SHOOTING).criticality == "supercritical"
 
 
-@pytest.mark.slow  # the jacfwd program's compile
+@pytest.mark.slow  # the jacfwd program's compile: > 20 min and > 14 GB on the 2-core machine (docs/criticality.md)
 def test_jacfwd_of_a2_equals_central_differences():
     """d a2 / d(Kr_bar, beta0) by jax.jacfwd against central differences with steps h = 1e-3
     (Kr_bar) and 1e-5 (beta0): their truncation error a2''' h^2 / 6 and round-off 1e-13 / h
