@@ -77,6 +77,9 @@ def add_parser(subparsers):
                         "one per branch; 1: one after the other; the results do not depend on it)")
     p.add_argument("--json", action="store_true", help="print one JSON summary on stdout")
     p.add_argument("--no-plots", action="store_true", help="skip the pictures")
+    p.add_argument("--criticality", action="store_true",
+                   help="also record a2 and the criticality of each branch point in diagram.json (compiles "
+                        "the Lyapunov-Schmidt reduction once: about 3 min on 2 cores, then 1-2 s a branch)")
     return p
 
 
@@ -166,7 +169,7 @@ def run(args) -> int:
     folder = _common.ensure_out_dir(out / "branches")
     t0 = time.time()
     diagram = ring_diagram(params, settings, store=DirectoryStore(folder), progress=_Bars(t0), log=_common.info)
-    summary = diagram.summary()
+    summary = diagram.summary(criticality=args.criticality)
     files = {"branches": str(folder)}
     if not args.no_plots:
         t_plots = time.time()
