@@ -83,6 +83,7 @@ def continue_branch(
     tangent0=None,
     callback: Callable | None = None,
     max_points: int | None = None,
+    ds0=None,
 ) -> Branch:
     """Follow a branch of `F(u, p, args) = 0` from `(u0, p0)` by pseudo-arclength.
 
@@ -104,6 +105,8 @@ def continue_branch(
     - `callback`: optional `callback(index, u, p)` called with NumPy values for each
       accepted point, in order (progress bars, writing points to disk).
     - `max_points`: overrides `algorithm.max_points` (a host-loop bound: no recompilation).
+    - `ds0`: overrides the first step's `algorithm.steps.ds` (traced: no recompilation),
+      e.g. the last step of a branch continued in pieces.
 
     **Returns:** a `Branch` (NumPy arrays) with `result` the `RESULTS` reason.
 
@@ -113,7 +116,7 @@ def continue_branch(
     x0, t_ref, normal, bounds = _prepare(
         problem, u0, p0, algorithm, direction, p_bounds, tangent0
     )
-    ds0 = jnp.asarray(algorithm.steps.ds, dtype=jnp.float64)
+    ds0 = jnp.asarray(algorithm.steps.ds if ds0 is None else ds0, dtype=jnp.float64)
     pt = step(problem, algorithm, x0, t_ref, ds0, bounds, jnp.array(True), normal)
     rows = []
 

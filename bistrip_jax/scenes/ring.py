@@ -45,6 +45,7 @@ from ..continuation import (
 )
 from ..model import state as st
 from ..solvers import postprocess
+from ..solvers.mesh import MeshAdaptation, adapted_lengths, transfer_point, uniform_lengths, with_lengths
 from ..solvers.postprocess import solution_states as solution_states
 from ..solvers.shooting import (
     Shooting,
@@ -56,11 +57,14 @@ from ..solvers.shooting import (
     shooting_jacobian,
     shooting_residual,
 )
+from ..solvers.solve import BETA_EDGE
 from ..stability import numeric_thresholds
 
 CONTINUATION_PARAMETERS = ("beta_n", "Kr_bar", "beta0")
 
-#: a ridge branch ends where beta reaches 0 (sec. 4.2, sec. 7); nodes below this stop it
+#: a ridge branch on the uniform mesh stops where a node's beta falls below this, short of
+#: the model's edge `BETA_EDGE` (sec. 4.2, sec. 7): there the uniform segments no longer
+#: resolve the localising profile; `follow_branch(mesh=...)` goes on to `BETA_EDGE`
 BETA_STOP = 2e-2
 
 
@@ -73,6 +77,7 @@ class RingArgs(eqx.Module):
     shooting: Shooting  # its `pieces` is traced (solvers.shooting.Shooting)
     parameter: str = eqx.field(static=True, default="beta_n")
     mu_stop: jax.Array | None = None  # traced: a new value does not recompile
+    beta_stop: jax.Array | None = None  # traced; None: BETA_STOP
 
 
 def _with(args: RingArgs, p) -> RingParameters:
@@ -100,9 +105,13 @@ def _mu_stop(args):
     return MU_STOP if args.mu_stop is None else args.mu_stop
 
 
+def _beta_stop(args):
+    return BETA_STOP if args.beta_stop is None else args.beta_stop
+
+
 def _edge_or_unresolved(u, p, args):
     x = args.shooting.unpack(u, _with(args, p))
-    return (jnp.min(x.nodes[:, st.BETA]) < BETA_STOP) | (jnp.abs(x.mu) > _mu_stop(args))
+    return (jnp.min(x.nodes[:, st.BETA]) < _beta_stop(args)) | (jnp.abs(x.mu) > _mu_stop(args))
 
 
 #: a turning point in the continued parameter whose neighbouring point has beta this
@@ -123,9 +132,10 @@ def near_covered_circle(u, p, args):
 
 
 def ring_problem(params: RingParameters, shooting: Shooting, family: str, parameter: str = "beta_n",
-                 mu_stop: float = MU_STOP):
+                 mu_stop: float = MU_STOP, beta_stop: float | None = None):
     """The continuation problem of the ring for one formulation (module docstring); the
-    branch stops where `beta` nears 0 or `|mu| > mu_stop`.
+    branch stops where the smallest node `beta` falls below `beta_stop` (`None`:
+    :data:`BETA_STOP`) or `|mu| > mu_stop`.
 
     **Raises:** `ValueError` for an unknown parameter or family, or a discretisation too
     large for a dense Jacobian (:func:`solvers.shooting.check_dense_size`).
@@ -134,7 +144,8 @@ def ring_problem(params: RingParameters, shooting: Shooting, family: str, parame
         raise ValueError(f"parameter must be one of {CONTINUATION_PARAMETERS}, got {parameter!r}.")
     check_dense_size(shooting)
     args = RingArgs(params=params, family=family_code(family), shooting=shooting, parameter=parameter,
-                    mu_stop=jnp.asarray(mu_stop, dtype=float))
+                    mu_stop=jnp.asarray(mu_stop, dtype=float),
+                    beta_stop=None if beta_stop is None else jnp.asarray(beta_stop, dtype=float))
     return ContinuationProblem(ring_residual, args, stop_condition=_edge_or_unresolved,
                                stop_at_turn=near_covered_circle)
 
@@ -289,7 +300,8 @@ def _branch_observables(u, p, args: RingArgs, points_per_segment: int):
         s, X = postprocess.dense_states(args.shooting, x.nodes, params, points_per_segment)
         I_r, I_c = postprocess.indicators(X)
         return dict(I_r=I_r, I_c=I_c, energy=postprocess.total_energy(X, params), mu=x.mu,
-                    beta_min=jnp.min(X[:, st.BETA]), beta=X[:, st.BETA], s=s)
+                    beta_min=jnp.minimum(jnp.min(X[:, st.BETA]), jnp.min(x.nodes[:, st.BETA])),
+                    beta=X[:, st.BETA], s=s)
 
     return jax.lax.map(lambda a: one(*a), (u, p))
 
@@ -321,6 +333,8 @@ class RingBranch(eqx.Module):
       are crossings of an `m`-covered circle, reported apart from folds.
     - `end_reason`, `newton_steps` `(P,)`, `refined` `(P,)` bool: computed with
       `follow_branch`'s `refine`.
+    - `lengths` `(P, M)` or `None`: each point's mesh (:attr:`solvers.Shooting.lengths`)
+      where the branch was followed with an adaptive mesh; `None` on the uniform mesh.
 
     :meth:`to_record` / :meth:`from_record` convert it to and from NumPy arrays and a
     JSON-able dict (an NPZ + JSON pair in the CLI's folder).
@@ -344,6 +358,7 @@ class RingBranch(eqx.Module):
     covered_circles: tuple[CoveredCircle, ...] = eqx.field(
         converter=lambda c: tuple(CoveredCircle(float(bn), int(m)) for bn, m in c))
     refined: np.ndarray = eqx.field(converter=lambda r: _frozen(np.asarray(r, dtype=bool)))
+    lengths: np.ndarray | None = eqx.field(default=None, converter=lambda x: None if x is None else _frozen(x))
 
     #: the arrays of :meth:`to_record`, in this order
     ARRAYS = ("beta_n", "u", "I_r", "I_c", "energy", "beta_min", "mu", "s", "beta", "folds", "newton_steps",
@@ -354,12 +369,19 @@ class RingBranch(eqx.Module):
         """`"<family>_n<n>"`, e.g. `"ridge_n2"`."""
         return f"{self.family}_n{self.n}"
 
+    def shooting_of(self, k: int, shooting: Shooting, refine: Shooting | None = None) -> Shooting:
+        """The discretisation of point `k`: `refine` where it was refined, on its mesh."""
+        sh = refine if bool(self.refined[k]) and refine is not None else shooting
+        return sh if self.lengths is None else with_lengths(sh, self.lengths[k])
+
     def to_record(self):
-        """`(arrays, meta)`: a dict of NumPy arrays (:data:`ARRAYS`) and a JSON-able dict
-        (`family, n, bifurcation, folds, covered_circles` as `[{"beta_n", "m"}]`,
-        `end_reason, num_points`)."""
+        """`(arrays, meta)`: a dict of NumPy arrays (:data:`ARRAYS`, and `lengths` where
+        there is a mesh) and a JSON-able dict (`family, n, bifurcation, folds,
+        covered_circles` as `[{"beta_n", "m"}]`, `end_reason, num_points`)."""
         arrays = {k: np.asarray(self.folds, dtype=float) if k == "folds" else getattr(self, k)
                   for k in self.ARRAYS}
+        if self.lengths is not None:
+            arrays["lengths"] = self.lengths
         meta = dict(family=self.family, n=int(self.n), bifurcation=float(self.bifurcation), folds=list(self.folds),
                     covered_circles=[c._asdict() for c in self.covered_circles], end_reason=self.end_reason,
                     num_points=len(self.beta_n))
@@ -379,7 +401,8 @@ class RingBranch(eqx.Module):
         fields = {k: arrays[k] for k in cls.ARRAYS if k != "folds"}
         return cls(family=meta["family"], n=int(meta["n"]), bifurcation=float(meta["bifurcation"]),
                    folds=meta["folds"], end_reason=meta["end_reason"],
-                   covered_circles=[(c["beta_n"], c["m"]) for c in meta.get("covered_circles", [])], **fields)
+                   covered_circles=[(c["beta_n"], c["m"]) for c in meta.get("covered_circles", [])],
+                   lengths=arrays["lengths"] if "lengths" in arrays else None, **fields)
 
 
 #: a located turning point whose beta varies by less than this along the ring, and whose
@@ -410,25 +433,37 @@ def covered_circle_multiplicity(u, p, args: RingArgs, tol: float = COVERED_CIRCL
     return 0
 
 
-def end_reason(branch: Branch, mu_last: float, covered=(), args: RingArgs | None = None) -> str:
-    """A specific reason for the end of a buckled branch (which stop condition fired)."""
-    if branch.result != RESULTS.stop_condition:
+def end_reason(branch: Branch, mu_last: float, covered=(), args: RingArgs | None = None,
+               beta_min: float | None = None) -> str:
+    """A specific reason for the end of a buckled branch (which stop condition fired),
+    with the last point's `beta_n` and `beta_min` (`beta_min`: the smallest `beta` of the
+    last point, dense states and nodes; `None`: its nodes')."""
+    if branch.num_points == 0:
         return branch.message
+    u, p = jnp.asarray(branch.u[-1]), float(branch.p[-1])
+    if beta_min is None and args is not None:
+        beta_min = float(jnp.min(args.shooting.unpack(u, _with(args, p)).nodes[:, st.BETA]))
+    at = f"beta_n = {p:.6f}" + ("" if beta_min is None else f", beta_min = {beta_min:.4g}")
+    if branch.result != RESULTS.stop_condition:
+        return f"{branch.message} (last point: {at})"
     tp = np.asarray(branch.tangents)[:, -1]
     turned = len(tp) >= 2 and tp[-1] * tp[-2] < 0
-    if turned and args is not None and bool(near_covered_circle(
-            jnp.asarray(branch.u[-1]), jnp.asarray(branch.p[-1]), args)):
+    if turned and args is not None and bool(near_covered_circle(u, jnp.asarray(p), args)):
         if covered:
-            p, m = covered[-1]
-            return (f"passed through the {m}-covered circle at beta_n = {p:.6f}: beyond it the branch "
+            cp, m = covered[-1]
+            return (f"passed through the {m}-covered circle at beta_n = {cp:.6f}: beyond it the branch "
                     "retraces its own shifted copy")
         return ("stopped at a turning point next to a covered circle, but the located turning point "
                 "is not one (see folds)")
     mu_stop = MU_STOP if args is None else float(_mu_stop(args))
     if abs(mu_last) > mu_stop:
-        return (f"|mu| = {abs(mu_last):.1e} > {mu_stop:g}: the discretisation no longer resolves "
+        return (f"|mu| = {abs(mu_last):.1e} > {mu_stop:g} at {at}: the discretisation no longer resolves "
                 "the solution (more steps per segment or more segments needed)")
-    return "beta reached 0 (edge of the model's domain, sec. 4.2)"
+    beta_stop = BETA_STOP if args is None else float(_beta_stop(args))
+    if beta_stop <= BETA_EDGE:
+        return f"beta reached the model's edge (a node's beta < BETA_EDGE = {BETA_EDGE:g}, sec. 4.2) at {at}"
+    return (f"a node's beta < {beta_stop:g} (the uniform mesh's stop, short of the model's edge "
+            f"BETA_EDGE = {BETA_EDGE:g}; follow_branch(mesh=...) goes on) at {at}")
 
 
 def switch_amplitude(null_vector, bp: BranchPointInfo, params: RingParameters, shooting: Shooting,
@@ -449,7 +484,7 @@ def switch_amplitude(null_vector, bp: BranchPointInfo, params: RingParameters, s
 
 def follow_branch(bp: BranchPointInfo, params: RingParameters, shooting: Shooting, algorithm=None,
                   amplitude=0.05, beta_n_bounds=(-math.pi / 2, math.pi / 2), callback=None,
-                  refine: Shooting | None = None) -> RingBranch:
+                  refine: Shooting | None = None, mesh: MeshAdaptation | None = None) -> RingBranch:
     """Switch onto the buckled family at `bp` and continue it (stops: parameter bound,
     beta -> 0, |mu| growing past :data:`MU_STOP`, step too small, max points); folds are
     located by the bordered solve of `continuation/`.  The sign of `amplitude` is chosen
@@ -463,6 +498,15 @@ def follow_branch(bp: BranchPointInfo, params: RingParameters, shooting: Shootin
     (``docs/numerics.md``).  `RingBranch.refined` marks the points computed with `refine`;
     `max_points` counts all points.
 
+    `mesh`: `None` (the uniform mesh) or a :class:`solvers.MeshAdaptation`: the mesh
+    follows the solution (:mod:`solvers.mesh`).  The branch is continued `mesh.every`
+    points at a time; after each stretch the segment lengths are equidistributed from its
+    last point, which is carried over to the new mesh with its tangent (when some length
+    changes by more than `mesh.min_change`) and continued from there (its first point
+    corrects the carried-over one; the step size goes on).  The branch then runs until a
+    node's `beta` falls below `BETA_EDGE` (the model's edge) instead of :data:`BETA_STOP`,
+    or another stop; `RingBranch.lengths` holds each point's mesh.
+
     **Raises:** `ValueError` if `refine` has another segment count.
     """
     if refine is not None and refine.num_segments != shooting.num_segments:
@@ -471,15 +515,13 @@ def follow_branch(bp: BranchPointInfo, params: RingParameters, shooting: Shootin
     algorithm = algorithm or default_algorithm(shooting, detection=dict(branch_points=False))
     v, _ = augmented_null_vector(bp, params, shooting, bp.family)
     amplitude = switch_amplitude(v, bp, params, shooting, amplitude)
+    if mesh is not None:
+        return _follow_adaptive(bp, params, shooting, refine, algorithm, v, amplitude, beta_n_bounds, callback, mesh)
     problem = ring_problem(params, shooting, bp.family, mu_stop=MU_STOP if refine is None else MU_REFINE)
     br = switch_branch(problem, bp.u, bp.beta_n, v, algorithm, amplitude,
                        tangent_old=bp.tangent, p_bounds=beta_n_bounds, callback=callback)
     if br.num_points == 0:
-        empty = np.zeros((0,))
-        return RingBranch(family=bp.family, n=bp.n, bifurcation=bp.beta_n, beta_n=empty, u=np.zeros((0, len(bp.u))),
-                          I_r=empty, I_c=empty, energy=empty, beta_min=empty, mu=empty, s=empty,
-                          beta=np.zeros((0, 0)), folds=(), end_reason=br.message, newton_steps=empty,
-                          covered_circles=(), refined=np.zeros((0,), bool))
+        return _empty_branch(bp, br.message)
     pieces = [(problem, br)]
     mu_last = float(ShootingUnknowns.mu_of(br.u[-1]))
     room = algorithm.max_points - br.num_points + 1  # the hand-over point is computed again
@@ -491,7 +533,85 @@ def follow_branch(bp: BranchPointInfo, params: RingParameters, shooting: Shootin
                                   tangent0=br.tangents[-1], callback=tick, max_points=room)
         if br_fine.num_points:
             pieces = [(problem, _drop_last(br)), (fine, br_fine)]
-    return _ring_branch(bp, pieces)
+    return _ring_branch(bp, [(prob, b, i > 0) for i, (prob, b) in enumerate(pieces)])
+
+
+def _empty_branch(bp: BranchPointInfo, reason: str) -> RingBranch:
+    empty = np.zeros((0,))
+    return RingBranch(family=bp.family, n=bp.n, bifurcation=bp.beta_n, beta_n=empty, u=np.zeros((0, len(bp.u))),
+                      I_r=empty, I_c=empty, energy=empty, beta_min=empty, mu=empty, s=empty,
+                      beta=np.zeros((0, 0)), folds=(), end_reason=reason, newton_steps=empty,
+                      covered_circles=(), refined=np.zeros((0,), bool))
+
+
+def _follow_adaptive(bp, params, shooting, refine, algorithm, v, amplitude, beta_n_bounds, callback,
+                     adaptation: MeshAdaptation) -> RingBranch:
+    """:func:`follow_branch` with `mesh=adaptation`: stretches of `adaptation.every` points,
+    re-meshed in between (its docstring)."""
+    M = shooting.num_segments
+    current = [with_lengths(shooting, uniform_lengths(M)), None if refine is None else with_lengths(refine, uniform_lengths(M))]
+    fine = False  # on `refine`, from the first point past MU_REFINE on `shooting`
+
+    def problem_for():
+        mu_stop = MU_REFINE if refine is not None and not fine else MU_STOP
+        return ring_problem(params, current[fine], bp.family, mu_stop=mu_stop, beta_stop=BETA_EDGE)
+
+    chunk = adaptation.every + 1  # the first point of a stretch is the last of the one before
+    w = np.asarray(algorithm.weights_for(len(bp.u) + 1, jnp.float64))
+    done, pieces, reason = 0, [], None
+
+    def tick():
+        offset = done
+        return None if callback is None else (lambda i, u, p: callback(offset + i, u, p))
+
+    problem = problem_for()
+    br = switch_branch(problem, bp.u, bp.beta_n, v, algorithm, amplitude, tangent_old=bp.tangent,
+                       p_bounds=beta_n_bounds, callback=tick(), max_points=min(chunk, algorithm.max_points))
+    if br.num_points == 0:
+        return _empty_branch(bp, br.message)
+    while True:
+        room = algorithm.max_points - done - br.num_points + 1  # the stretch's last point is computed again
+        mu_last = float(ShootingUnknowns.mu_of(br.u[-1]))
+        full = br.result == RESULTS.max_points and br.num_points == chunk
+        to_fine = (refine is not None and not fine and br.result == RESULTS.stop_condition
+                   and abs(mu_last) > MU_REFINE)
+        if room <= 1 or not (full or to_fine):
+            pieces.append((problem, br, fine))
+            break
+        u0, p, t0 = br.u[-1], br.p[-1], br.tangents[-1]
+        old = current[fine]
+        meshes = [np.asarray(old.lengths)]  # the mesh to go on with, last the one it has
+        if to_fine:
+            fine = True
+            current[1] = with_lengths(current[1], old.lengths)
+        else:
+            ell = np.asarray(adapted_lengths(jnp.asarray(u0), _with(problem.args, p), old, adaptation))
+            if np.all(np.isfinite(ell)) and np.max(np.abs(np.log(ell / meshes[0]))) > math.log(adaptation.min_change):
+                # the new mesh, and, should its carried-over point not converge, halfway to it
+                half = np.sqrt(ell * meshes[0])
+                meshes = [ell, half * (M / np.sum(half))] + meshes
+        pieces.append((problem, _drop_last(br), fine and not to_fine))
+        done += br.num_points - 1
+        for ell in meshes:
+            u, t = jnp.asarray(u0), t0
+            if ell is not meshes[-1]:
+                new = with_lengths(old, ell)
+                u, du = transfer_point(u, jnp.asarray(p), jnp.asarray(t0[:-1]), jnp.asarray(t0[-1]),
+                                       problem.args.params, problem.args.parameter, old, new)
+                t = np.concatenate([np.asarray(du), t0[-1:]])
+                t = t / np.sqrt(np.sum(w * t * t))
+            current = [None if c is None else with_lengths(c, ell) for c in current]
+            problem_next = problem_for()
+            nxt = continue_branch(problem_next, np.asarray(u), p, algorithm, p_bounds=beta_n_bounds, tangent0=t,
+                                  callback=tick(), max_points=min(chunk, room), ds0=br.ds[-1])
+            if nxt.num_points:
+                break
+        if nxt.num_points == 0:  # not even on the old mesh: the stretch before is the end
+            pieces[-1] = (pieces[-1][0], br, pieces[-1][2])
+            reason = end_reason(br, mu_last, (), problem.args) + f"; then: {nxt.message}"
+            break
+        problem, br = problem_next, nxt
+    return _ring_branch(bp, pieces, reason)
 
 
 def _drop_last(br: Branch) -> Branch:
@@ -501,15 +621,21 @@ def _drop_last(br: Branch) -> Branch:
                        tuple(np.asarray(getattr(br, f))[:-1] for f in fields))
 
 
-def _ring_branch(bp: BranchPointInfo, pieces) -> RingBranch:
-    """The :class:`RingBranch` of consecutive pieces `[(problem, Branch)]` of one branch
-    (observables of each piece with its own discretisation)."""
-    obs, folds, covered, refined = [], [], [], []
-    pieces = [(i, problem, br) for i, (problem, br) in enumerate(pieces) if br.num_points]
-    for i, problem, br in pieces:
+def _ring_branch(bp: BranchPointInfo, pieces, reason: str | None = None) -> RingBranch:
+    """The :class:`RingBranch` of consecutive pieces `[(problem, Branch, refined)]` of one
+    branch (observables of each piece with its own discretisation); `reason` replaces
+    :func:`end_reason`."""
+    obs, folds, covered, refined, lengths = [], [], [], [], []
+    pieces = [(flag, problem, br) for problem, br, flag in pieces if br.num_points]
+    meshed = any(problem.args.shooting.lengths is not None for _, problem, _ in pieces)
+    for flag, problem, br in pieces:
         o = branch_observables(jnp.asarray(br.u), jnp.asarray(br.p), problem.args)
         obs.append({k: np.asarray(v) for k, v in o.items()})
-        refined.append(np.full(br.num_points, i > 0))
+        refined.append(np.full(br.num_points, bool(flag)))
+        if meshed:
+            ell = problem.args.shooting.lengths
+            ell = np.ones(problem.args.shooting.num_segments) if ell is None else np.asarray(ell)
+            lengths.append(np.repeat(ell[None], br.num_points, axis=0))
         for f in br.folds():
             if not f.located:
                 continue
@@ -526,7 +652,9 @@ def _ring_branch(bp: BranchPointInfo, pieces) -> RingBranch:
         u=np.concatenate([np.asarray(b.u) for _, _, b in pieces]),
         I_r=cat("I_r"), I_c=cat("I_c"), energy=cat("energy"), beta_min=cat("beta_min"), mu=cat("mu"),
         s=obs[0]["s"][0], beta=cat("beta"), folds=folds,
-        end_reason=end_reason(last, float(obs[-1]["mu"][-1]), covered, problem.args),
+        end_reason=reason or end_reason(last, float(obs[-1]["mu"][-1]), covered, problem.args,
+                                        float(obs[-1]["beta_min"][-1])),
         newton_steps=np.concatenate([np.asarray(b.newton_steps) for _, _, b in pieces]),
         covered_circles=covered, refined=np.concatenate(refined),
+        lengths=np.concatenate(lengths) if meshed else None,
     )

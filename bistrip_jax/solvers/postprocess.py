@@ -9,15 +9,21 @@ from .._export_cache import export_jit
 from ..base_state.params import RING_LENGTH, RingParameters
 from ..model import flap_strains, omega_II_from_beta, sadowsky_energy_density
 from ..model import state as st
+from .mesh import states_at
 from .shooting import Shooting, ode_args
 
 
 def dense_states(shooting: Shooting, nodes, params: RingParameters, points_per_segment: int):
-    """The state at `M * points_per_segment` equally spaced `s` in `[0, L)`.
+    """The state at `M * points_per_segment` equally spaced `s` in `[0, L)` (on a
+    non-uniform mesh, :attr:`Shooting.lengths`, each from the node that precedes it:
+    :func:`solvers.mesh.states_at`).
 
     **Returns:** `(s (K,), X (K, 17))`.
     """
     h = shooting.segment_length
+    if shooting.lengths is not None:
+        s = jnp.arange(shooting.num_segments * points_per_segment, dtype=float) * (h / points_per_segment)
+        return s, states_at(shooting, nodes, params, s)
     ts = np.arange(points_per_segment, dtype=float) * (h / points_per_segment)
     Xs = jax.vmap(lambda X: shooting.integrate_dense(X, ode_args(params), points_per_segment))(nodes)
     s = (jnp.arange(shooting.num_segments, dtype=float)[:, None] * h + ts[None, :]).ravel()

@@ -101,6 +101,12 @@ class Shooting(eqx.Module):
       segment).  The one knob that is *traced*, not static: discretisations that differ
       only in `pieces` share every compiled program (the diagram's refined discretisation
       is its coarse one with more pieces, ``docs/numerics.md``).
+    - `lengths`: `None` (default: `M` equal segments of length `L / M`) or the segment
+      lengths `(M,)` in units of `L / M` (positive, summing to `M`): a non-uniform mesh
+      (:mod:`solvers.mesh`).  Traced like `pieces`: meshes of one segment count share every
+      compiled program.  Segment `k` runs from `s_k` (:func:`segment_starts`) over
+      `lengths[k] L / M` on the same number of steps as a uniform one (time rescaled, as
+      for `pieces`).
     """
 
     num_segments: int = eqx.field(static=True, default=32)
@@ -110,6 +116,7 @@ class Shooting(eqx.Module):
     atol: float | None = eqx.field(static=True, default=None)
     max_steps: int = eqx.field(static=True, default=4096)
     pieces: jax.Array = eqx.field(default=1, converter=jnp.asarray)
+    lengths: jax.Array | None = eqx.field(default=None, converter=lambda x: None if x is None else jnp.asarray(x, float))
 
     def __check_init__(self):
         if not isinstance(self.pieces, jax.core.Tracer) and not (
@@ -125,12 +132,20 @@ class Shooting(eqx.Module):
             v = getattr(self, name)
             if v is not None and not (np.isfinite(v) and v > 0):
                 raise ValueError(f"{name} must be a finite number > 0, got {v!r}.")
+        if self.lengths is not None and not isinstance(self.lengths, jax.core.Tracer):
+            ell = np.asarray(self.lengths)
+            if ell.shape != (self.num_segments,) or not np.all(np.isfinite(ell) & (ell > 0)) or not (
+                    abs(float(ell.sum()) - self.num_segments) <= 1e-9 * self.num_segments):
+                raise ValueError(f"lengths must be {self.num_segments} finite values > 0 summing to "
+                                 f"num_segments = {self.num_segments} (units of L / M), got shape {ell.shape}, "
+                                 f"min {ell.min() if ell.size else None}, sum {ell.sum()}.")
 
     def __hash__(self):  # `pieces` is an array: hash its value (functools caches key on this;
         # None in the static part of `equinox.partition`)
         pieces = None if self.pieces is None else int(self.pieces)
+        lengths = None if self.lengths is None else np.asarray(self.lengths).tobytes()
         return hash((self.num_segments, self.steps_per_segment, self.solver, self.rtol, self.atol,
-                     self.max_steps, pieces))
+                     self.max_steps, pieces, lengths))
 
     @property
     def segment_length(self) -> float:
@@ -141,14 +156,16 @@ class Shooting(eqx.Module):
         """Steps per segment, all pieces together (host value)."""
         return self.steps_per_segment * int(self.pieces)
 
-    def _piecewise(self, advance, Y0):
+    def _piecewise(self, advance, Y0, length=None):
         """`advance(Y, rate)` applied `pieces` times from `Y0`: `advance` integrates
-        `dY/dtau = rate f(Y)` over `tau` in `[0, h]`, and `rate = 1 / pieces` makes that one
-        piece of length `h / pieces` in `s` (a loop with a traced trip count: one program
-        for every `pieces`; time rescaled rather than a traced end time, whose check diffrax
-        makes with a host callback, which neither `jax.export` nor the persistent cache
-        takes)."""
+        `dY/dtau = rate f(Y)` over `tau` in `[0, h]`, and `rate = length / pieces` makes that
+        one piece of length `length h / pieces` in `s` (a loop with a traced trip count: one
+        program for every `pieces`; time rescaled rather than a traced end time, whose check
+        diffrax makes with a host callback, which neither `jax.export` nor the persistent
+        cache takes).  `length` `None`: 1 (the uniform segment, no product taken)."""
         rate = 1.0 / self.pieces.astype(float)
+        if length is not None:
+            rate = length * rate
         return jax.lax.fori_loop(0, self.pieces, lambda _, Y: advance(Y, rate), Y0)
 
     @property
@@ -164,8 +181,9 @@ class Shooting(eqx.Module):
         """The unknown vector `z` of the segment starts `nodes` `(M, 17)` and `mu` at `params`."""
         return ShootingUnknowns(nodes, mu).pack(state_scale(params))
 
-    def integrate_dense(self, X0, args, points: int):
-        """The states at `s = j h / points`, `j = 0 .. points - 1`, of one segment from `X0`,
+    def integrate_dense(self, X0, args, points: int, length=None):
+        """The states at `s = j h / points`, `j = 0 .. points - 1`, of one segment from `X0`
+        (`h` its length: `length L / M`, `length` `None` for 1),
         `(points, 17)`: the segment cut into `points` pieces integrated one after the other
         (`lax.scan`), each on `ceil(steps_per_segment / points)` fixed steps (the same steps
         as :meth:`integrate` when `points` divides `steps_per_segment`).  Not diffrax's
@@ -176,17 +194,18 @@ class Shooting(eqx.Module):
                          rtol=self.rtol, atol=self.atol, max_steps=self.max_steps, pieces=self.pieces)
 
         def step(X, _):
-            return piece.integrate(X, args), X
+            return piece.integrate(X, args, length=length), X
 
         return jax.lax.scan(step, X0, None, length=points)[1]
 
-    def integrate(self, X0, args, ts=None):
+    def integrate(self, X0, args, ts=None, length=None):
         """Integrate one segment `[0, h]` from `X0` (its `pieces` one after the other);
         returns the end state, or, with one piece, the states at `ts` (within `[0, h]`:
         diffrax's interpolation, which a persistent-cache program cannot hold,
-        :meth:`integrate_dense`).
+        :meth:`integrate_dense`).  `length`: the segment's length in units of `L / M`
+        (traced scalar; `None` for 1, :attr:`lengths`); `0` returns `X0` itself.
 
-        **Raises:** `ValueError` for `ts` with `pieces != 1`.
+        **Raises:** `ValueError` for `ts` with `pieces != 1` or with `length`.
         """
         h = self.segment_length
         if self.rtol is None:
@@ -211,10 +230,10 @@ class Shooting(eqx.Module):
             return jnp.where(sol.result == diffrax.RESULTS.successful, ys, jnp.nan)
 
         if ts is not None:
-            if isinstance(self.pieces, jax.core.Tracer) or int(self.pieces) != 1:
-                raise ValueError("integrate(ts=...) needs pieces = 1 (a concrete value).")
+            if isinstance(self.pieces, jax.core.Tracer) or int(self.pieces) != 1 or length is not None:
+                raise ValueError("integrate(ts=...) needs pieces = 1 (a concrete value) and no length.")
             return advance(X0, 1.0, diffrax.SaveAt(ts=ts))
-        return self._piecewise(advance, X0)
+        return self._piecewise(advance, X0, length)
 
     @property
     def variational(self) -> bool:
@@ -222,9 +241,10 @@ class Shooting(eqx.Module):
         (explicit Runge-Kutta on fixed steps) rather than differentiating the solve."""
         return self.rtol is None and not isinstance(self.solver, diffrax.AbstractImplicitSolver)
 
-    def integrate_with_jacobian(self, X0, args):
+    def integrate_with_jacobian(self, X0, args, length=None):
         r"""End state of one segment and its Jacobian `17 x (17 + p)` with respect to `X0`
-        and the flattened `args` (`jax.flatten_util.ravel_pytree` order).
+        and the flattened `args` (`jax.flatten_util.ravel_pytree` order); `length` as for
+        :meth:`integrate` (not differentiated).
 
         Explicit Runge-Kutta on fixed steps: the solver integrates the state together with
         its variational equations $S' = \partial_X\Phi\,S + [0\ |\ \partial_\theta\Phi]$,
@@ -239,7 +259,7 @@ class Shooting(eqx.Module):
         n, m = st.STATE_SIZE, st.STATE_SIZE + theta.shape[0]
         if not self.variational:
             def f(v):
-                out = self.integrate(v[:n], unravel(v[n:]))
+                out = self.integrate(v[:n], unravel(v[n:]), length=length)
                 return out, out
 
             J, end = jax.jacfwd(f, has_aux=True)(jnp.concatenate([X0, theta]))
@@ -257,7 +277,7 @@ class Shooting(eqx.Module):
             ok = sol.result == diffrax.RESULTS.successful
             return jnp.where(ok, sol.ys[0][-1], jnp.nan), jnp.where(ok, sol.ys[1][-1], jnp.nan)
 
-        return self._piecewise(advance, (X0, jnp.eye(n, m, dtype=X0.dtype)))
+        return self._piecewise(advance, (X0, jnp.eye(n, m, dtype=X0.dtype)), length)
 
 
 @eqx.filter_jit
@@ -291,7 +311,9 @@ def ode_args(params: RingParameters):
 def _ends(shooting, nodes, args):
     """End states of all segments (jitted: one trace per signature, reused wherever a
     residual is traced, e.g. several times inside one continuation step)."""
-    return jax.vmap(lambda X: shooting.integrate(X, args))(nodes)
+    if shooting.lengths is None:
+        return jax.vmap(lambda X: shooting.integrate(X, args))(nodes)
+    return jax.vmap(lambda X, ell: shooting.integrate(X, args, length=ell))(nodes, shooting.lengths)
 
 
 @eqx.filter_jit
@@ -299,7 +321,9 @@ def _ends_and_jacobians(shooting, nodes, args):
     """End states and the `17 x (17 + p)` Jacobians of all segments with respect to their
     start state and the flattened `args` (:meth:`Shooting.integrate_with_jacobian`; jitted
     like :func:`_ends`)."""
-    return jax.vmap(lambda X: shooting.integrate_with_jacobian(X, args))(nodes)
+    if shooting.lengths is None:
+        return jax.vmap(lambda X: shooting.integrate_with_jacobian(X, args))(nodes)
+    return jax.vmap(lambda X, ell: shooting.integrate_with_jacobian(X, args, length=ell))(nodes, shooting.lengths)
 
 
 def _flow_primal(static, unravel, nodes, theta, dynamic):
@@ -450,10 +474,17 @@ def shooting_jacobian(z, params: RingParameters, shooting: Shooting, family):
     return jax.jacfwd(shooting_residual)(z, params, shooting, w)
 
 
+def segment_starts(shooting: Shooting):
+    """The arclength `s_k` at which segment `k` starts, `(M,)` (`s_0 = 0`): `k L / M` on
+    the uniform mesh, the partial sums of :attr:`Shooting.lengths` otherwise."""
+    if shooting.lengths is None:
+        return jnp.arange(shooting.num_segments, dtype=float) * shooting.segment_length
+    return shooting.segment_length * jnp.concatenate([jnp.zeros(1), jnp.cumsum(shooting.lengths)[:-1]])
+
+
 def circle_nodes(params: RingParameters, shooting: Shooting):
     """The circular state at the segment starts, `(M, 17)`."""
-    s = jnp.arange(shooting.num_segments, dtype=float) * shooting.segment_length
-    return circular_state(s, params.Kr_bar, params.beta0, params.beta_n)
+    return circular_state(segment_starts(shooting), params.Kr_bar, params.beta0, params.beta_n)
 
 
 def circle_unknowns(params: RingParameters, shooting: Shooting):
