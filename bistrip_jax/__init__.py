@@ -136,6 +136,7 @@ from .solvers import (  # noqa: E402
     RESULTS as RESULTS,
     NewtonOptions as NewtonOptions,
     RingSolution as RingSolution,
+    MeshAdaptation as MeshAdaptation,
     Shooting as Shooting,
     ShootingUnknowns as ShootingUnknowns,
     circle_guess as circle_guess,

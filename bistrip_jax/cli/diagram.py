@@ -29,7 +29,7 @@ from pathlib import Path
 
 import numpy as np
 
-from .. import DIAGRAM_SOLVERS, DiagramSettings, RingParameters, diagram_shootings, ring_diagram
+from .. import DIAGRAM_SOLVERS, DiagramSettings, MeshAdaptation, RingParameters, diagram_shootings, ring_diagram
 from . import _common
 
 #: the columns of ``branches/<name>.csv``
@@ -58,6 +58,10 @@ def add_parser(subparsers):
                         "after its fold; default 32; 0: no refinement).  With the same solver and a multiple "
                         "of --steps-per-segment, each segment is integrated as pieces of --steps-per-segment "
                         "steps, and both discretisations share their compiled programs")
+    p.add_argument("--mesh", choices=("uniform", "adaptive"), default="uniform",
+                   help="segment lengths: uniform (default), or adaptive: redistributed from the solution every "
+                        "few points (solvers.MeshAdaptation), which follows the ridge branch to the model's edge "
+                        "(beta -> BETA_EDGE = 1e-3) instead of stopping at beta < 0.02")
     p.add_argument("--max-points", type=int, default=80, help="most points per branch (default 80)")
     p.add_argument("--beta-n-min", type=float, default=-0.2, help="lower bound of beta_n (default -0.2)")
     p.add_argument("--beta-n-max", type=float, default=math.pi / 2,
@@ -144,7 +148,8 @@ def settings_from_args(args) -> DiagramSettings:
     return DiagramSettings(families=tuple(f.strip() for f in args.families.split(",") if f.strip()),
                            ns=tuple(args.n), shooting=shooting, refine=refine, max_points=args.max_points,
                            beta_n_bounds=(args.beta_n_min, args.beta_n_max), amplitude=args.amplitude,
-                           stability_grid=args.stability_grid, workers=args.workers)
+                           stability_grid=args.stability_grid, workers=args.workers,
+                           mesh=MeshAdaptation() if args.mesh == "adaptive" else None)
 
 
 def run(args) -> int:

@@ -52,7 +52,7 @@ import numpy as np
 
 from .._validation import check_n
 from ..base_state import RingParameters, transition_beta_n
-from ..solvers import Shooting
+from ..solvers import MeshAdaptation, Shooting
 from ..stability import branch_stability, circle_stable_interval
 from ..stability.energy import EnergyGrid, circle_unknowns
 from ..stability.equilibrium import branch_points_stability
@@ -128,6 +128,8 @@ class DiagramSettings(eqx.Module):
       distance (its sign is chosen by :func:`scenes.ring.switch_amplitude`).
     - `stability_grid`: cells of the discrete energy for the stability of every point
       (0: skip it, else >= 8); `workers`: threads for the branches (0: one per CPU).
+    - `mesh`: `None` (uniform segments) or a :class:`solvers.MeshAdaptation` (the mesh
+      follows each branch, :func:`scenes.ring.follow_branch`).
 
     **Raises:** `ValueError` for any value outside those ranges.
     """
@@ -141,6 +143,7 @@ class DiagramSettings(eqx.Module):
     amplitude: float = 0.05
     stability_grid: int = 128
     workers: int = 0
+    mesh: MeshAdaptation | None = None
 
     def __check_init__(self):
         bad = [f for f in self.families if f not in FAMILIES]
@@ -166,6 +169,8 @@ class DiagramSettings(eqx.Module):
             raise ValueError(f"amplitude must be a finite, nonzero distance, got {self.amplitude!r}.")
         if not (_is_int(self.stability_grid) and (self.stability_grid == 0 or self.stability_grid >= 8)):
             raise ValueError(f"stability_grid must be 0 (off) or an integer >= 8, got {self.stability_grid!r}.")
+        if self.mesh is not None and not isinstance(self.mesh, MeshAdaptation):
+            raise ValueError(f"mesh must be None or a MeshAdaptation, got {self.mesh!r}.")
         if not (_is_int(self.workers) and self.workers >= 0):
             raise ValueError(f"workers must be 0 (one per CPU) or an integer >= 1, got {self.workers!r}.")
 
@@ -185,7 +190,10 @@ class DiagramSettings(eqx.Module):
                     refine_solver=None if fine is None else type(fine.solver).__name__,
                     refine_mu=None if fine is None else MU_REFINE,
                     max_points=int(self.max_points), beta_n_bounds=[float(b) for b in self.beta_n_bounds],
-                    amplitude=float(self.amplitude))
+                    amplitude=float(self.amplitude),
+                    **({} if self.mesh is None else dict(mesh=dict(kind=self.mesh.kind, points=self.mesh.points,
+                                                                   floor=self.mesh.floor, every=self.mesh.every,
+                                                                   min_change=self.mesh.min_change))))
 
     def stability_record(self, params: RingParameters) -> dict:
         """:meth:`record` with the `stability_grid`: the settings of a stored stability."""
@@ -240,13 +248,17 @@ class RingBranchStability(eqx.Module):
 
 def _stability_of_points(branch: RingBranch, params, settings: DiagramSettings, on_chunk) -> RingBranchStability:
     """:func:`stability.branch_stability` of every point of `branch`, each with the
-    discretisation that computed it (`branch.refined`)."""
+    discretisation that computed it (`branch.refined`, and its mesh `branch.lengths`)."""
     refined = np.asarray(branch.refined, dtype=bool)
+    groups = [(flag, None) for flag in (False, True)] if branch.lengths is None else sorted(
+        {(bool(f), ell.tobytes()) for f, ell in zip(refined, branch.lengths)})
     data = {}
-    for flag, shooting in ((False, settings.shooting), (True, settings.refine)):
-        idx = np.flatnonzero(refined == flag)
+    for flag, key in groups:
+        idx = np.flatnonzero(refined == flag) if key is None else np.flatnonzero(
+            [(bool(f), ell.tobytes()) == (flag, key) for f, ell in zip(refined, branch.lengths)])
         if idx.size == 0:
             continue
+        shooting = branch.shooting_of(int(idx[0]), settings.shooting, settings.refine)
         r = branch_stability(branch.u[idx], branch.beta_n[idx], params, shooting, settings.grid, k=STABILITY_K,
                              on_chunk=on_chunk)
         for f in RingBranchStability.ARRAYS:
@@ -316,7 +328,7 @@ class RingDiagram(eqx.Module):
     def point_states(self, branch: RingBranch, k: int, points_per_segment: int = 16):
         """`(s, X)` of point `k` of `branch` on a fine grid, with the discretisation that
         computed it (:func:`scenes.ring.solution_states`)."""
-        shooting = self.settings.refine if bool(branch.refined[k]) else self.settings.shooting
+        shooting = branch.shooting_of(k, self.settings.shooting, self.settings.refine)
         return solution_states(branch.u[k], float(branch.beta_n[k]), self.params, shooting, points_per_segment)
 
     def summary(self) -> dict:
@@ -466,7 +478,7 @@ class _Job:
         try:
             rb = follow_branch(bp, self.params, self.settings.shooting, self.algorithm,
                                amplitude=self.settings.amplitude, beta_n_bounds=self.settings.beta_n_bounds,
-                               callback=tick, refine=self.settings.refine)
+                               callback=tick, refine=self.settings.refine, mesh=self.settings.mesh)
         finally:
             bar.close()
         self.timings[name] = time.time() - t

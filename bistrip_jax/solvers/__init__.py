@@ -3,6 +3,7 @@
 from .results import RESULTS
 from .rhs import phi, phi_unchecked
 from .shooting import Shooting, ShootingUnknowns, default_num_segments, shooting_jacobian, shooting_residual
+from .mesh import MeshAdaptation
 from .solve import (
     NewtonOptions,
     RingSolution,

@@ -30,6 +30,7 @@ from .shooting import (
     Shooting,
     check_dense_size,
     circle_nodes,
+    segment_starts,
     default_num_segments,
     family_code,
     shooting_residual,
@@ -164,7 +165,7 @@ def mode_guess(params: RingParameters, shooting: Shooting, family: Family, n: in
     Only the scalar fields are perturbed; Newton corrects the frame and position.
     """
     nodes = circle_nodes(params, shooting)
-    s = jnp.arange(shooting.num_segments, dtype=float) * shooting.segment_length
+    s = segment_starts(shooting)
     if family == "ridge":
         beta = params.beta0 + amplitude * jnp.cos(n * s)
         beta_pp = -amplitude * n**2 * jnp.cos(n * s)
