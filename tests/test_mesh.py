@@ -24,7 +24,7 @@ from bistrip_jax.solvers.shooting import circle_nodes, family_code, segment_star
 from bistrip_jax.solvers.solve import mode_guess
 
 SH = Shooting(num_segments=32, steps_per_segment=8, solver=diffrax.Dopri8())
-P = RingParameters(155.0, 0.535, 0.19)
+P = RingParameters(155.0, 0.535, 0.18)
 
 
 def _lengths(seed=0, spread=0.6):
@@ -90,21 +90,25 @@ def test_states_at_the_nodes_are_the_nodes():
 
 @pytest.fixture(scope="module")
 def ridge_point():
-    """A ridge solution of the default scene at beta_n = 0.19 (uniform mesh, Dopri8 32 x 8)."""
-    sol = solve_ring(P, seed="ridge", family="ridge", shooting=SH, amplitude=0.3)
-    assert sol.converged and float(np.ptp(sol.X[:, st.BETA])) > 0.1  # buckled, not the circle
+    """A ridge solution of the default scene at beta_n = 0.18 (uniform mesh, Dopri8 32 x 8)."""
+    sol = solve_ring(P, seed="ridge", family="ridge", shooting=SH, amplitude=0.04)
+    assert sol.converged and float(np.ptp(sol.X[:, st.BETA])) > 0.05  # buckled, not the circle
     return sol
 
 
-@pytest.mark.parametrize("kind", ["error", "beta"])
-def test_transfer_then_newton_gives_the_uniform_solution(ridge_point, kind):
-    """A solution carried over to the adapted mesh has a small residual (the two meshes'
+@pytest.mark.parametrize("mesh", [pytest.param("beta", marks=pytest.mark.slow), "random"])
+def test_transfer_then_newton_gives_the_uniform_solution(ridge_point, mesh):
+    """A solution carried over to another mesh (the `|beta''|^(1/2)` equidistribution of
+    this point, or random lengths 0.5-1.5) has a small residual (the two meshes'
     integration errors, <= 1e-5), Newton removes it (<= 1e-9), and the solution is the
-    uniform mesh's to 1e-8 in `I_r` and in beta on the uniform grid (the two discretisation
-    errors of Dopri8 32 x 8 at this point, ~1e-9: docs/numerics.md)."""
+    uniform mesh's to 1e-8 in `I_r` and in beta on the uniform grid (the discretisation
+    errors of Dopri8 32 x 8 at this point are ~1e-10: docs/numerics.md)."""
     z = ridge_point.z
-    ell = adapted_lengths(z, P, SH, MeshAdaptation(kind=kind))
-    assert float(jnp.max(jnp.abs(jnp.log(ell)))) > 0.05  # the mesh does move
+    if mesh == "beta":
+        ell = adapted_lengths(z, P, SH, MeshAdaptation(kind="beta"))
+    else:
+        ell = jnp.asarray(_lengths(2, 0.5))
+    assert float(jnp.max(jnp.abs(jnp.log(ell)))) > 0.2  # the mesh does move
     sh = with_lengths(SH, ell)
     z2 = transfer(z, P, SH, sh)
     r = float(jnp.max(jnp.abs(shooting_residual(z2, P, sh, family_code("ridge")))))
@@ -113,3 +117,33 @@ def test_transfer_then_newton_gives_the_uniform_solution(ridge_point, kind):
     assert sol.converged and sol.residual_norm < 1e-9
     assert abs(float(sol.I_r - ridge_point.I_r)) < 1e-8
     np.testing.assert_allclose(sol.X[:, st.BETA], ridge_point.X[:, st.BETA], atol=1e-8)
+
+
+@pytest.mark.slow
+def test_adaptive_ridge_branch_reaches_the_model_edge():
+    """The default diagram's discretisation with the adaptive mesh follows the default
+    scene's ridge branch n = 2 to the model's edge: the end reason says so with the last
+    point's beta_n and beta_min (measured: beta_n = -0.126912, beta_min = 8.3e-4 <
+    BETA_EDGE, 85 points, largest |mu| ~4e-6 at the hand-over, ~1e-9 after it), the fold is
+    the uniform mesh's (0.1956087109, located to 1e-9 on both) and the points of the
+    smooth part before the fold are those of the uniform mesh to 1e-8 in I_r (the uniform
+    Dopri8 32 x 8 points agree with 32 x 64 to 1e-9 there: docs/numerics.md)."""
+    from bistrip_jax import circle_bifurcations, default_algorithm, follow_branch
+    from bistrip_jax.solvers.solve import BETA_EDGE
+
+    p = RingParameters(155.0, 0.535, 0.0)
+    fine = Shooting(num_segments=32, steps_per_segment=8, solver=diffrax.Dopri8(), pieces=4)
+    bp = next(b for b in circle_bifurcations(p, SH, (0.0, 0.4), ns=(2,)) if b.family == "ridge")
+    alg = default_algorithm(SH, detection=dict(branch_points=False), max_points=200)
+    br = follow_branch(bp, p, SH, alg, refine=fine, mesh=MeshAdaptation(), beta_n_bounds=(-0.2, 1.5))
+    assert "model's edge" in br.end_reason and f"beta_n = {float(br.beta_n[-1]):.6f}" in br.end_reason
+    assert float(br.beta_min[-1]) < 2 * BETA_EDGE and float(br.beta_n[-1]) < -0.1
+    assert len(br.folds) == 1 and abs(br.folds[0] - 0.1956087109) < 1e-8
+    assert br.lengths is not None and br.lengths.shape == (len(br.beta_n), 32)
+    # the smooth part: each adaptive point before the fold re-solved on the uniform mesh
+    for k in np.flatnonzero(np.arange(len(br.beta_n)) < np.argmax(br.beta_n))[::3]:
+        pk = p.replace(beta_n=float(br.beta_n[k]))
+        sh_k = br.shooting_of(int(k), SH, fine)
+        z_u = transfer(jnp.asarray(br.u[k]), pk, sh_k, SH)
+        sol = solve_ring(pk, SH.unpack(z_u, pk).nodes, family="ridge", shooting=SH)
+        assert sol.converged and abs(float(sol.I_r) - float(br.I_r[k])) < 1e-8

@@ -237,7 +237,8 @@ def test_ridge_branch_goes_through_its_fold_to_beta_zero():
     bp = next(b for b in ring.circle_bifurcations(p, sh, (0.0, 0.4), ns=(2,)) if b.family == "ridge")
     br = ring.follow_branch(bp, p, sh, ring.default_algorithm(sh, detection=dict(branch_points=False), max_points=40),
                             refine=fine)
-    assert "beta reached 0" in br.end_reason, br.end_reason
+    assert f"a node's beta < {ring.BETA_STOP:g} (the uniform mesh's stop" in br.end_reason, br.end_reason
+    assert f"beta_n = {float(br.beta_n[-1]):.6f}" in br.end_reason and "beta_min = " in br.end_reason
     assert len(br.folds) == 1 and abs(br.folds[0] - 0.196) < 5e-4  # the paper's 3 digits
     assert float(br.beta_min[-1]) < ring.BETA_STOP and abs(float(br.beta_n[-1])) < 0.05
     assert np.max(np.abs(br.mu)) < 1e-5

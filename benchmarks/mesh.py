@@ -1,0 +1,58 @@
+"""The end of the default scene's ridge branch n = 2 under mesh refinement, uniform and
+adaptive (``docs/numerics.md``, *An adaptive mesh*): for each discretisation
+(segments x Dopri8 steps per segment, refined x4 past MU_REFINE as `bistrip diagram`
+does) the branch from its branch point to its end, with the end's `beta_n`, `beta_min`
+and reason, the fold, the largest `|mu|`, the points and the time.
+
+Usage: ``python benchmarks/mesh.py [--configs uniform:32:8 adaptive:32:8 ...]
+[--out benchmarks/results/mesh.json]``.
+"""
+
+import argparse
+import json
+import time
+from pathlib import Path
+
+import diffrax
+import numpy as np
+
+from _provenance import provenance
+from bistrip_jax import MeshAdaptation, RingParameters, Shooting, circle_bifurcations, default_algorithm, follow_branch
+
+PARAMS = RingParameters(155.0, 0.535, 0.0)
+
+
+def run(mesh: str, segments: int, steps: int, max_points: int = 200) -> dict:
+    sh = Shooting(num_segments=segments, steps_per_segment=steps, solver=diffrax.Dopri8())
+    fine = Shooting(num_segments=segments, steps_per_segment=steps, solver=diffrax.Dopri8(), pieces=4)
+    t = time.time()
+    bp = [b for b in circle_bifurcations(PARAMS, sh, (0.0, 0.5), ns=(2,), families=("ridge",))][0]
+    alg = default_algorithm(sh, detection=dict(branch_points=False), max_points=max_points)
+    br = follow_branch(bp, PARAMS, sh, alg, refine=fine, beta_n_bounds=(-0.2, 1.5),
+                       mesh=MeshAdaptation() if mesh == "adaptive" else None)
+    return dict(mesh=mesh, segments=segments, steps_per_segment=steps, refine_pieces=4,
+                points=int(len(br.beta_n)), beta_n_end=float(br.beta_n[-1]), beta_min_end=float(br.beta_min[-1]),
+                fold=[float(f) for f in br.folds], max_abs_mu=float(np.max(np.abs(br.mu))),
+                end_reason=br.end_reason, seconds=time.time() - t,
+                points_beta_n=[float(x) for x in br.beta_n], points_I_r=[float(x) for x in br.I_r])
+
+
+def main():
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("--configs", nargs="+", default=["uniform:32:8", "adaptive:32:8", "adaptive:64:8"])
+    ap.add_argument("--out", default=str(Path(__file__).parent / "results" / "mesh.json"))
+    a = ap.parse_args()
+    rows = []
+    for c in a.configs:
+        mesh, segments, steps = c.split(":")
+        rows.append(run(mesh, int(segments), int(steps)))
+        r = rows[-1]
+        print(f"{mesh:8s} {segments:>3s} x {steps:>2s}: {r['points']:3d} points, end beta_n = {r['beta_n_end']:.6f}, "
+              f"beta_min = {r['beta_min_end']:.3g}, max |mu| = {r['max_abs_mu']:.1e}, {r['seconds']:.0f} s; "
+              f"{r['end_reason']}", flush=True)
+        Path(a.out).parent.mkdir(parents=True, exist_ok=True)
+        Path(a.out).write_text(json.dumps(dict(provenance(), rows=rows), indent=1))
+
+
+if __name__ == "__main__":
+    main()
