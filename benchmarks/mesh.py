@@ -17,9 +17,13 @@ import diffrax
 import numpy as np
 
 from _provenance import provenance
-from bistrip_jax import MeshAdaptation, RingParameters, Shooting, circle_bifurcations, default_algorithm, follow_branch
+from bistrip_jax import (MeshAdaptation, RingParameters, Shooting, circle_bifurcations, default_algorithm,
+                         follow_branch, solve_ring)
+from bistrip_jax.solvers.solve import BETA_EDGE
 
 PARAMS = RingParameters(155.0, 0.535, 0.0)
+#: the fixed beta_n near the end of the branch at which the meshes' solutions are compared
+BETA_N_REF = -0.12
 
 
 def run(mesh: str, segments: int, steps: int, max_points: int = 200) -> dict:
@@ -30,11 +34,25 @@ def run(mesh: str, segments: int, steps: int, max_points: int = 200) -> dict:
     alg = default_algorithm(sh, detection=dict(branch_points=False), max_points=max_points)
     br = follow_branch(bp, PARAMS, sh, alg, refine=fine, beta_n_bounds=(-0.2, 1.5),
                        mesh=MeshAdaptation() if mesh == "adaptive" else None)
+    seconds = time.time() - t
+    # where beta_min crosses BETA_EDGE: log(beta_min) linear in beta_n between the last two points
+    lb = np.log(br.beta_min[-2:])
+    edge = float(np.interp(np.log(BETA_EDGE), lb[::-1], br.beta_n[-2:][::-1])) if lb[-1] < np.log(BETA_EDGE) else None
+    # the solution at a fixed beta_n near the end, Newton from the branch's nearest point on its mesh
+    ref = {}
+    if br.beta_n[-1] < BETA_N_REF:
+        k = int(np.flatnonzero(br.beta_n >= BETA_N_REF)[-1])
+        pk = PARAMS.replace(beta_n=BETA_N_REF)
+        shk = br.shooting_of(k, sh, fine)
+        sol = solve_ring(pk, shk.unpack(br.u[k], pk).nodes, family="ridge", shooting=shk, points_per_segment=16)
+        ref = dict(converged=bool(sol.converged), I_r=float(sol.I_r), beta_min=float(sol.beta_min), mu=float(sol.mu))
     return dict(mesh=mesh, segments=segments, steps_per_segment=steps, refine_pieces=4,
                 points=int(len(br.beta_n)), beta_n_end=float(br.beta_n[-1]), beta_min_end=float(br.beta_min[-1]),
+                beta_n_at_edge=edge, at_beta_n_ref=dict(beta_n=BETA_N_REF, **ref),
                 fold=[float(f) for f in br.folds], max_abs_mu=float(np.max(np.abs(br.mu))),
-                end_reason=br.end_reason, seconds=time.time() - t,
-                points_beta_n=[float(x) for x in br.beta_n], points_I_r=[float(x) for x in br.I_r])
+                end_reason=br.end_reason, seconds=seconds,
+                points_beta_n=[float(x) for x in br.beta_n], points_I_r=[float(x) for x in br.I_r],
+                points_beta_min=[float(x) for x in br.beta_min], points_mu=[float(x) for x in br.mu])
 
 
 def main():
@@ -48,7 +66,8 @@ def main():
         rows.append(run(mesh, int(segments), int(steps)))
         r = rows[-1]
         print(f"{mesh:8s} {segments:>3s} x {steps:>2s}: {r['points']:3d} points, end beta_n = {r['beta_n_end']:.6f}, "
-              f"beta_min = {r['beta_min_end']:.3g}, max |mu| = {r['max_abs_mu']:.1e}, {r['seconds']:.0f} s; "
+              f"beta_min = {r['beta_min_end']:.3g}, at the edge {r['beta_n_at_edge']}, at {BETA_N_REF}: "
+              f"{r['at_beta_n_ref']}, max |mu| = {r['max_abs_mu']:.1e}, {r['seconds']:.0f} s; "
               f"{r['end_reason']}", flush=True)
         Path(a.out).parent.mkdir(parents=True, exist_ok=True)
         Path(a.out).write_text(json.dumps(dict(provenance(), rows=rows), indent=1))
