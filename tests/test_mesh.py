@@ -147,3 +147,36 @@ def test_adaptive_ridge_branch_reaches_the_model_edge():
         z_u = transfer(jnp.asarray(br.u[k]), pk, sh_k, SH)
         sol = solve_ring(pk, SH.unpack(z_u, pk).nodes, family="ridge", shooting=SH)
         assert sol.converged and abs(float(sol.I_r) - float(br.I_r[k])) < 1e-8
+
+
+def test_bad_meshes_are_refused():
+    """Lengths of the wrong shape, non-positive, or not summing to M raise ValueError, and
+    so do bad adaptation settings."""
+    for bad in (np.ones(31), np.r_[np.ones(31) * 32 / 31, 0.0], np.ones(32) * 1.1):
+        with pytest.raises(ValueError, match="lengths must be 32 finite values > 0 summing to"):
+            Shooting(num_segments=32, lengths=bad)
+    with pytest.raises(ValueError, match="kind must be"):
+        MeshAdaptation(kind="arclength")
+    with pytest.raises(ValueError, match="floor must be"):
+        MeshAdaptation(floor=0.0)
+
+
+def test_branch_records_carry_their_meshes():
+    """A branch on an adaptive mesh writes each point's lengths and reads them back, and
+    `shooting_of` gives each point its discretisation; a uniform branch writes none."""
+    from bistrip_jax import RingBranch
+
+    e = np.linspace(0.0, 1.0, 3)
+    common = dict(family="ridge", n=2, bifurcation=0.1775, beta_n=e, u=np.zeros((3, 5)), I_r=e, I_c=e, energy=e,
+                  beta_min=e, mu=e, s=e, beta=np.zeros((3, 3)), folds=[], end_reason="max points",
+                  newton_steps=np.ones(3), covered_circles=[], refined=[0, 0, 1])
+    ell = np.stack([np.ones(32), _lengths(3), _lengths(4)])
+    b = RingBranch(lengths=ell, **common)
+    arrays, meta = b.to_record()
+    c = RingBranch.from_record(arrays, meta)
+    np.testing.assert_array_equal(c.lengths, ell)
+    fine = Shooting(num_segments=32, steps_per_segment=8, solver=diffrax.Dopri8(), pieces=4)
+    sh2 = c.shooting_of(2, SH, fine)
+    assert int(sh2.pieces) == 4 and np.array_equal(np.asarray(sh2.lengths), ell[2])
+    assert "lengths" not in RingBranch(**common).to_record()[0]
+    assert RingBranch(**common).shooting_of(2, SH, fine) is fine
