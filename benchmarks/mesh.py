@@ -23,7 +23,7 @@ from bistrip_jax.solvers.solve import BETA_EDGE
 
 PARAMS = RingParameters(155.0, 0.535, 0.0)
 #: the fixed beta_n near the end of the branch at which the meshes' solutions are compared
-BETA_N_REF = -0.12
+BETA_N_REF = -0.10
 
 
 def run(mesh: str, segments: int, steps: int, max_points: int = 200) -> dict:
@@ -41,11 +41,13 @@ def run(mesh: str, segments: int, steps: int, max_points: int = 200) -> dict:
     # the solution at a fixed beta_n near the end, Newton from the branch's nearest point on its mesh
     ref = {}
     if br.beta_n[-1] < BETA_N_REF:
-        k = int(np.flatnonzero(br.beta_n >= BETA_N_REF)[-1])
+        after = np.flatnonzero(np.arange(len(br.beta_n)) > np.argmax(br.beta_n))
+        k = int(after[np.argmin(np.abs(br.beta_n[after] - BETA_N_REF))])
         pk = PARAMS.replace(beta_n=BETA_N_REF)
         shk = br.shooting_of(k, sh, fine)
-        sol = solve_ring(pk, shk.unpack(br.u[k], pk).nodes, family="ridge", shooting=shk, points_per_segment=16)
-        ref = dict(converged=bool(sol.converged), I_r=float(sol.I_r), beta_min=float(sol.beta_min), mu=float(sol.mu))
+        sol = solve_ring(pk, shk.unpack(br.u[k], pk).nodes, family="ridge", shooting=shk, points_per_segment=16,
+                         throw=False)
+        ref = dict(from_beta_n=float(br.beta_n[k]), converged=bool(sol.converged), I_r=float(sol.I_r), beta_min=float(sol.beta_min), mu=float(sol.mu))
     return dict(mesh=mesh, segments=segments, steps_per_segment=steps, refine_pieces=4,
                 points=int(len(br.beta_n)), beta_n_end=float(br.beta_n[-1]), beta_min_end=float(br.beta_min[-1]),
                 beta_n_at_edge=edge, at_beta_n_ref=dict(beta_n=BETA_N_REF, **ref),
