@@ -14,11 +14,16 @@ import time
 from pathlib import Path
 
 import diffrax
+import jax.numpy as jnp
 import numpy as np
 
 from _provenance import provenance
 from bistrip_jax import (MeshAdaptation, RingParameters, Shooting, circle_bifurcations, default_algorithm,
                          follow_branch, solve_ring)
+from bistrip_jax.base_state.params import RING_LENGTH
+from bistrip_jax.model import state as st
+from bistrip_jax.solvers import NewtonOptions
+from bistrip_jax.solvers.mesh import states_at
 from bistrip_jax.solvers.solve import BETA_EDGE
 
 PARAMS = RingParameters(155.0, 0.535, 0.0)
@@ -46,8 +51,12 @@ def run(mesh: str, segments: int, steps: int, max_points: int = 200) -> dict:
         pk = PARAMS.replace(beta_n=BETA_N_REF)
         shk = br.shooting_of(k, sh, fine)
         sol = solve_ring(pk, shk.unpack(br.u[k], pk).nodes, family="ridge", shooting=shk, points_per_segment=16,
-                         throw=False)
-        ref = dict(from_beta_n=float(br.beta_n[k]), converged=bool(sol.converged), I_r=float(sol.I_r), beta_min=float(sol.beta_min), mu=float(sol.mu))
+                         throw=False, newton=NewtonOptions(rtol=1e-11, atol=1e-11, residual_tol=1e-10))
+        # beta at s = 0 (the maximum, a node on every mesh) and s = L/4 (the minimum, by the
+        # symmetry of the n = 2 ridge mode): values at fixed s, not on a mesh-dependent grid
+        b0, b4 = np.asarray(states_at(shk, sol.nodes, pk, jnp.asarray([0.0, RING_LENGTH / 4])))[:, st.BETA]
+        ref = dict(from_beta_n=float(br.beta_n[k]), converged=bool(sol.converged), beta_at_0=float(b0),
+                   beta_at_quarter=float(b4), residual_norm=float(sol.residual_norm), I_r=float(sol.I_r), beta_min=float(sol.beta_min), mu=float(sol.mu))
     return dict(mesh=mesh, segments=segments, steps_per_segment=steps, refine_pieces=4,
                 points=int(len(br.beta_n)), beta_n_end=float(br.beta_n[-1]), beta_min_end=float(br.beta_min[-1]),
                 beta_n_at_edge=edge, at_beta_n_ref=dict(beta_n=BETA_N_REF, **ref),
