@@ -124,8 +124,8 @@ def test_adaptive_ridge_branch_reaches_the_model_edge():
     """The default diagram's discretisation with the adaptive mesh follows the default
     scene's ridge branch n = 2 to the model's edge: the end reason says so with the last
     point's beta_n and beta_min (measured: beta_n = -0.126912, beta_min = 8.3e-4 <
-    BETA_EDGE, 85 points, largest |mu| ~4e-6 at the hand-over, ~1e-9 after it), the fold is
-    the uniform mesh's (0.1956087109, located to 1e-9 on both) and the points of the
+    BETA_EDGE, 85 points, largest |mu| 2.0e-8), the fold is the uniform 32 x 64 mesh's
+    (0.19560871087; uniform 32 x 8: 0.19560871068) and the points of the
     smooth part before the fold are those of the uniform mesh to 1e-8 in I_r (the uniform
     Dopri8 32 x 8 points agree with 32 x 64 to 1e-9 there: docs/numerics.md)."""
     from bistrip_jax import circle_bifurcations, default_algorithm, follow_branch
@@ -138,7 +138,8 @@ def test_adaptive_ridge_branch_reaches_the_model_edge():
     br = follow_branch(bp, p, SH, alg, refine=fine, mesh=MeshAdaptation(), beta_n_bounds=(-0.2, 1.5))
     assert "model's edge" in br.end_reason and f"beta_n = {float(br.beta_n[-1]):.6f}" in br.end_reason
     assert float(br.beta_min[-1]) < 2 * BETA_EDGE and float(br.beta_n[-1]) < -0.1
-    assert len(br.folds) == 1 and abs(br.folds[0] - 0.1956087109) < 1e-8
+    assert len(br.folds) == 1 and abs(br.folds[0] - 0.19560871087) < 1e-9
+    assert np.max(np.abs(br.mu)) < 1e-6
     assert br.lengths is not None and br.lengths.shape == (len(br.beta_n), 32)
     # the smooth part: each adaptive point before the fold re-solved on the uniform mesh
     for k in np.flatnonzero(np.arange(len(br.beta_n)) < np.argmax(br.beta_n))[::3]:
@@ -180,3 +181,28 @@ def test_branch_records_carry_their_meshes():
     assert int(sh2.pieces) == 4 and np.array_equal(np.asarray(sh2.lengths), ell[2])
     assert "lengths" not in RingBranch(**common).to_record()[0]
     assert RingBranch(**common).shooting_of(2, SH, fine) is fine
+
+
+def _edge_crossing(segments):
+    """`beta_n` where `beta_min` crosses BETA_EDGE on the adaptive Dopri8 `segments` x 8
+    branch (log beta_min linear between its last two points)."""
+    from bistrip_jax import circle_bifurcations, default_algorithm, follow_branch
+    from bistrip_jax.solvers.solve import BETA_EDGE
+
+    p = RingParameters(155.0, 0.535, 0.0)
+    sh = Shooting(num_segments=segments, steps_per_segment=8, solver=diffrax.Dopri8())
+    fine = Shooting(num_segments=segments, steps_per_segment=8, solver=diffrax.Dopri8(), pieces=4)
+    bp = next(b for b in circle_bifurcations(p, sh, (0.0, 0.4), ns=(2,)) if b.family == "ridge")
+    br = follow_branch(bp, p, sh, default_algorithm(sh, detection=dict(branch_points=False), max_points=200),
+                       refine=fine, mesh=MeshAdaptation(), beta_n_bounds=(-0.2, 1.5))
+    lb = np.log(br.beta_min[-2:])
+    assert lb[-1] < np.log(BETA_EDGE) < lb[0], br.end_reason
+    return float(np.interp(np.log(BETA_EDGE), lb[::-1], br.beta_n[-2:][::-1]))
+
+
+@pytest.mark.slow
+def test_the_end_of_the_branch_converges_as_the_mesh_is_refined():
+    """Where beta_min crosses BETA_EDGE: 32 and 64 adaptive segments agree to 5e-5 in
+    beta_n (measured -0.121169 and -0.121180, docs/numerics.md; the linear interpolation
+    between points 0.005-0.008 apart is most of the difference)."""
+    assert abs(_edge_crossing(32) - _edge_crossing(64)) < 5e-5
