@@ -7,13 +7,14 @@ The mesh is :attr:`Shooting.lengths` (a traced array: `M` segments of lengths
 - **Monitor.** Past the ridge branch's fold the profile of $\beta$ localises: a sharp
   maximum (measured on the default scene at `beta_n = -0.0129`: $\beta'' = -367$ over a
   width ~0.03) and a near-corner at its minimum ($\beta'' = 4$ over ~0.01, where the local
-  growth rate of the linearised flow reaches ~120).  The mesh equidistributes the density
-  $w(s) = |\beta''(s)|^{1/2} + c\,\langle|\beta''|^{1/2}\rangle$: the first term is the
-  inverse length scale of $\beta$ (the density that equidistributes the interpolation
-  error of a piecewise-linear $\beta$), the floor `c` keeps every segment at most
-  `(1 + c) / c` uniform lengths long (the transition matrices of the segments stay
-  moderate, ``DESIGN.md``).  $\beta''$ is `Phi`'s own component, sampled at `points`
-  states per segment of the current mesh.
+  growth rate of the linearised flow reaches ~120).  The mesh equidistributes a density
+  `w(s) + c <w>` (:func:`equidistribute`): `w` the local error of the fixed steps
+  (`kind="error"`, the default: each of `points` pieces of a segment integrated on its
+  steps and on twice as many, the difference to the power `1 / (p + 1)` over the piece's
+  length, which equalises the pieces' local errors) or $|\beta''|^{1/2}$ (`kind="beta"`,
+  the inverse length scale of $\beta$; it misses the minimum's near-corner).  The floor
+  `c` keeps every segment at most `(1 + c) / c` uniform lengths long (the transition
+  matrices of the segments stay moderate, ``DESIGN.md``).
 - **Carrying the unknowns over.** The nodes are the states at the segment starts, so the
   new nodes are the dense solution at the new starts: each is integrated from the old node
   that precedes it over the distance between them (:func:`states_at`), on the old
