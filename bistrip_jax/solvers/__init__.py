@@ -3,6 +3,7 @@
 from ._results import RESULTS
 from ._rhs import phi, phi_unchecked
 from .shooting import Shooting, ShootingUnknowns, default_num_segments, shooting_jacobian, shooting_residual
+from ._mesh import MeshAdaptation
 from ._solve import (
     NewtonOptions,
     RingSolution,
