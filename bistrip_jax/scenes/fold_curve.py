@@ -36,6 +36,7 @@ location (the zero of `dp/ds`).
 
 import math
 
+import diffrax
 import equinox as eqx
 import jax
 import jax.numpy as jnp
@@ -43,12 +44,22 @@ import numpy as np
 import optimistix as optx
 
 from .._export_cache import export_jit
-from ..base_state import transition_beta_n
+from ..analysis import ridge_threshold
 from ..base_state.params import RingParameters
-from ..continuation import RESULTS, ContinuationProblem, continue_branch
+from ..continuation import (
+    RESULTS,
+    ChordCorrector,
+    ContinuationProblem,
+    Detection,
+    NewtonSettings,
+    PseudoArclength,
+    StepControl,
+    continue_branch,
+)
 from ..model import state as st
-from ..solvers.shooting import Shooting, circle_unknowns, family_code, shooting_residual
-from .ring import BETA_STOP, MU_STOP, RingArgs, branch_observables, default_algorithm
+from ..solvers import postprocess
+from ..solvers.shooting import Shooting, family_code, shooting_residual
+from .ring import BETA_STOP, MU_STOP, circle_bifurcations, follow_branch
 
 FOLD_PARAMETERS = ("Kr_bar", "beta0")
 
@@ -140,3 +151,292 @@ def fold_residual(u, p, args: FoldArgs):
     """The fold system as a continuation residual `G(u, p)`: `u = (z, beta_n)`, `p` the
     continued parameter (`args.parameter`)."""
     return fold_system(u, args.theta(p), args)
+
+
+def fold_args(params: RingParameters, shooting: Shooting, family: str, y, parameter: str = "beta0") -> FoldArgs:
+    """The :class:`FoldArgs` whose border vectors are the left and right null vectors of
+    `F_z` at `y = (z, beta_n)` (a fold, or a point near one: host SVD, once)."""
+    fam = family_code(family)
+    x = jnp.concatenate([jnp.asarray(y), jnp.stack([jnp.asarray(params.Kr_bar, float),
+                                                     jnp.asarray(params.beta0, float)])])
+    J = np.asarray(_jacobian(x, shooting, fam))
+    U, _, Vt = np.linalg.svd(J[:, :-3])
+    return FoldArgs(params=params, family=fam, shooting=shooting, border_b=jnp.asarray(U[:, -1]),
+                    border_c=jnp.asarray(Vt[-1]), parameter=parameter)
+
+
+_jacobian = export_jit(lambda x, sh, family: _jacobian_and_F(x, sh, family)[0])
+
+#: Newton tolerances of a fold solve: the fold system is regular at a fold, its iterates
+#: settle to ~1e-13 (measured on the default scene, Dopri8 32 x 8: 4 steps)
+FOLD_NEWTON_TOL = 1e-11
+
+
+@eqx.filter_jit
+def solve_fold(theta, y0, args: FoldArgs, max_steps: int = 20):
+    """The fold at `theta = (Kr_bar, beta0)` by `optimistix.Newton` on :func:`fold_system`
+    from `y0 = (z, beta_n)` (traced; vmappable; differentiable in `theta` by the implicit
+    function theorem: `optimistix`'s implicit adjoint through the exact JVP rule).
+
+    **Returns:** `(y, ok)`: the solution `(z, beta_n)` and whether Newton converged.
+    """
+    sol = optx.root_find(lambda y, th: fold_system(y, th, args), optx.Newton(rtol=FOLD_NEWTON_TOL,
+                         atol=FOLD_NEWTON_TOL), y0, args=theta, max_steps=max_steps, throw=False)
+    ok = (sol.result == optx.RESULTS.successful) & jnp.all(jnp.isfinite(sol.value))
+    return sol.value, ok
+
+
+def fold_beta_n(Kr_bar, beta0, y0, args: FoldArgs):
+    """`beta_n` of the fold at `(Kr_bar, beta0)` from the guess `y0` (:func:`solve_fold`):
+    `jax.jacfwd(fold_beta_n, argnums=(0, 1))` is `d beta_fold / d(Kr_bar, beta0)`."""
+    return solve_fold(jnp.stack([jnp.asarray(Kr_bar, float), jnp.asarray(beta0, float)]), y0, args)[0][-1]
+
+
+def fold_amplitude(y, theta, args: FoldArgs):
+    """Signed amplitude of the buckled shape at a point of the fold system: `beta(0)`
+    minus the mean of `beta` over the segment starts (0 on the circle; the ridge branch
+    has `s = 0` at a maximum of `beta`, :func:`scenes.ring.switch_amplitude`)."""
+    params = RingParameters(theta[0], theta[1], y[-1])
+    beta = args.shooting.unpack(y[:-1], params).nodes[:, st.BETA]
+    return beta[0] - jnp.mean(beta)
+
+
+def _unresolved(u, p, args: FoldArgs):
+    """The fold curve's stop at the model's edge: `beta` near 0 (sec. 4.2) or `|mu|` past
+    `MU_STOP` (the discretisation no longer resolves the fold)."""
+    th = args.theta(p)
+    x = args.shooting.unpack(u[:-1], RingParameters(th[0], th[1], u[-1]))
+    return (jnp.min(x.nodes[:, st.BETA]) < BETA_STOP) | (jnp.abs(x.mu) > MU_STOP)
+
+
+def _turned(u, p, args):
+    """Stop at every turning point of the varied parameter: the degenerate point (the
+    amplitude passes 0 there; beyond it the curve retraces its shifted copy) or a cusp."""
+    return jnp.array(True)
+
+
+def fold_problem(args: FoldArgs) -> ContinuationProblem:
+    """The fold curve as a continuation problem in `(u, p) = ((z, beta_n), args.parameter)`."""
+    return ContinuationProblem(fold_residual, args, stop_condition=_unresolved, stop_at_turn=_turned)
+
+
+@export_jit
+def _observables(y, theta, sh: Shooting):
+    def one(a):
+        yi, th = a
+        params = RingParameters(th[0], th[1], yi[-1])
+        _, X = postprocess.dense_states(sh, sh.unpack(yi[:-1], params).nodes, params, 8)
+        return postprocess.indicators(X)[0]
+
+    return jax.lax.map(one, (y, theta))
+
+
+def _frozen(x) -> np.ndarray:
+    a = np.array(x, dtype=float)
+    a.setflags(write=False)
+    return a
+
+
+class FoldCurve(eqx.Module):
+    """A fold curve of the ring (read-only host arrays, one row per point `P`).
+
+    - `family`, `n`: the branch whose fold it is; `vary`: the varied parameter.
+    - `Kr_bar`, `beta0`, `beta_n`, `I_r` `(P,)`: the folds along the curve
+      (`I_r`: `eq:auto-buckling-indicators` of the fold's shape); `threshold` `(P,)`: the
+      circle's threshold of the family there (`analysis.ridge_threshold`), so that
+      `beta_n - threshold` is the bistability window's width; `u` `(P, N + 1)`: the fold
+      system's unknowns `(z, beta_n)`.
+    - `at_Kr_bar`, `at_beta0`, `at_beta_n`, `at_I_r`: the fold solved exactly at each
+      requested value of the varied parameter (`NaN` where the curve does not reach it).
+    - `degenerate`: `{Kr_bar, beta0, beta_n}` where the fold meets the branch point (the
+      window closes), or `None`; `end_reason`.
+    """
+
+    family: str
+    n: int
+    vary: str
+    Kr_bar: np.ndarray = eqx.field(converter=_frozen)
+    beta0: np.ndarray = eqx.field(converter=_frozen)
+    beta_n: np.ndarray = eqx.field(converter=_frozen)
+    I_r: np.ndarray = eqx.field(converter=_frozen)
+    threshold: np.ndarray = eqx.field(converter=_frozen)
+    u: np.ndarray = eqx.field(converter=_frozen)
+    at_Kr_bar: np.ndarray = eqx.field(converter=_frozen)
+    at_beta0: np.ndarray = eqx.field(converter=_frozen)
+    at_beta_n: np.ndarray = eqx.field(converter=_frozen)
+    at_I_r: np.ndarray = eqx.field(converter=_frozen)
+    degenerate: dict | None
+    end_reason: str
+
+    def points(self) -> list:
+        """The points as a list of `{Kr_bar, beta0, beta_n, I_r}` (JSON-able)."""
+        return _records(self.Kr_bar, self.beta0, self.beta_n, self.I_r)
+
+    def at(self) -> list:
+        """The requested folds as a list of `{Kr_bar, beta0, beta_n, I_r}` (`None` where the
+        curve does not reach the value)."""
+        return _records(self.at_Kr_bar, self.at_beta0, self.at_beta_n, self.at_I_r)
+
+
+def _records(K, b0, bn, I_r):
+    fin = lambda x: float(x) if np.isfinite(x) else None
+    return [dict(Kr_bar=fin(k), beta0=fin(b), beta_n=fin(n), I_r=fin(i)) for k, b, n, i in zip(K, b0, bn, I_r)]
+
+
+#: a located turning point of the varied parameter whose fold has `|amplitude|`
+#: (:func:`fold_amplitude`) below this is the degenerate point (the fold at the default
+#: scene has amplitude ~0.2; the located degenerate point ~1e-8, measured)
+DEGENERATE_AMPLITUDE_TOL = 1e-4
+
+
+def default_fold_shooting() -> Shooting:
+    """The diagram's coarse discretisation (Dopri8, 32 segments x 8 steps), so that the
+    fold curve passes through the diagram's folds."""
+    return Shooting(num_segments=32, steps_per_segment=8, solver=diffrax.Dopri8())
+
+
+def fold_algorithm(shooting: Shooting, span: float, max_points: int = 200) -> PseudoArclength:
+    """Pseudo-arclength settings of a fold curve: the weighted norm averages the shooting
+    unknowns over the segments (as `scenes.ring.default_algorithm`), weighs `beta_n` by 1
+    and the varied parameter by `1 / span^2`, so that the requested span is an arclength
+    of about 1."""
+    n = shooting.num_unknowns
+    w = np.full(n + 2, 1.0 / shooting.num_segments)
+    w[-2], w[-1] = 1.0, 1.0 / span**2
+    return PseudoArclength(
+        corrector=ChordCorrector(max_steps=15),
+        newton=NewtonSettings(rtol=1e-9, atol=1e-9, max_steps=12, residual_tol=1e-8),
+        steps=StepControl(ds=0.02, ds_min=1e-6, ds_max=0.1, easy_newton_steps=8),
+        detection=Detection(branch_points=False, locate_atol=1e-7),
+        weights=jnp.asarray(w), max_points=max_points)
+
+
+def _check_range(vary, p0, to):
+    lo, hi = {"Kr_bar": (0.0, math.inf), "beta0": (0.0, math.pi / 2)}[vary]
+    if not (lo < to < hi):
+        raise ValueError(f"--to / to for {vary} must lie in ({lo:g}, {hi:g}) (the model's domain), got {to!r}.")
+    if to == p0:
+        raise ValueError(f"to must differ from the start value of {vary} ({p0!r}), got {to!r}.")
+
+
+def start_fold(params: RingParameters, shooting: Shooting, family: str = "ridge", n: int = 2):
+    """The first fold of the `family`, `n` branch at `params`, from a branch continuation
+    (`scenes.ring.follow_branch`: the diagram's route), refined by :func:`solve_fold`.
+
+    **Returns:** `(y, args)`: the fold's `(z, beta_n)` and its :class:`FoldArgs`.
+
+    **Raises:** `ValueError` when the branch has no fold (a supercritical bifurcation: no
+    bistability window) or the circle has no such branch point.
+    """
+    bps = [b for b in circle_bifurcations(params, shooting, (-math.pi / 2, math.pi / 2), ns=(n,),
+                                          families=(family,)) if b.family == family and b.n == n]
+    if not bps:
+        raise ValueError(f"the circle at Kr_bar = {float(params.Kr_bar):g}, beta0 = {float(params.beta0):g} "
+                         f"has no {family} branch point n = {n}: no fold to follow.")
+    br = follow_branch(bps[0], params, shooting)
+    if not br.folds:
+        raise ValueError(
+            f"the {family} branch n = {n} at Kr_bar = {float(params.Kr_bar):g}, beta0 = {float(params.beta0):g} "
+            f"has no fold (the bifurcation at beta_n = {bps[0].beta_n:.6f} is supercritical: no bistability "
+            f"window; branch end: {br.end_reason}).")
+    i = int(np.argmin(np.abs(br.beta_n - br.folds[0])))
+    y0 = np.concatenate([br.u[i], [br.folds[0]]])
+    args = fold_args(params, shooting, family, y0)
+    theta = jnp.asarray([float(params.Kr_bar), float(params.beta0)])
+    y, ok = solve_fold(theta, jnp.asarray(y0), args)
+    if not bool(ok):
+        raise ValueError(f"the fold system did not converge from the branch's fold at beta_n = {br.folds[0]:.8f}.")
+    return np.asarray(y), fold_args(params, shooting, family, y)
+
+
+def _solve_at(curve_u, curve_p, value, args: FoldArgs):
+    """The fold at the varied parameter `value`, from the curve's points bracketing it
+    (linear interpolation as the guess); `None` where no segment brackets it."""
+    for k in range(len(curve_p) - 1):
+        a, b = curve_p[k], curve_p[k + 1]
+        if min(a, b) <= value <= max(a, b) and a != b:
+            t = (value - a) / (b - a)
+            y0 = (1 - t) * curve_u[k] + t * curve_u[k + 1]
+            y, ok = solve_fold(args.theta(value), jnp.asarray(y0), args)
+            if bool(ok):
+                return np.asarray(y)
+    return None
+
+
+def fold_curve(params: RingParameters, family: str = "ridge", n: int = 2, vary: str = "beta0", to: float = 0.6,
+               at=(), shooting: Shooting | None = None, max_points: int = 200, start=None) -> FoldCurve:
+    r"""The fold curve of the `family`, `n` branch from the scene `params` to `vary = to`
+    (module docstring), by pseudo-arclength on the fold system in `((z, beta_n), vary)`.
+
+    **Arguments:** `params`: the start scene (its `beta_n` unused); `family`, `n`: the
+    branch; `vary`: `"Kr_bar"` or `"beta0"`; `to`: the end value of `vary`; `at`: values
+    of `vary` at which the fold is solved exactly; `shooting`: the discretisation (default
+    :func:`default_fold_shooting`); `max_points`; `start`: `(y, args)` of
+    :func:`start_fold` when already known.
+
+    **Returns:** a :class:`FoldCurve`.  It ends at `to` ("reached to = ..."), at the
+    model's edge (`beta` -> 0 or `|mu|` past `MU_STOP`), at the degenerate point (located:
+    `degenerate`), or where the continuation failed (its message).
+
+    **Raises:** `ValueError` for an unknown `vary`, `to` equal to the start or outside the
+    model's domain (`Kr_bar > 0`, `0 < beta0 < pi/2`), or a branch without a fold
+    (:func:`start_fold`).
+    """
+    if vary not in FOLD_PARAMETERS:
+        raise ValueError(f"vary must be one of {FOLD_PARAMETERS}, got {vary!r}.")
+    p0 = float(getattr(params, vary))
+    to = float(to)
+    _check_range(vary, p0, to)
+    sh = default_fold_shooting() if shooting is None else shooting
+    y0, args = start_fold(params, sh, family, n) if start is None else start
+    args = FoldArgs(params=args.params, family=args.family, shooting=args.shooting, border_b=args.border_b,
+                    border_c=args.border_c, parameter=vary)
+    problem = fold_problem(args)
+    span = abs(to - p0)
+    alg = fold_algorithm(sh, span, max_points)
+    direction = 1 if to > p0 else -1
+    # the start side's bound lies one span behind the start, so the start is inside
+    bounds = (min(to, p0 - span), max(to, p0 + span)) if vary == "beta0" else (
+        max(min(to, p0 - span), 1e-6), max(to, p0 + span))
+    if vary == "beta0":
+        bounds = (max(bounds[0], 1e-6), min(bounds[1], math.pi / 2 - 1e-6))
+    br = continue_branch(problem, jnp.asarray(y0), p0, alg, direction=direction, p_bounds=bounds)
+    U, P = np.asarray(br.u), np.asarray(br.p)
+    degenerate = None
+    end = br.message
+    turns = [f for f in br.folds() if f.located]
+    if turns:
+        f = turns[0]
+        amp = float(fold_amplitude(jnp.asarray(f.u), args.theta(f.p), args))
+        th = np.asarray(args.theta(f.p))
+        if abs(amp) < DEGENERATE_AMPLITUDE_TOL:
+            degenerate = dict(Kr_bar=float(th[0]), beta0=float(th[1]), beta_n=float(f.u[-1]))
+            end = (f"degenerate point at {vary} = {float(f.p):.8f}: the fold meets the branch point "
+                   "(amplitude 0), the bistability window closes and the bifurcation turns supercritical")
+        else:
+            end = f"turning point of {vary} at {float(f.p):.8f} (a cusp of folds, amplitude {amp:.3g})"
+        # keep the curve up to the turn
+        keep = np.arange(len(P)) <= f.index
+        U, P = U[keep], P[keep]
+        if degenerate is not None:
+            U = np.concatenate([U, np.asarray(f.u)[None]])
+            P = np.concatenate([P, [float(f.p)]])
+    elif br.result == RESULTS.p_bound and abs(P[-1] - to) < 1e-12:
+        end = f"reached {vary} = {to:g}"
+    elif br.result == RESULTS.stop_condition:
+        end = "the model's edge: beta reached 0 or |mu| > MU_STOP (the discretisation no longer resolves the fold)"
+    theta = np.stack([np.asarray(args.theta(p)) for p in P]) if len(P) else np.zeros((0, 2))
+    I_r = np.asarray(_observables(jnp.asarray(U), jnp.asarray(theta), sh)) if len(P) else np.zeros(0)
+    at = [float(a) for a in np.atleast_1d(np.asarray(at, dtype=float))]
+    at_y = [_solve_at(U, P, a, args) for a in at]
+    at_th = np.stack([np.asarray(args.theta(a)) for a in at]) if at else np.zeros((0, 2))
+    at_bn = np.array([np.nan if y is None else y[-1] for y in at_y])
+    ok = [k for k, y in enumerate(at_y) if y is not None]
+    at_I = np.full(len(at), np.nan)
+    if ok:
+        at_I[ok] = np.asarray(_observables(jnp.asarray(np.stack([at_y[k] for k in ok])),
+                                           jnp.asarray(at_th[ok]), sh))
+    thr = np.asarray(ridge_threshold(theta[:, 0], theta[:, 1], n)) if family == "ridge" and len(P) else np.full(len(P), np.nan)
+    return FoldCurve(family=family, n=int(n), vary=vary, Kr_bar=theta[:, 0], beta0=theta[:, 1], beta_n=U[:, -1] if len(P) else np.zeros(0),
+                     I_r=I_r, threshold=thr, u=U, at_Kr_bar=at_th[:, 0], at_beta0=at_th[:, 1],
+                     at_beta_n=at_bn, at_I_r=at_I, degenerate=degenerate, end_reason=end)
