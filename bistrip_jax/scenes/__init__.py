@@ -10,6 +10,18 @@
   surfaces in 3-D (for pictures).
 """
 
+from .ring_folds import (
+    FoldArgs,
+    FoldCurve,
+    default_fold_shooting,
+    fold_args,
+    fold_beta_n,
+    fold_curve,
+    fold_residual,
+    fold_system,
+    solve_fold,
+    start_fold,
+)
 from .pinch import (
     PinchShooting,
     PinchSolution,

@@ -252,7 +252,7 @@ class Shooting(eqx.Module):
             sol = diffrax.diffeqsolve(
                 term, self.solver, 0.0, h, h / self.steps_per_segment,
                 Y, args=args, stepsize_controller=diffrax.ConstantStepSize(), saveat=diffrax.SaveAt(t1=True),
-                adjoint=diffrax.ForwardMode(),  # forward-mode second derivatives (scenes/fold_curve.py)
+                adjoint=diffrax.ForwardMode(),  # forward-mode second derivatives (scenes/ring_folds.py)
                 max_steps=self.steps_per_segment + 2, throw=False,
             )
             ok = sol.result == diffrax.RESULTS.successful

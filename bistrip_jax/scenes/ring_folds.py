@@ -29,9 +29,10 @@ ends on that trivial curve at the **degenerate point**, where the fold's amplitu
 zero, the fold meets the branch point, the bistability window closes and the bifurcation
 turns supercritical.  Near it `beta_n - beta_thr = a2 A^2 + a4 A^4` with `a2 -> 0`: the fold
 `A^2 = -a2 / (2 a4)` has `beta_fold - beta_thr = -a2^2 / (4 a4)`, the square of the distance.
-The continuation passes through it with the amplitude changing sign, so it is a turning
-point of the varied parameter on the fold curve, located by the continuation's own fold
-location (the zero of `dp/ds`).
+The fold curve stops where the fold's amplitude falls below `DEGENERATE_APPROACH` (next
+to the crossing with the circle's curve, whose singular Jacobian stalls the corrector), and
+the degenerate point is extrapolated to zero amplitude from folds solved at three fixed
+amplitudes (`p` and `beta_n` are even in the amplitude).
 """
 
 import math
@@ -201,17 +202,76 @@ def fold_amplitude(y, theta, args: FoldArgs):
     return beta[0] - jnp.mean(beta)
 
 
+#: the fold curve stops where the fold's amplitude (:func:`fold_amplitude`) falls below
+#: this: the degenerate point is next, located from fold solves at fixed amplitudes
+#: (:func:`locate_degenerate`).  The fold system has a second solution curve there (the
+#: circle at its threshold), which the continuation's corrector meets: on the default
+#: scene's beta0 curve its steps stalled at amplitude ~3e-4 (measured)
+DEGENERATE_APPROACH = 5e-3
+
+#: the amplitudes, as fractions of the last point's, of the fixed-amplitude fold solves
+#: from which the degenerate point is extrapolated (`p` and `beta_n` are even in the
+#: amplitude `A`: a quadratic in `A^2` through three solves leaves an error `O(A^6)`)
+DEGENERATE_FRACTIONS = (0.8, 0.6, 0.4)
+
+
 def _unresolved(u, p, args: FoldArgs):
-    """The fold curve's stop at the model's edge: `beta` near 0 (sec. 4.2) or `|mu|` past
-    `MU_STOP` (the discretisation no longer resolves the fold)."""
+    """The fold curve's stops: the model's edge (`beta` near 0, sec. 4.2, or `|mu|` past
+    `MU_STOP`: the discretisation no longer resolves the fold), or the amplitude below
+    :data:`DEGENERATE_APPROACH` (the degenerate point is next)."""
     th = args.theta(p)
     x = args.shooting.unpack(u[:-1], RingParameters(th[0], th[1], u[-1]))
-    return (jnp.min(x.nodes[:, st.BETA]) < BETA_STOP) | (jnp.abs(x.mu) > MU_STOP)
+    small = jnp.abs(fold_amplitude(u, th, args)) < DEGENERATE_APPROACH
+    return (jnp.min(x.nodes[:, st.BETA]) < BETA_STOP) | (jnp.abs(x.mu) > MU_STOP) | small
+
+
+@eqx.filter_jit
+def solve_fold_at_amplitude(amplitude, y0, p0, args: FoldArgs, max_steps: int = 30):
+    """The fold of signed amplitude `amplitude` (:func:`fold_amplitude`) on the fold
+    curve: the fold system plus `fold_amplitude = amplitude`, in `(y, p)` with `p` the
+    varied parameter, by `optimistix.Newton` from `(y0, p0)` (regular for `amplitude != 0`,
+    where the fold curve is; at 0 it meets the circle's curve).
+
+    **Returns:** `(y, p, ok)`.
+    """
+    def residual(x, a):
+        y, p = x[:-1], x[-1]
+        th = args.theta(p)
+        return jnp.concatenate([fold_system(y, th, args), (fold_amplitude(y, th, args) - a)[None]])
+
+    x0 = jnp.concatenate([y0, jnp.asarray(p0, float)[None]])
+    sol = optx.root_find(residual, optx.Newton(rtol=FOLD_NEWTON_TOL, atol=FOLD_NEWTON_TOL), x0, args=amplitude,
+                         max_steps=max_steps, throw=False)
+    ok = (sol.result == optx.RESULTS.successful) & jnp.all(jnp.isfinite(sol.value))
+    return sol.value[:-1], sol.value[-1], ok
+
+
+def locate_degenerate(y, p, args: FoldArgs):
+    """The degenerate point next to the fold `(y, p)` of small amplitude `A0`: folds solved
+    at the amplitudes :data:`DEGENERATE_FRACTIONS` `x A0` (:func:`solve_fold_at_amplitude`),
+    then `p` and `beta_n` extrapolated to `A = 0` by a quadratic in `A^2` (both are even in
+    `A`: the shapes of `A` and `-A` are shifted copies).
+
+    **Returns:** `(p_star, beta_n_star, ys, ps, ok)`: the degenerate point and the solved
+    folds (`ys` `(3, N + 1)`, `ps` `(3,)`).
+    """
+    A0 = float(fold_amplitude(jnp.asarray(y), args.theta(p), args))
+    ys, ps, amps, ok = [], [], [], True
+    yk, pk = jnp.asarray(y), jnp.asarray(float(p))
+    for f in DEGENERATE_FRACTIONS:
+        yk, pk, okk = solve_fold_at_amplitude(jnp.asarray(f * A0), yk, pk, args)
+        ok = ok and bool(okk)
+        ys.append(np.asarray(yk))
+        ps.append(float(pk))
+        amps.append(f * A0)
+    a2 = np.asarray(amps) ** 2
+    p_star = float(np.polyval(np.polyfit(a2, ps, 2), 0.0))
+    bn_star = float(np.polyval(np.polyfit(a2, [yk_[-1] for yk_ in ys], 2), 0.0))
+    return p_star, bn_star, np.stack(ys), np.asarray(ps), ok
 
 
 def _turned(u, p, args):
-    """Stop at every turning point of the varied parameter: the degenerate point (the
-    amplitude passes 0 there; beyond it the curve retraces its shifted copy) or a cusp."""
+    """Stop at every turning point of the varied parameter (a cusp of folds)."""
     return jnp.array(True)
 
 
@@ -281,12 +341,6 @@ class FoldCurve(eqx.Module):
 def _records(K, b0, bn, I_r):
     fin = lambda x: float(x) if np.isfinite(x) else None
     return [dict(Kr_bar=fin(k), beta0=fin(b), beta_n=fin(n), I_r=fin(i)) for k, b, n, i in zip(K, b0, bn, I_r)]
-
-
-#: a located turning point of the varied parameter whose fold has `|amplitude|`
-#: (:func:`fold_amplitude`) below this is the degenerate point (the fold at the default
-#: scene has amplitude ~0.2; the located degenerate point ~1e-8, measured)
-DEGENERATE_AMPLITUDE_TOL = 1e-4
 
 
 def default_fold_shooting() -> Shooting:
@@ -405,22 +459,24 @@ def fold_curve(params: RingParameters, family: str = "ridge", n: int = 2, vary: 
     degenerate = None
     end = br.message
     turns = [f for f in br.folds() if f.located]
-    if turns:
+    last_small = len(P) > 0 and abs(float(fold_amplitude(jnp.asarray(U[-1]), args.theta(P[-1]), args))) \
+        < DEGENERATE_APPROACH
+    if br.result == RESULTS.stop_condition and last_small:
+        p_star, bn_star, ys, ps, ok = locate_degenerate(U[-1], P[-1], args)
+        if ok:
+            th = np.asarray(args.theta(p_star))
+            degenerate = dict(Kr_bar=float(th[0]), beta0=float(th[1]), beta_n=bn_star)
+            end = (f"degenerate point at {vary} = {p_star:.8f}: the fold meets the branch point "
+                   "(amplitude 0), the bistability window closes and the bifurcation turns supercritical")
+            U, P = np.concatenate([U, ys]), np.concatenate([P, ps])
+        else:
+            end = "the fold's amplitude fell to 0 but the fixed-amplitude solves next to it did not converge"
+    elif turns:
         f = turns[0]
         amp = float(fold_amplitude(jnp.asarray(f.u), args.theta(f.p), args))
-        th = np.asarray(args.theta(f.p))
-        if abs(amp) < DEGENERATE_AMPLITUDE_TOL:
-            degenerate = dict(Kr_bar=float(th[0]), beta0=float(th[1]), beta_n=float(f.u[-1]))
-            end = (f"degenerate point at {vary} = {float(f.p):.8f}: the fold meets the branch point "
-                   "(amplitude 0), the bistability window closes and the bifurcation turns supercritical")
-        else:
-            end = f"turning point of {vary} at {float(f.p):.8f} (a cusp of folds, amplitude {amp:.3g})"
-        # keep the curve up to the turn
+        end = f"turning point of {vary} at {float(f.p):.8f} (a cusp of folds, amplitude {amp:.3g})"
         keep = np.arange(len(P)) <= f.index
         U, P = U[keep], P[keep]
-        if degenerate is not None:
-            U = np.concatenate([U, np.asarray(f.u)[None]])
-            P = np.concatenate([P, [float(f.p)]])
     elif br.result == RESULTS.p_bound and abs(P[-1] - to) < 1e-12:
         end = f"reached {vary} = {to:g}"
     elif br.result == RESULTS.stop_condition:
