@@ -45,7 +45,7 @@ import numpy as np
 import optimistix as optx
 
 from .._export_cache import export_jit
-from ..analysis import ridge_threshold
+from ..analysis import centerline_threshold, ridge_threshold
 from ..base_state.params import RingParameters
 from ..continuation import (
     RESULTS,
@@ -303,7 +303,8 @@ class FoldCurve(eqx.Module):
     - `family`, `n`: the branch whose fold it is; `vary`: the varied parameter.
     - `Kr_bar`, `beta0`, `beta_n`, `I_r` `(P,)`: the folds along the curve
       (`I_r`: `eq:auto-buckling-indicators` of the fold's shape); `threshold` `(P,)`: the
-      circle's threshold of the family there (`analysis.ridge_threshold`), so that
+      circle's threshold of the family there (`analysis.ridge_threshold` or
+      `centerline_threshold`, closed forms), so that
       `beta_n - threshold` is the bistability window's width; `u` `(P, N + 1)`: the fold
       system's unknowns `(z, beta_n)`.
     - `at_Kr_bar`, `at_beta0`, `at_beta_n`, `at_I_r`: the fold solved exactly at each
@@ -492,7 +493,8 @@ def fold_curve(params: RingParameters, family: str = "ridge", n: int = 2, vary: 
     if ok:
         at_I[ok] = np.asarray(_observables(jnp.asarray(np.stack([at_y[k] for k in ok])),
                                            jnp.asarray(at_th[ok]), sh))
-    thr = np.asarray(ridge_threshold(theta[:, 0], theta[:, 1], n)) if family == "ridge" and len(P) else np.full(len(P), np.nan)
-    return FoldCurve(family=family, n=int(n), vary=vary, Kr_bar=theta[:, 0], beta0=theta[:, 1], beta_n=U[:, -1] if len(P) else np.zeros(0),
-                     I_r=I_r, threshold=thr, u=U, at_Kr_bar=at_th[:, 0], at_beta0=at_th[:, 1],
+    threshold_of = ridge_threshold if family == "ridge" else centerline_threshold
+    thr = np.asarray(threshold_of(theta[:, 0], theta[:, 1], n)) if len(P) else np.zeros(0)
+    return FoldCurve(family=family, n=int(n), vary=vary, Kr_bar=theta[:, 0], beta0=theta[:, 1],
+                     beta_n=U[:, -1] if len(P) else np.zeros(0), I_r=I_r, threshold=thr, u=U, at_Kr_bar=at_th[:, 0], at_beta0=at_th[:, 1],
                      at_beta_n=at_bn, at_I_r=at_I, degenerate=degenerate, end_reason=end)
