@@ -26,11 +26,13 @@ from bistrip_jax.solvers.shooting import circle_unknowns, family_code
 KR, BETA0 = 155.0, 0.535
 
 
+@pytest.mark.slow
 def test_jvp_rule_equals_jacfwd_of_the_plain_system():
     """The custom JVP rule of the fold system (one Jacobian and one JVP of it, by symmetry
     of F_xx) equals jax.jacfwd through the plain residual (the bordered LU solve
     differentiated, one second derivative per unknown), in y and in (Kr_bar, beta0), at a
-    point off the circle on a small discretisation (both exact: round-off agreement)."""
+    point off the circle on a small discretisation (both exact: round-off agreement).
+    Slow: 158 s, its compilation, on 2 shared cores."""
     sh = Shooting(num_segments=4, steps_per_segment=2)
     p = RingParameters(KR, BETA0, 0.2)
     z, dz = circle_unknowns(p, sh)
