@@ -19,6 +19,18 @@ from ._criticality import (
     degenerate_point,
     mode_amplitude,
 )
+from ._ring_folds import (
+    FoldArgs,
+    FoldCurve,
+    default_fold_shooting,
+    fold_args,
+    fold_beta_n,
+    fold_curve,
+    fold_residual,
+    fold_system,
+    solve_fold,
+    start_fold,
+)
 from ._pinch import (
     PinchShooting,
     PinchSolution,
