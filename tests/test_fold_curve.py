@@ -13,6 +13,7 @@ from bistrip_jax import (
     RingParameters,
     Shooting,
     default_fold_shooting,
+    degenerate_point,
     fold_beta_n,
     fold_curve,
     fold_system,
@@ -131,6 +132,13 @@ def test_degenerate_point_and_quadratic_rate(default_start):
     width = curve.at_beta_n - np.asarray(ridge_threshold(KR, curve.at_beta0, 2))
     slope = np.polyfit(np.log(curve.at_beta0 - d["beta0"]), np.log(width), 1)[0]
     assert abs(slope - 2.0) < 0.1, slope
+    # the other route: a2 = 0 along the threshold curve (Lyapunov-Schmidt, same discretisation).
+    # Measured on Dopri8 32 x 8: beta0* = 0.2721398869 (a2 = 0) and 0.27214022 (fold curve,
+    # extrapolated to zero amplitude from folds at amplitudes ~4e-3), 3.3e-7 apart: the
+    # tolerance 1e-6 is three times that, well below the 1e-5 to which each route is pinned above
+    by_a2 = degenerate_point(params, "ridge", 2, vary="beta0", bracket=(0.2, 0.3), shooting=default_fold_shooting())
+    assert abs(by_a2["beta0"] - d["beta0"]) < 1e-6, (by_a2, d)
+    assert abs(by_a2["beta_n"] - d["beta_n"]) < 1e-6, (by_a2, d)
 
 
 @pytest.mark.slow
