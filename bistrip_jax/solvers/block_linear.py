@@ -1,0 +1,337 @@
+r"""Structured linear algebra for the multiple-shooting Jacobian (`eq:auto-BVP`, sec. 7).
+
+**Layout.** The unknowns are `x = (y_0, Y_1, ..., Y_{M-1}, b)`: `head` components of the
+first node (8 for the ring: the free components of $\mathcal{X}(0)$), `block = 17`
+components of each interior node, and `tail` trailing unknowns `b` (`mu`; with the
+continued parameter `p` in a continuation). The rows are the `M - 1` continuity blocks
+
+$$E_k:\quad A_k Y_k + B_k Y_{k+1} + C_k b = f_k,\qquad k = 0, \dots, M - 2,$$
+
+(`Y_0 = y_0`, `B_k = -I` for the ring), then `q = head + tail` *dense* rows
+$\sum_k D_k Y_k + D_b b = g$: the periodicity conditions and the phase condition of
+`eq:auto-bcs` (which couple `Y_{M-1}` back to `y_0`: the periodic wrap) and any bordering
+row (the pseudo-arclength or tangent row, a bordering vector of a fold or branch-point
+test). The matrix is block-bidiagonal with the wrap and the border; the dense matrix is
+never formed.
+
+**Elimination** (stable compactification, Wright 1992 / Mattheij 1985; the orthogonal
+analogue of AUTO-07p's condensation with pivoting across block rows, `brbd.c`): a
+`lax.scan` over the interior nodes carries a relation of `block + q` rows in
+`(y_0, Y_k, b)`; at node `k` the relation is stacked on `E_k`, a Householder QR of the
+`Y_k` column block (`2 block + q` rows) eliminates `Y_k`, its first `block` rows (the
+triangular `R_k`) are kept for the back substitution and the other `block + q` rows are the
+relation in `(y_0, Y_{k+1}, b)`. Every step is orthogonal, so nothing grows: the
+transition matrices of a stiff ring grow like `e^{2.5}` a segment and their products like
+`e^{2.5 M}` (single-shooting condensation, :func:`condensed_solve`, loses every digit,
+``benchmarks/linear_scaling.py``), the relation never forms those products. The last
+relation is a square `(block + q)` system in `(y_0, Y_{M-1}, b)` (LU). Cost
+`O(M (2 block + q)^2 block)`, memory `O(M (2 block + q)^2)`: linear in `M`.
+
+**Blocks from the residual.** :func:`blocks_from_linear_map` reads the blocks off a linear
+map and its transpose (a `lineax` operator): `2 block + head + tail` products (the
+interior columns in two colour classes, node parity: `E_k` sees only `Y_k` and
+`Y_{k+1}`) and `q` transposed products for the dense rows. On the linearisation of the
+shooting residual (`jax.linearize`: the segment Jacobians of `Shooting.integrate_with_jacobian`
+computed once, each product an `einsum` with them) this costs `O(M block^3)`.
+:class:`BlockShooting` wraps it as a `lineax.AbstractLinearSolver`, the `linear_solver=` of
+`optimistix.Newton`.
+"""
+
+from typing import Any
+
+import equinox as eqx
+import jax
+import jax.numpy as jnp
+import jax.scipy.linalg as jsl
+import lineax as lx
+import numpy as np
+
+from ..model import state as st
+
+
+class BlockLayout(eqx.Module):
+    """Sizes of a shooting system (module docstring). All static.
+
+    **Arguments:** `num_segments` (`M >= 2`), `head` (unknowns of the first node),
+    `tail` (trailing unknowns), `block` (unknowns of an interior node, 17).
+
+    **Raises:** `ValueError` for sizes out of range.
+    """
+
+    num_segments: int = eqx.field(static=True)
+    head: int = eqx.field(static=True)
+    tail: int = eqx.field(static=True)
+    block: int = eqx.field(static=True, default=st.STATE_SIZE)
+
+    def __check_init__(self):
+        if not (isinstance(self.num_segments, int) and self.num_segments >= 2):
+            raise ValueError(f"num_segments must be an integer >= 2, got {self.num_segments!r}.")
+        for name in ("head", "tail", "block"):
+            v = getattr(self, name)
+            if not (isinstance(v, int) and v >= (1 if name == "block" else 0)):
+                raise ValueError(f"{name} must be a non-negative integer, got {v!r}.")
+
+    @property
+    def dense_rows(self) -> int:
+        """`q = head + tail`: the rows after the continuity blocks."""
+        return self.head + self.tail
+
+    @property
+    def size(self) -> int:
+        """Unknowns (= rows)."""
+        return self.head + self.block * (self.num_segments - 1) + self.tail
+
+    @classmethod
+    def from_sizes(cls, num_segments: int, num_unknowns: int, head: int = 8, block: int = st.STATE_SIZE):
+        """The layout of a square system of `num_unknowns` with `M` segments: the tail is
+        what is left after the nodes.
+
+        **Raises:** `ValueError` if `num_unknowns` leaves a negative tail.
+        """
+        tail = num_unknowns - head - block * (num_segments - 1)
+        if tail < 0:
+            raise ValueError(f"{num_unknowns} unknowns are fewer than the {num_segments} segments' nodes "
+                             f"({head} + {block} x {num_segments - 1}).")
+        return cls(num_segments, head, tail, block)
+
+
+class BlockSystem(eqx.Module):
+    """The blocks of a shooting matrix (module docstring), `m = block`, `q = dense_rows`.
+
+    **Arguments:** `A0` `(m, head)` (`y_0` in `E_0`); `A` `(M - 2, m, m)` (`Y_k` in `E_k`,
+    `k = 1 .. M - 2`); `B` `(M - 1, m, m)` (`Y_{k+1}` in `E_k`); `C` `(M - 1, m, tail)`;
+    `D0` `(q, head)`, `D` `(M - 1, q, m)` (`Y_1 .. Y_{M-1}`), `Db` `(q, tail)`: the dense rows.
+    """
+
+    A0: jax.Array
+    A: jax.Array
+    B: jax.Array
+    C: jax.Array
+    D0: jax.Array
+    D: jax.Array
+    Db: jax.Array
+    layout: BlockLayout
+
+    def split(self, v):
+        """`(y_0, Y (M - 1, m), b)` of an unknown vector."""
+        L = self.layout
+        n = L.head + L.block * (L.num_segments - 1)
+        return v[:L.head], v[L.head:n].reshape(L.num_segments - 1, L.block), v[n:]
+
+    def split_rows(self, r):
+        """`(f (M - 1, m), g (q,))` of a right-hand side."""
+        L = self.layout
+        n = L.block * (L.num_segments - 1)
+        return r[:n].reshape(L.num_segments - 1, L.block), r[n:]
+
+    def mv(self, v):
+        """The matrix times `v` (`O(M m^2)`)."""
+        y0, Y, b = self.split(v)
+        left = jnp.concatenate([(self.A0 @ y0)[None], jnp.einsum("kij,kj->ki", self.A, Y[:-1])])
+        f = left + jnp.einsum("kij,kj->ki", self.B, Y) + jnp.einsum("kij,j->ki", self.C, b)
+        g = self.D0 @ y0 + jnp.einsum("kij,kj->i", self.D, Y) + self.Db @ b
+        return jnp.concatenate([f.ravel(), g])
+
+    def as_matrix(self):
+        """The dense matrix (checks and small systems only: `O(M^2)` memory)."""
+        L = self.layout
+        return jax.vmap(self.mv, in_axes=1, out_axes=1)(jnp.eye(L.size, dtype=self.A0.dtype))
+
+
+def blocks_from_linear_map(mv, rmv, layout: BlockLayout, dtype=float) -> BlockSystem:
+    """The blocks of the linear map `mv` (`rmv` its transpose) of a shooting layout: the
+    head and tail columns by one product each, the interior columns by `2 block` products
+    (nodes of one parity together), the dense rows by `q` transposed products.
+
+    Exact when the continuity block `E_k` depends on `Y_k`, `Y_{k+1}` and `b` only (the
+    multiple-shooting structure); other entries of the map are not seen.
+    """
+    L = layout
+    M, m, h, nb, q = L.num_segments, L.block, L.head, L.tail, L.dense_rows
+    n_nodes = m * (M - 1)
+    N = L.size
+    eye = jnp.eye(N, dtype=dtype)
+    edge_cols = jnp.concatenate([eye[:h], eye[h + n_nodes:]])  # (h + nb, N)
+    parity = jnp.arange(1, M) % 2  # of Y_1 .. Y_{M-1}
+    colour = jnp.stack([(parity == r)[:, None] * jnp.eye(m, dtype=dtype)[j][None, :]
+                        for r in (0, 1) for j in range(m)])  # (2m, M-1, m)
+    probes = jnp.concatenate([edge_cols, jnp.pad(colour.reshape(2 * m, n_nodes), ((0, 0), (h, nb)))])
+    out = jax.vmap(mv)(probes)  # (h + nb + 2m, N)
+    f = out[:, :n_nodes].reshape(-1, M - 1, m)  # [probe, k, row]
+    A0 = f[:h, 0].T
+    C = jnp.moveaxis(f[h:h + nb], 0, -1)  # (M-1, m, nb)
+    fc = f[h + nb:].reshape(2, m, M - 1, m)  # [parity, column j, k, row i]
+    k = jnp.arange(M - 1)
+    # Y_k in E_k (k >= 1): probe parity k % 2; Y_{k+1} in E_k: probe parity (k + 1) % 2
+    A = jnp.transpose(fc[k % 2, :, k, :], (0, 2, 1))[1:]  # fc[...] is (M-1, m_col, m_row)
+    B = jnp.transpose(fc[(k + 1) % 2, :, k, :], (0, 2, 1))
+    rows = jax.vmap(rmv)(jnp.eye(N, dtype=dtype)[n_nodes:])  # (q, N)
+    D0, D, Db = rows[:, :h], rows[:, h:h + n_nodes].reshape(q, M - 1, m), rows[:, h + n_nodes:]
+    return BlockSystem(A0, A, B, C, D0, jnp.moveaxis(D, 1, 0), Db, L)
+
+
+class BlockFactorisation(eqx.Module):
+    """The structured QR of a :class:`BlockSystem` (module docstring): per interior node the
+    orthogonal factor `Q` `(M - 2, 2m + q, 2m + q)`, the triangular `R` `(M - 2, m, m)` and the
+    pivot rows' other coefficients `P0` (on `y_0`), `Pn` (on `Y_{k+1}`), `Pb` (on `b`), `Gp`
+    `(M - 2, m, q)` (on the dense rows' part in the nodes after `Y_{k+1}`); the dense rows'
+    node blocks `D` `(M - 1, q, m)`; the LU of the last relation `(m + q)^2`. Memory
+    `O(M (2m + q)^2)`.
+    """
+
+    Q: jax.Array
+    R: jax.Array
+    P0: jax.Array
+    Pn: jax.Array
+    Pb: jax.Array
+    Gp: jax.Array
+    D: jax.Array
+    lu: jax.Array
+    piv: jax.Array
+    layout: BlockLayout
+
+    @property
+    def nbytes(self) -> int:
+        """Bytes held by the factorisation (its arrays' sizes)."""
+        return int(sum(np.prod(a.shape) * a.dtype.itemsize
+                       for a in (self.Q, self.R, self.P0, self.Pn, self.Pb, self.Gp, self.D, self.lu, self.piv)))
+
+    def solve(self, rhs):
+        """`x` with `matrix @ x = rhs`, `rhs` `(N,)` (`O(M (2m + q)^2)`)."""
+        L = self.layout
+        m, M = L.block, L.num_segments
+        n = m * (M - 1)
+        f, g = rhs[:n].reshape(M - 1, m), rhs[n:]
+
+        def forward(r, xs):
+            Q, fk = xs
+            r = Q.T @ jnp.concatenate([r[:m], r[m:], fk])
+            return r[m:], r[:m]
+
+        r0 = jnp.concatenate([f[0], g])
+        r, h = jax.lax.scan(forward, r0, (self.Q, f[1:]))
+        end = jsl.lu_solve((self.lu, self.piv), r)
+        y0, YL, b = end[:L.head], end[L.head:L.head + m], end[L.head + m:]
+
+        def backward(carry, xs):
+            Ynext, acc = carry  # Y_{k+1} and sum_{j >= k+2} D_j Y_j
+            R, P0, Pn, Pb, Gp, Dnext, hk = xs
+            Yk = jsl.solve_triangular(R, hk - P0 @ y0 - Pn @ Ynext - Pb @ b - Gp @ acc)
+            return (Yk, acc + Dnext @ Ynext), Yk
+
+        zero = jnp.zeros(L.dense_rows, rhs.dtype)
+        _, Y = jax.lax.scan(backward, (YL, zero), (self.R, self.P0, self.Pn, self.Pb, self.Gp, self.D[1:], h),
+                            reverse=True)
+        return jnp.concatenate([y0, Y.ravel(), YL, b])
+
+
+def factorise(system: BlockSystem) -> BlockFactorisation:
+    """The structured QR of `system` (module docstring).
+
+    The carried relation's rows are orthogonal combinations of continuity rows and of the
+    original dense rows; `G` `(m + q, q)` records the latter, so that the dense rows'
+    coefficients on the nodes still ahead enter as `G @ D_{k+1}` (and, in the pivot rows,
+    as `Gp` times the sum over the nodes after `Y_{k+1}`, :meth:`BlockFactorisation.solve`).
+    """
+    L = system.layout
+    m, q = L.block, L.dense_rows
+    dt = system.A0.dtype
+    U = jnp.concatenate([system.A0, system.D0])
+    V = jnp.concatenate([system.B[0], system.D[0]])
+    W = jnp.concatenate([system.C[0], system.Db])
+    G = jnp.concatenate([jnp.zeros((m, q), dt), jnp.eye(q, dtype=dt)])
+
+    def step(carry, xs):
+        U, V, W, G = carry
+        Ak, Bk, Ck, Dnext = xs
+        Q, R = jnp.linalg.qr(jnp.concatenate([V, Ak]), mode="complete")
+        Qt = Q.T
+        Yn = Qt @ jnp.concatenate([G @ Dnext, Bk])
+        Un = Qt @ jnp.concatenate([U, jnp.zeros((m, U.shape[1]), dt)])
+        Wn = Qt @ jnp.concatenate([W, Ck])
+        Gn = Qt @ jnp.concatenate([G, jnp.zeros((m, q), dt)])
+        return (Un[m:], Yn[m:], Wn[m:], Gn[m:]), (Q, R[:m], Un[:m], Yn[:m], Wn[:m], Gn[:m])
+
+    (U, V, W, _), (Q, R, P0, Pn, Pb, Gp) = jax.lax.scan(
+        step, (U, V, W, G), (system.A, system.B[1:], system.C[1:], system.D[1:]))
+    lu, piv = jsl.lu_factor(jnp.concatenate([U, V, W], axis=1))
+    return BlockFactorisation(Q, R, P0, Pn, Pb, Gp, system.D, lu, piv, L)
+
+
+def condensed_solve(system: BlockSystem, rhs):
+    """Single-shooting condensation, for comparison only (unstable on stiff rings): the
+    continuity blocks solved forward, `Y_{k+1} = -B_k^{-1}(A_k Y_k + C_k b - f_k)`, as affine
+    functions of `(y_0, b)` (products of the transition matrices), then the `q` dense rows
+    solved for `(y_0, b)`. Exact in exact arithmetic; its error grows like the products'
+    condition, `e^{2.5 M}` for the ring (``benchmarks/linear_scaling.py``)."""
+    L = system.layout
+    m, h, nb = L.block, L.head, L.tail
+    f, g = system.split_rows(rhs)
+    dt = system.A0.dtype
+    # Y_k = S_k [y0; b; 1]
+    S1 = -jnp.linalg.solve(system.B[0], jnp.concatenate([system.A0, system.C[0], -f[0][:, None]], axis=1))
+
+    def step(S, xs):
+        Ak, Bk, Ck, fk = xs
+        rhs_k = Ak @ S + jnp.concatenate([jnp.zeros((m, h), dt), Ck, -fk[:, None]], axis=1)
+        Sn = -jnp.linalg.solve(Bk, rhs_k)
+        return Sn, Sn
+
+    _, Srest = jax.lax.scan(step, S1, (system.A, system.B[1:], system.C[1:], f[1:]))
+    S = jnp.concatenate([S1[None], Srest])  # (M-1, m, h + nb + 1)
+    G = jnp.einsum("kij,kjl->il", system.D, S) + jnp.concatenate(
+        [system.D0, system.Db, jnp.zeros((L.dense_rows, 1), dt)], axis=1)
+    ends = jnp.linalg.solve(G[:, :-1], g - G[:, -1])
+    Y = jnp.einsum("kij,j->ki", S, jnp.concatenate([ends, jnp.ones(1, dt)]))
+    return jnp.concatenate([ends[:h], Y.ravel(), ends[h:]])
+
+
+class BlockShooting(lx.AbstractLinearSolver):
+    """`lineax` solver for a square linear operator with the multiple-shooting layout
+    (module docstring): the blocks read off the operator (:func:`blocks_from_linear_map`:
+    its `mv` and its transpose), then the structured QR (:func:`factorise`). For
+    `optimistix.Newton(linear_solver=BlockShooting(M))`, whose operator is the
+    linearisation of the residual.
+
+    **Arguments:** `num_segments` (`M`); `head` (unknowns of the first node, default 8);
+    `block` (17). The tail (trailing unknowns) is what the operator's size leaves.
+
+    The result is `lineax.RESULTS.singular` where the solution is not finite.
+    """
+
+    num_segments: int = eqx.field(static=True)
+    head: int = eqx.field(static=True, default=8)
+    block: int = eqx.field(static=True, default=st.STATE_SIZE)
+
+    def layout(self, num_unknowns: int) -> BlockLayout:
+        return BlockLayout.from_sizes(self.num_segments, num_unknowns, self.head, self.block)
+
+    def init(self, operator: lx.AbstractLinearOperator, options: dict[str, Any]):
+        n_in = operator.in_size()
+        if operator.out_size() != n_in:
+            raise ValueError(f"BlockShooting needs a square operator, got {operator.out_size()} x {n_in}.")
+        dtype = operator.in_structure().dtype
+        system = blocks_from_linear_map(operator.mv, operator.transpose().mv, self.layout(n_in), dtype)
+        return factorise(system)
+
+    def compute(self, state: BlockFactorisation, vector, options: dict[str, Any]):
+        x = state.solve(vector)
+        result = lx.RESULTS.where(jnp.all(jnp.isfinite(x)), lx.RESULTS.successful, lx.RESULTS.singular)
+        return x, result, {}
+
+    def transpose(self, state, options):
+        raise NotImplementedError("BlockShooting has no transposed solve (use lineax.LU for adjoints).")
+
+    def conj(self, state, options):
+        return state, options
+
+    def assume_full_rank(self) -> bool:
+        return True
+
+
+def block_solve(mv, rmv, rhs, num_segments: int, head: int = 8, block: int = st.STATE_SIZE):
+    """Solve `mv(x) = rhs` for a square linear map with the shooting layout (`rmv` its
+    transpose) by the structured QR; returns `(x, factorisation)`."""
+    layout = BlockLayout.from_sizes(num_segments, rhs.shape[0], head, block)
+    fac = factorise(blocks_from_linear_map(mv, rmv, layout, rhs.dtype))
+    return fac.solve(rhs), fac
