@@ -23,6 +23,7 @@ from ..base_state.params import RingParameters
 from ..model import lambda_plus_nearly_circular, omega_II_from_beta
 from ..model import state as st
 from . import postprocess
+from .block_linear import BlockShooting
 from .results import RESULTS
 from .shooting import (
     FAMILIES,
@@ -55,6 +56,26 @@ _TRACES = {"solve": 0}
 #: `residual_tol` is checked on its own in every case.
 STEP_TOL = {"newton": 1e-7, "chord": 1e-10, "levenberg-marquardt": 1e-10}
 
+#: `linear_solver="auto"` solves the Newton steps by the structured QR
+#: (:class:`solvers.block_linear.BlockShooting`) above this many segments, densely (LU) up to
+#: it (``benchmarks/linear_scaling.py``)
+BLOCK_FROM_SEGMENTS = 64
+
+LINEAR_SOLVERS = ("auto", "dense", "block")
+
+
+def linear_route(linear_solver: str, num_segments: int) -> str:
+    """`"dense"` or `"block"`: the route of `linear_solver` (`"auto"`: block above
+    :data:`BLOCK_FROM_SEGMENTS` segments).
+
+    **Raises:** `ValueError` for an unknown `linear_solver`.
+    """
+    if linear_solver not in LINEAR_SOLVERS:
+        raise ValueError(f"linear_solver must be one of {LINEAR_SOLVERS}, got {linear_solver!r}.")
+    if linear_solver == "auto":
+        return "block" if num_segments > BLOCK_FROM_SEGMENTS else "dense"
+    return linear_solver
+
 
 class NewtonOptions(eqx.Module):
     """Options of the Newton solve (static).
@@ -70,7 +91,11 @@ class NewtonOptions(eqx.Module):
     and one triangular solve per step; for re-solves from a very near solution, where a
     Jacobian costs ~10-20 residuals; from 1e-3 away in `beta_n` near the ridge threshold
     it did not converge: ``benchmarks/solve.py``) or `"levenberg-marquardt"`
-    (damped, for poor guesses).
+    (damped, for poor guesses); `linear_solver`: the Newton and chord steps' linear solve,
+    `"dense"` (LU of the dense Jacobian, `O(M^3)`), `"block"` (the structured QR of
+    :mod:`solvers.block_linear`, `O(M)` time and memory, no size limit) or `"auto"`
+    (default: dense up to :data:`BLOCK_FROM_SEGMENTS` segments, block above);
+    Levenberg-Marquardt always solves densely.
     """
 
     rtol: float | None = eqx.field(static=True, default=None)
@@ -79,6 +104,7 @@ class NewtonOptions(eqx.Module):
     mu_tol: float = eqx.field(static=True, default=1e-4)
     max_steps: int = eqx.field(static=True, default=40)
     method: str = eqx.field(static=True, default="newton")
+    linear_solver: str = eqx.field(static=True, default="auto")
 
     def __check_init__(self):
         for name in ("rtol", "atol", "residual_tol", "mu_tol"):
@@ -91,14 +117,20 @@ class NewtonOptions(eqx.Module):
             raise ValueError(f"max_steps must be an integer >= 1, got {self.max_steps!r}.")
         if self.method not in ("newton", "chord", "levenberg-marquardt"):
             raise ValueError(f"method must be 'newton', 'chord' or 'levenberg-marquardt', got {self.method!r}.")
+        linear_route(self.linear_solver, 2)  # raises on an unknown one
 
-    def solver(self):
+    def route(self, num_segments: int) -> str:
+        """`"dense"` or `"block"` for `num_segments` segments (Levenberg-Marquardt: dense)."""
+        return "dense" if self.method == "levenberg-marquardt" else linear_route(self.linear_solver, num_segments)
+
+    def solver(self, num_segments: int = 2):
         rtol = STEP_TOL[self.method] if self.rtol is None else self.rtol
         atol = STEP_TOL[self.method] if self.atol is None else self.atol
+        kw = {"linear_solver": BlockShooting(num_segments)} if self.route(num_segments) == "block" else {}
         if self.method == "newton":
-            return optx.Newton(rtol=rtol, atol=atol)
+            return optx.Newton(rtol=rtol, atol=atol, **kw)
         if self.method == "chord":
-            return optx.Chord(rtol=rtol, atol=atol)
+            return optx.Chord(rtol=rtol, atol=atol, **kw)
         return optx.LevenbergMarquardt(rtol=rtol, atol=atol)
 
 
@@ -196,7 +228,7 @@ def _outcome(opt_result, finite, beta_min, res_norm, mu, newton):
 def _solve(params, z0, shooting, family, newton, points_per_segment):
     _TRACES["solve"] += 1
     fn = lambda z, p: shooting_residual(z, p, shooting, family)
-    sol = optx.root_find(fn, newton.solver(), z0, params, max_steps=newton.max_steps, throw=False)
+    sol = optx.root_find(fn, newton.solver(shooting.num_segments), z0, params, max_steps=newton.max_steps, throw=False)
     z = sol.value
     F = fn(z, params)
     res_norm = jnp.max(jnp.abs(F))
@@ -284,7 +316,8 @@ def solve_ring(
     if shooting is None:
         shooting = guess.shooting if isinstance(guess, RingSolution) else Shooting(
             num_segments=default_num_segments(float(params.Kr_bar)))
-    check_dense_size(shooting)
+    if newton.route(shooting.num_segments) == "dense":
+        check_dense_size(shooting)
     if not isinstance(points_per_segment, int) or points_per_segment < 1:
         raise ValueError(f"points_per_segment must be an integer >= 1, got {points_per_segment!r}.")
     nodes0 = _initial_nodes(params, guess, seed, int(n), amplitude, family, shooting)
