@@ -134,6 +134,8 @@ from .analysis import (  # noqa: E402
 # solvers: the 17-dim ODE, multiple shooting, Newton (sec. 7)
 from .solvers import (  # noqa: E402
     RESULTS as RESULTS,
+    BlockShooting as BlockShooting,
+    circle_singular_point as circle_singular_point,
     NewtonOptions as NewtonOptions,
     RingSolution as RingSolution,
     Shooting as Shooting,

@@ -1,5 +1,6 @@
 """Non-linear solver: the 17-dim ODE (sec. 7), multiple shooting, Newton."""
 
+from .block_linear import BlockShooting, circle_singular_point
 from .results import RESULTS
 from .rhs import phi, phi_unchecked
 from .shooting import Shooting, ShootingUnknowns, default_num_segments, shooting_jacobian, shooting_residual

@@ -45,8 +45,11 @@ import jax.numpy as jnp
 import jax.scipy.linalg as jsl
 import lineax as lx
 import numpy as np
+import optimistix as optx
 
+from ..base_state.params import RingParameters
 from ..model import state as st
+from .shooting import Shooting, circle_nodes, family_code, shooting_residual
 
 
 class BlockLayout(eqx.Module):
@@ -153,7 +156,7 @@ def blocks_from_linear_map(mv, rmv, layout: BlockLayout, dtype=float) -> BlockSy
     eye = jnp.eye(N, dtype=dtype)
     edge_cols = jnp.concatenate([eye[:h], eye[h + n_nodes:]])  # (h + nb, N)
     parity = jnp.arange(1, M) % 2  # of Y_1 .. Y_{M-1}
-    colour = jnp.stack([(parity == r)[:, None] * jnp.eye(m, dtype=dtype)[j][None, :]
+    colour = jnp.stack([(parity == r).astype(dtype)[:, None] * jnp.eye(m, dtype=dtype)[j][None, :]
                         for r in (0, 1) for j in range(m)])  # (2m, M-1, m)
     probes = jnp.concatenate([edge_cols, jnp.pad(colour.reshape(2 * m, n_nodes), ((0, 0), (h, nb)))])
     out = jax.vmap(mv)(probes)  # (h + nb + 2m, N)
@@ -188,7 +191,18 @@ class BlockFactorisation(eqx.Module):
     D: jax.Array
     lu: jax.Array
     piv: jax.Array
+    sign_q: jax.Array
     layout: BlockLayout
+
+    def slogdet(self):
+        """`(sign, log|det|)` of the matrix, the sign up to a factor `+-1` fixed by the
+        layout (the row order of the elimination): its changes along a path of matrices of
+        one layout are those of the determinant (`O(M)`, no over/underflow)."""
+        dR = jnp.diagonal(self.R, axis1=1, axis2=2)
+        dU = jnp.diagonal(self.lu)
+        swaps = jnp.sum(self.piv != jnp.arange(self.piv.shape[0]))
+        sign = jnp.prod(self.sign_q) * jnp.prod(jnp.sign(dR)) * jnp.prod(jnp.sign(dU)) * (1.0 - 2.0 * (swaps % 2).astype(dR.dtype))
+        return sign, jnp.sum(jnp.log(jnp.abs(dR))) + jnp.sum(jnp.log(jnp.abs(dU)))
 
     @property
     def nbytes(self) -> int:
@@ -255,7 +269,8 @@ def factorise(system: BlockSystem) -> BlockFactorisation:
     (U, V, W, _), (Q, R, P0, Pn, Pb, Gp) = jax.lax.scan(
         step, (U, V, W, G), (system.A, system.B[1:], system.C[1:], system.D[1:]))
     lu, piv = jsl.lu_factor(jnp.concatenate([U, V, W], axis=1))
-    return BlockFactorisation(Q, R, P0, Pn, Pb, Gp, system.D, lu, piv, L)
+    sign_q = jax.vmap(lambda Q: jnp.linalg.slogdet(Q)[0])(Q)
+    return BlockFactorisation(Q, R, P0, Pn, Pb, Gp, system.D, lu, piv, sign_q, L)
 
 
 def condensed_solve(system: BlockSystem, rhs):
@@ -335,3 +350,45 @@ def block_solve(mv, rmv, rhs, num_segments: int, head: int = 8, block: int = st.
     layout = BlockLayout.from_sizes(num_segments, rhs.shape[0], head, block)
     fac = factorise(blocks_from_linear_map(mv, rmv, layout, rhs.dtype))
     return fac.solve(rhs), fac
+
+
+def shooting_slogdet(z, params: RingParameters, shooting: Shooting, family):
+    """`(sign, log|det|)` of the shooting Jacobian at `z` by the structured QR
+    (:meth:`BlockFactorisation.slogdet`: the sign up to a factor fixed by `M`; traced)."""
+    w = family_code(family)
+    lin = jax.linearize(lambda y: shooting_residual(y, params, shooting, w), z)[1]
+    op = lx.FunctionLinearOperator(lin, jax.eval_shape(lambda: z))
+    layout = BlockLayout.from_sizes(shooting.num_segments, z.shape[0])
+    return factorise(blocks_from_linear_map(op.mv, op.transpose().mv, layout, z.dtype)).slogdet()
+
+
+def circle_singular_point(Kr_bar, beta0, lower, upper, *, shooting: Shooting, family="ridge",
+                          max_steps: int = 40):
+    r"""The natural angle in `[lower, upper]` where the determinant of the shooting
+    Jacobian of `family` at the circle changes sign (a threshold, `eq:RidgeModeCriterion` /
+    `eq:centerlineModeCriterion`): bisection (`optimistix.Bisection`, `max_steps` halvings of
+    the bracket) of the sign from :func:`shooting_slogdet`, the structured route, so no size
+    limit. The relaxed problem of a family is also singular where a mode of half-integer
+    wavenumber (antiperiodic, `mu != 0`) fits: the bracket must hold one sign change.
+
+    **Returns:** `beta_n` (traced scalar).
+
+    **Raises:** `ValueError` unless `lower < upper`; `equinox`'s runtime error when the
+    determinant has the same sign at both ends (`optimistix.Bisection`).
+    """
+    if not float(lower) < float(upper):
+        raise ValueError(f"need lower < upper, got {lower!r}, {upper!r}.")
+    f = lambda x: jnp.asarray(x, float)
+    return _bisect_circle(f(Kr_bar), f(beta0), f(lower), f(upper), shooting, family_code(family), max_steps)
+
+
+@eqx.filter_jit
+def _bisect_circle(Kr_bar, beta0, lower, upper, shooting, w, max_steps):
+    def sign(beta_n, _=None):
+        p = RingParameters(Kr_bar, beta0, beta_n)
+        return shooting_slogdet(shooting.pack(circle_nodes(p, shooting), p), p, shooting, w)[0]
+
+    solver = optx.Bisection(rtol=0.0, atol=0.0)  # the sign is never small: max_steps halvings
+    sol = optx.root_find(sign, solver, 0.5 * (lower + upper), options={"lower": lower, "upper": upper},
+                         max_steps=max_steps, throw=False)
+    return sol.value

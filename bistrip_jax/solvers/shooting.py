@@ -78,9 +78,11 @@ def check_dense_size(shooting: "Shooting") -> None:
             f"{shooting.num_segments} shooting segments give {n} unknowns: the dense Newton "
             f"Jacobian would take {n * n * 8 / 1e9:.1f} GB (limit: {MAX_DENSE_UNKNOWNS} unknowns, "
             f"about {(MAX_DENSE_UNKNOWNS - 9) // 17 + 1} segments). Stiff ridges need segments of "
-            "at most ~2.5/sqrt(Kr_bar) (default_num_segments), so the BVP is out of reach above "
-            "Kr_bar ~ 1e5; the thresholds at any Kr_bar come from analysis.ridge_threshold / "
-            "centerline_threshold and stability.numeric_thresholds, which need no BVP."
+            "at most ~2.5/sqrt(Kr_bar) (default_num_segments), so the dense route is out of reach above "
+            "Kr_bar ~ 1e5; solve_ring with NewtonOptions(linear_solver='block' or 'auto') solves "
+            "with the structured QR (solvers.block_linear) at any size; the thresholds at any Kr_bar "
+            "come from analysis.ridge_threshold / centerline_threshold, stability.numeric_thresholds "
+            "and solvers.circle_singular_point."
         )
 
 
