@@ -124,6 +124,8 @@ def main():
     a = ap.parse_args()
     Ms = [16, 32, 64, 128, 256] + ([] if a.quick else [512, 1024, 2048, 4096])
     rows = []
+    rec = {"benchmark": "linear_scaling", "scene": "beta0 0.535, beta_n 0.3, ridge n=2 mode 0.05, "
+           "Kr_bar = (2.5 M / 2 pi)^2 / 2, Tsit5 8 steps a segment", "repeats": a.repeats, "rows": rows}
     hdr = f"{'M':>5} {'N':>6} {'integr s':>9} {'block s':>9} {'block MB':>9} {'fact MB':>8} " \
           f"{'dense s':>9} {'dense MB':>9} {'blk-dns':>8} {'condensed':>9}"
     print(hdr)
@@ -136,9 +138,8 @@ def main():
               + (f"{r['dense_s']:9.4f} {mb(r['dense_peak_bytes'])} {r['block_vs_dense']:8.1e} "
                  if "dense_s" in r else f"{'-':>9} {'-':>9} {'-':>8} ")
               + f"{r['condensed_error']:9.1e}", flush=True)
-    rec = {"benchmark": "linear_scaling", "scene": "beta0 0.535, beta_n 0.3, ridge n=2 mode 0.05, "
-           "Kr_bar = (2.5 M / 2 pi)^2 / 2, Tsit5 8 steps a segment", "repeats": a.repeats, "rows": rows}
-    print("wrote", write_record(a.out, rec))
+        write_record(a.out, rec)  # after each row: a long run keeps what it measured
+    print("wrote", a.out)
 
 
 if __name__ == "__main__":
