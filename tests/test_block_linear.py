@@ -189,3 +189,15 @@ def test_newton_on_a_perturbed_circle_of_a_stiff_ring(Kr_bar):
                      newton=NewtonOptions(linear_solver="auto"))
     assert sol.shooting.num_segments == default_num_segments(Kr_bar) > 64
     assert float(sol.residual_norm) <= 1e-10 and abs(float(sol.mu)) <= 1e-10 and float(sol.I_r) <= 1e-10
+
+
+def test_bad_input_is_refused():
+    """An unknown linear solver, a layout with fewer unknowns than nodes, an empty bracket."""
+    with pytest.raises(ValueError, match="linear_solver must be one of"):
+        NewtonOptions(linear_solver="qr")
+    with pytest.raises(ValueError, match="fewer than the 32 segments' nodes"):
+        BlockLayout.from_sizes(32, 100)
+    with pytest.raises(ValueError, match="need lower < upper"):
+        circle_singular_point(155.0, 0.535, 0.2, 0.1, shooting=Shooting())
+    assert NewtonOptions().route(32) == "dense" and NewtonOptions().route(128) == "block"
+    assert NewtonOptions(method="levenberg-marquardt", linear_solver="block").route(128) == "dense"
