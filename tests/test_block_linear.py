@@ -49,8 +49,8 @@ def _point(Kr_bar, beta0, M, family):
 
 # (Kr_bar, beta0, M, family): the default scene (M = 16 and its default 32), a second scene,
 # and a stiff one (Kr_bar = 2500 on its default 128 segments: e^2.45 a segment, e^314 a turn)
-CASES = [(155.0, 0.535, 16, "ridge"), (155.0, 0.535, 32, "centerline"), (40.0, 0.9, 16, "centerline"),
-         (2500.0, 0.535, 128, "ridge")]
+CASES = [(155.0, 0.535, 16, "ridge"), pytest.param(155.0, 0.535, 32, "centerline", marks=pytest.mark.slow),
+         (40.0, 0.9, 16, "centerline"), (2500.0, 0.535, 128, "ridge")]
 
 
 @pytest.mark.parametrize("Kr_bar, beta0, M, family", CASES)
@@ -174,7 +174,8 @@ def test_stiff_ring_thresholds_by_the_structured_route_kr_1e4():
 
 @pytest.mark.slow
 def test_stiff_ring_thresholds_by_the_structured_route_kr_1e6():
-    """Kr_bar = 1e6: 4096 segments (69,624 unknowns; a dense Jacobian would take 39 GB)."""
+    """Kr_bar = 1e6: 4096 segments (69,624 unknowns; a dense Jacobian would take 39 GB).
+    Measured (ridge): 5.1e-13 from the closed form, 946 s on 2 cores under load."""
     _threshold_check(1e6)
 
 
