@@ -200,7 +200,7 @@ class BlockFactorisation(eqx.Module):
         one layout are those of the determinant (`O(M)`, no over/underflow)."""
         dR = jnp.diagonal(self.R, axis1=1, axis2=2)
         dU = jnp.diagonal(self.lu)
-        swaps = jnp.sum(self.piv != jnp.arange(self.piv.shape[0]))
+        swaps = jnp.sum(self.piv != jnp.arange(self.piv.shape[0], dtype=self.piv.dtype))
         sign = jnp.prod(self.sign_q) * jnp.prod(jnp.sign(dR)) * jnp.prod(jnp.sign(dU)) * (1.0 - 2.0 * (swaps % 2).astype(dR.dtype))
         return sign, jnp.sum(jnp.log(jnp.abs(dR))) + jnp.sum(jnp.log(jnp.abs(dU)))
 
