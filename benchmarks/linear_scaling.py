@@ -20,7 +20,7 @@ matrix and its LU, or ``BlockFactorisation.nbytes``). Accuracy: max |x_block - x
 max |x_dense|, the block solution's residual, and the error of single-shooting condensation
 (``condensed_solve``: products of transition matrices) against the block solve.
 
-Usage: ``python benchmarks/linear_scaling.py [--quick] [--dense-max 512] [--repeats 3]``;
+Usage: ``python benchmarks/linear_scaling.py [--quick] [--segments M ...] [--dense-max 512] [--repeats 3]``;
 writes ``benchmarks/results/linear_scaling.json``.
 """
 
@@ -120,9 +120,10 @@ def main():
     ap.add_argument("--quick", action="store_true", help="M = 16 ... 256 only")
     ap.add_argument("--dense-max", type=int, default=512, help="largest M solved densely")
     ap.add_argument("--repeats", type=int, default=3)
+    ap.add_argument("--segments", type=int, nargs="+", default=None, help="these M only")
     ap.add_argument("--out", default=str(HERE / "results" / "linear_scaling.json"))
     a = ap.parse_args()
-    Ms = [16, 32, 64, 128, 256] + ([] if a.quick else [512, 1024, 2048, 4096])
+    Ms = a.segments or [16, 32, 64, 128, 256] + ([] if a.quick else [512, 1024, 2048, 4096])
     rows = []
     rec = {"benchmark": "linear_scaling", "scene": "beta0 0.535, beta_n 0.3, ridge n=2 mode 0.05, "
            "Kr_bar = (2.5 M / 2 pi)^2 / 2, Tsit5 8 steps a segment", "repeats": a.repeats, "rows": rows}
