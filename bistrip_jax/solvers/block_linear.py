@@ -153,8 +153,8 @@ def blocks_from_linear_map(mv, rmv, layout: BlockLayout, dtype=float) -> BlockSy
     M, m, h, nb, q = L.num_segments, L.block, L.head, L.tail, L.dense_rows
     n_nodes = m * (M - 1)
     N = L.size
-    eye = jnp.eye(N, dtype=dtype)
-    edge_cols = jnp.concatenate([eye[:h], eye[h + n_nodes:]])  # (h + nb, N)
+    edge = jnp.concatenate([jnp.arange(h), h + n_nodes + jnp.arange(nb)])
+    edge_cols = jnp.zeros((h + nb, N), dtype).at[jnp.arange(h + nb), edge].set(1.0)  # (h + nb, N)
     parity = jnp.arange(1, M) % 2  # of Y_1 .. Y_{M-1}
     colour = jnp.stack([(parity == r).astype(dtype)[:, None] * jnp.eye(m, dtype=dtype)[j][None, :]
                         for r in (0, 1) for j in range(m)])  # (2m, M-1, m)
@@ -168,7 +168,7 @@ def blocks_from_linear_map(mv, rmv, layout: BlockLayout, dtype=float) -> BlockSy
     # Y_k in E_k (k >= 1): probe parity k % 2; Y_{k+1} in E_k: probe parity (k + 1) % 2
     A = jnp.transpose(fc[k % 2, :, k, :], (0, 2, 1))[1:]  # fc[...] is (M-1, m_col, m_row)
     B = jnp.transpose(fc[(k + 1) % 2, :, k, :], (0, 2, 1))
-    rows = jax.vmap(rmv)(jnp.eye(N, dtype=dtype)[n_nodes:])  # (q, N)
+    rows = jax.vmap(rmv)(jnp.zeros((q, N), dtype).at[jnp.arange(q), n_nodes + jnp.arange(q)].set(1.0))  # (q, N)
     D0, D, Db = rows[:, :h], rows[:, h:h + n_nodes].reshape(q, M - 1, m), rows[:, h + n_nodes:]
     return BlockSystem(A0, A, B, C, D0, jnp.moveaxis(D, 1, 0), Db, L)
 
