@@ -269,7 +269,10 @@ def factorise(system: BlockSystem) -> BlockFactorisation:
     (U, V, W, _), (Q, R, P0, Pn, Pb, Gp) = jax.lax.scan(
         step, (U, V, W, G), (system.A, system.B[1:], system.C[1:], system.D[1:]))
     lu, piv = jsl.lu_factor(jnp.concatenate([U, V, W], axis=1))
-    sign_q = jax.vmap(lambda Q: jnp.linalg.slogdet(Q)[0])(Q)
+    # one small LU after the other (`lax.map`), not one batched LU: two batched LAPACK calls
+    # of one program at once (the bisection's two ends) deadlocked XLA's CPU pool on 2 cores
+    # (native stacks: both pool threads in `jax::ParallelBatchMap` under `lapack_dgetrf_ffi`)
+    sign_q = jax.lax.map(lambda Qk: jnp.linalg.slogdet(Qk)[0], Q)
     return BlockFactorisation(Q, R, P0, Pn, Pb, Gp, system.D, lu, piv, sign_q, L)
 
 
