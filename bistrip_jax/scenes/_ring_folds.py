@@ -54,7 +54,6 @@ import numpy as np
 import optimistix as optx
 
 from .._export_cache import export_jit
-from ..analysis import centerline_threshold, ridge_threshold
 from ..base_state._params import RingParameters
 from ..continuation import (
     RESULTS,
@@ -69,6 +68,7 @@ from ..continuation import (
 from ..model import state as st
 from ..solvers import _postprocess as postprocess
 from ..solvers.shooting import Shooting, family_code, shooting_residual
+from ._criticality import _threshold as family_threshold
 from ._ring import BETA_STOP, MU_STOP, circle_bifurcations, follow_branch
 
 FOLD_PARAMETERS = ("Kr_bar", "beta0")
@@ -502,8 +502,7 @@ def fold_curve(params: RingParameters, family: str = "ridge", n: int = 2, vary: 
     if ok:
         at_I[ok] = np.asarray(_observables(jnp.asarray(np.stack([at_y[k] for k in ok])),
                                            jnp.asarray(at_th[ok]), sh))
-    threshold_of = ridge_threshold if family == "ridge" else centerline_threshold
-    thr = np.asarray(threshold_of(theta[:, 0], theta[:, 1], n)) if len(P) else np.zeros(0)
+    thr = np.asarray(family_threshold(theta[:, 0], theta[:, 1], family, n)) if len(P) else np.zeros(0)
     return FoldCurve(family=family, n=int(n), vary=vary, Kr_bar=theta[:, 0], beta0=theta[:, 1],
                      beta_n=U[:, -1] if len(P) else np.zeros(0), I_r=I_r, threshold=thr, u=U, at_Kr_bar=at_th[:, 0], at_beta0=at_th[:, 1],
                      at_beta_n=at_bn, at_I_r=at_I, degenerate=degenerate, end_reason=end)
