@@ -12,10 +12,16 @@
     points only;
   and the max difference of each route from the closed form (all solved points).
 * **window map** (ridge threshold to fold, `n = 2`): cost per point, cold (compile
-  included) and warm, for `--window-points` grid points at 32 x 8 (default).
+  included) and warm, for `--window-points` grid points at 32 x 8 (default), by one
+  branch continuation per point (`maps.window_map`);
+* **window map from fold curves** (`maps.fold_window_map`) on a `--fold-grid` grid
+  (default 16 x 16, `Kr_bar` 80..240 log, `beta0` 0.3..0.6) with the same discretisation:
+  points per second cold and warm (target: >= 4 warm), the speed-up over the per-point
+  route, and the difference of the folds at the per-point route's points (which lie on
+  this grid).
 
 Usage: `python benchmarks/maps.py [--size 4] [--n-max 3] [--scipy-points 4]
-[--window-points 2] [--segments 32] [--no-window] [--out FILE]`.
+[--window-points 2] [--segments 32] [--fold-grid 16 16] [--no-window] [--out FILE]`.
 Writes `benchmarks/results/maps.json` by default.
 """
 
@@ -40,7 +46,9 @@ import numpy as np  # noqa: E402
 import bistrip_jax  # noqa: E402,F401  (float64 on)
 from bistrip_jax.analysis import threshold_map  # noqa: E402
 from bistrip_jax.maps import (  # noqa: E402
+    FoldWindowSettings,
     WindowSettings,
+    fold_window_map,
     numeric_threshold_map,
     point_thresholds_loop,
     status,
@@ -77,6 +85,8 @@ def main(argv=None):
     ap.add_argument("--window-points", type=int, default=2)
     ap.add_argument("--segments", type=int, default=32)
     ap.add_argument("--no-window", action="store_true")
+    ap.add_argument("--fold-grid", type=int, nargs=2, default=(16, 16), metavar=("K", "B"),
+                    help="grid of the window map from fold curves (default 16 16)")
     ap.add_argument("--out", default=str(HERE / "results" / "maps.json"))
     a = ap.parse_args(argv)
 
@@ -136,8 +146,18 @@ def main(argv=None):
     if not a.no_window:
         sh = Shooting(num_segments=a.segments, steps_per_segment=8)
         win = WindowSettings(shooting=sh, num_points=16)
-        wK = np.array([155.0, 100.0, 60.0, 300.0])[: a.window_points]
-        wb = np.array([0.535])
+        # the fold-curve route on its grid, cold then warm (each call includes its seed's
+        # branch continuation); the per-point route at points of the same grid
+        fK, fb = np.geomspace(80.0, 240.0, a.fold_grid[0]), np.linspace(0.3, 0.6, a.fold_grid[1])
+        fs = FoldWindowSettings(shooting=sh)
+        print(f"window map from fold curves: {fK.size} x {fb.size}", flush=True)
+        _, f_cold = _timed(lambda: fold_window_map(fK, fb, fs))
+        print(f"fold route cold {f_cold:.1f} s", flush=True)
+        fm, f_warm = _timed(lambda: fold_window_map(fK, fb, fs))
+        print(f"fold route warm {f_warm:.1f} s", flush=True)
+        ki = np.unique(np.linspace(0, fK.size - 1, a.window_points + 2).round().astype(int)[1:-1])
+        bj = int(round(0.6 * (fb.size - 1)))
+        wK, wb = fK[ki], fb[bj:bj + 1]
         # thresholds first (their compile is not the window's)
         numeric_threshold_map(wK, wb, [2])
         print(f"scipy {t_scipy:.2f} s; window map: {wK.size} points", flush=True)
@@ -153,6 +173,27 @@ def main(argv=None):
             "newton_steps": wm["newton_steps"].ravel().tolist(),
         }
         rows.append((f"window map {a.segments}x8 (warm)", int(wK.size), w_warm, wK.size / w_warm))
+        P_f = fK.size * fb.size
+        common = fm["fold"][ki, bj]
+        diff = np.abs(common - wm["fold"].ravel())
+        solved = fm["status"] == status.to_code(status.RESULTS.solved)
+        rec["fold_window"] = {
+            "grid": {"Kr_bar": [float(fK[0]), float(fK[-1]), int(fK.size), "log"],
+                     "beta0": [float(fb[0]), float(fb[-1]), int(fb.size)]},
+            "shooting": f"{a.segments} x 8 Tsit5", "settings": fs.settings(),
+            "cold_s": f_cold, "warm_s": f_warm, "warm_points_per_s": P_f / f_warm,
+            "speedup_vs_per_point_warm": (P_f / f_warm) / (wK.size / w_warm),
+            "target_points_per_s": 4.0,
+            "counts": status.count_statuses(fm["status"]),
+            "newton_steps_per_point": float(fm["newton_steps"].sum() / P_f),
+            "seed_newton_steps": int(fm["seed_newton_steps"].sum()),
+            "common_points": [{"Kr_bar": float(fK[i]), "beta0": float(fb[bj]), "fold_curves": float(c),
+                               "per_point": float(w)} for i, c, w in zip(ki, common, wm["fold"].ravel())],
+            "max_abs_diff_vs_per_point": float(np.nanmax(diff)) if np.isfinite(diff).any() else None,
+            "fold_range": [float(np.nanmin(fm["fold"])), float(np.nanmax(fm["fold"]))] if solved.any() else None,
+            "degenerate_beta0": [None if not np.isfinite(x) else float(x) for x in fm["degenerate_beta0"]],
+        }
+        rows.append((f"window map, fold curves (warm)", int(P_f), f_warm, P_f / f_warm))
 
     print(f"{'route':34s} {'points':>6s} {'time (s)':>10s} {'points/s':>10s}")
     for name, p, t, r in rows:
@@ -163,6 +204,10 @@ def main(argv=None):
         w = rec["window"]
         print(f"window: cold {w['cold_s']:.1f} s, warm {w['warm_s_per_point']:.1f} s/point; "
               f"folds {w['fold']} ({w['status']})")
+        f = rec["fold_window"]
+        print(f"window from fold curves: {f['warm_points_per_s']:.2f} points/s warm (target >= 4), "
+              f"{f['speedup_vs_per_point_warm']:.0f}x the per-point route; cold {f['cold_s']:.1f} s; "
+              f"max |fold - per-point fold| = {f['max_abs_diff_vs_per_point']}; counts {f['counts']}")
     print(f"wrote {write_record(a.out, rec)}")
     return 0
 

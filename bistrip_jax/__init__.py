@@ -280,9 +280,12 @@ from .fitting import (  # noqa: E402
 
 # maps: batched over (Kr_bar, beta0), tile by tile; map_status: the status codes of points
 from .maps import (  # noqa: E402
+    FoldWindowSettings as FoldWindowSettings,
     NumericThresholds as NumericThresholds,
     WindowSettings as WindowSettings,
     fingerprint as fingerprint,
+    fold_sweep as fold_sweep,
+    fold_window_map as fold_window_map,
     make_mesh as make_mesh,
     numeric_threshold_map as numeric_threshold_map,
     point_thresholds_loop as point_thresholds_loop,

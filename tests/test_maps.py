@@ -285,21 +285,31 @@ def test_window_map_step_budget_too_small_is_flagged():
     assert abs(float(m["threshold"][0, 0]) - float(ridge_threshold(155.0, 0.535, 2))) < TOL
 
 
+def test_cli_window_route_must_be_known(tmp_path, capsys):
+    # argparse rejects it before anything is computed or written (exit status 2)
+    assert main(["map", "--window", "--window-route", "bisection", "--out", str(tmp_path / "m")]) == 2
+    assert "window-route" in capsys.readouterr().err
+    assert not (tmp_path / "m").exists()
+
+
 def test_centerline_import_used():
     # the closed forms used above are the library's (sanity of the grid's regimes)
     assert float(centerline_threshold(10.0, 1.2, 2)) > math.pi / 2
 
 
 @pytest.mark.slow
-def test_cli_window_map(capsys, tmp_path, monkeypatch):
-    """``bistrip map --window --json`` on one point (the default scene): files, counts,
-    the fold in the NPZ equals the paper's 0.196 to its digits; a rerun loads the tile."""
+@pytest.mark.parametrize("route", ["per-point", "folds"])
+def test_cli_window_map(capsys, tmp_path, monkeypatch, route):
+    """``bistrip map --window --json`` on one point (the default scene), by either route:
+    files, counts, the fold in the NPZ equals the paper's 0.196 to its digits; a rerun
+    loads the tile (the row)."""
     monkeypatch.setenv("BISTRIP_JAX_CACHE", "off")
     argv = ["map", "--num-Kr", "3", "--num-beta0", "3", "--window", "--window-Kr", "155", "155",
-            "--window-beta0", "0.535", "0.535", "--window-num", "1", "1",
+            "--window-beta0", "0.535", "0.535", "--window-num", "1", "1", "--window-route", route,
             "--out", str(tmp_path / "m"), "--json"]
     assert main(argv) == 0
     w = json.loads(capsys.readouterr().out)["window"]
+    assert w["route"] == route
     assert w["counts"] == {"solved": 1} and set(w["files"]) == {"png", "npz", "json"}
     with np.load(w["files"]["npz"]) as z:
         assert abs(float(z["fold"][0, 0]) - 0.196) < 5e-4

@@ -1,5 +1,6 @@
 """The notebooks: each ``notebooks/NN_name.py`` (a jupytext percent script) runs top to
-bottom without an error (nbclient, kernel ``python3``, at the small sizes written in it),
+bottom without an error (nbclient, kernel ``python3``, at the small sizes written in it;
+those of :data:`SLOW_NOTEBOOKS` in the slow suite),
 and its stored ``NN_name.ipynb`` has the same cells and carries the outputs of every code
 cell that prints or draws (``make notebooks`` regenerates them).  New notebooks are
 picked up by the glob."""
@@ -14,6 +15,9 @@ import pytest
 NOTEBOOK_DIR = Path(__file__).resolve().parents[1] / "notebooks"
 SCRIPTS = sorted(NOTEBOOK_DIR.glob("[0-9][0-9]_*.py"))
 CELL_TIMEOUT_S = 300
+#: notebooks whose execution compiles the fold system and its sweeps (minutes on 2 cores):
+#: run by `make test-slow`; their stored outputs are checked by the fast suite
+SLOW_NOTEBOOKS = {"07_fold_curves_and_window"}
 
 
 def _runner():
@@ -60,7 +64,8 @@ def test_stored_notebook_is_in_sync_with_its_script_and_has_outputs(script):
     assert not errors, errors
 
 
-@pytest.mark.parametrize("script", SCRIPTS, ids=[p.stem for p in SCRIPTS])
+@pytest.mark.parametrize("script", [pytest.param(p, marks=pytest.mark.slow) if p.stem in SLOW_NOTEBOOKS else p
+                                    for p in SCRIPTS], ids=[p.stem for p in SCRIPTS])
 def test_notebook_executes(script, monkeypatch):
     runner = _runner()
     monkeypatch.setenv("MPLBACKEND", "Agg")  # inherited by the kernel

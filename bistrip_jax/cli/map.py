@@ -16,8 +16,12 @@ its own, coarser grid ``--numeric-num-Kr x --numeric-num-beta0`` on the same ran
 with a status per point, family and ``n``: ``numeric_map.{png,npz,json}``.
 
 ``--window`` adds the ridge branch's bistability window (threshold ``n = 2`` to the
-branch's first fold, :func:`bistrip_jax.maps.window_map`) on ``--window-num`` points
-over ``--window-Kr`` x ``--window-beta0``: ``window_map.{png,npz,json}``.
+branch's first fold) on ``--window-num`` points over ``--window-Kr`` x ``--window-beta0``:
+``window_map.{png,npz,json}``, from fold curves continued along the grid
+(:func:`bistrip_jax.maps.fold_window_map`, ``--window-route folds``, the default: points
+past the degenerate point have the status ``supercritical``, and the degenerate curve is
+drawn) or by one branch continuation per point (:func:`bistrip_jax.maps.window_map`,
+``--window-route per-point``).
 
 Both run tile by tile over every JAX device; each finished tile is written at once by
 :class:`TileStore` (``<out>/tiles/<settings hash>/tile_00000.npz``), and a rerun with
@@ -40,12 +44,14 @@ import numpy as np
 from .. import (
     BETA_N_MAX,
     Shooting,
+    FoldWindowSettings,
     WindowSettings,
     check_beta0,
     check_Kr_bar,
     check_n,
     map_status as status,
     numeric_threshold_map,
+    fold_window_map,
     threshold_map,
     window_map,
 )
@@ -79,15 +85,18 @@ def add_parser(subparsers):
     g = p.add_argument_group("ridge bistability window (--window)")
     g.add_argument("--window", action="store_true",
                    help="also map the ridge window n = 2: threshold to fold (continuation)")
-    g.add_argument("--window-Kr", type=float, nargs=2, default=(50.0, 500.0),
-                   metavar=("MIN", "MAX"), help="Kr_bar range, log-spaced (default 50 500)")
-    g.add_argument("--window-beta0", type=float, nargs=2, default=(0.3, 0.9),
-                   metavar=("MIN", "MAX"), help="beta0 range (default 0.3 0.9)")
+    g.add_argument("--window-Kr", type=float, nargs=2, default=(80.0, 240.0),
+                   metavar=("MIN", "MAX"), help="Kr_bar range, log-spaced (default 80 240)")
+    g.add_argument("--window-beta0", type=float, nargs=2, default=(0.3, 0.6),
+                   metavar=("MIN", "MAX"), help="beta0 range (default 0.3 0.6)")
     g.add_argument("--window-num", type=_common.number, nargs=2, default=(4, 4),
                    metavar=("K", "B"), help="grid points in Kr_bar and beta0 (default 4 4)")
     _common.add_count(g, "--segments", 32, "shooting segments of the window map")
     _common.add_count(g, "--steps", 8, "Tsit5 steps per segment")
-    _common.add_count(g, "--window-points", 16, "continuation rows per point, the step budget")
+    _common.add_count(g, "--window-points", 16, "continuation rows per point, the step budget (per-point route)")
+    g.add_argument("--window-route", choices=("folds", "per-point"), default="folds",
+                   help="folds: the fold continued along the grid's rows (maps.fold_window_map, default); "
+                        "per-point: one branch continuation per grid point (maps.window_map)")
     g = p.add_argument_group("tiles")
     g.add_argument("--tile-size", type=_common.number, default=None,
                    help="grid points per tile (default 256 numeric, 4 window)")
@@ -308,18 +317,34 @@ def run_window(args, out_dir, dpi, store):
     b0 = np.linspace(b_lo, b_hi, nB) if nB > 1 else np.array([b_lo])
     sh = Shooting(num_segments=_common.count("--segments", args.segments, 2),
                   steps_per_segment=_common.count("--steps", args.steps, 1))
-    win = WindowSettings(shooting=sh, num_points=_common.count("--window-points", args.window_points, 2))
-    res, info, seconds = _tiled(window_map, Kr, b0, win, args, 4, store, "window map tiles")
+    if args.window_route == "folds":
+        t0 = time.perf_counter()
+        res = fold_window_map(Kr, b0, FoldWindowSettings(shooting=sh), store=store,
+                              on_row=_tile_progress("window map rows (fold curves)"))
+        seconds = time.perf_counter() - t0
+        info = res.pop("info")
+        method = ("the fold of the ridge branch n = 2 continued along the grid (the minimally "
+                  "augmented fold system, Newton with exact derivatives): one branch continuation "
+                  "for the seed at (min Kr_bar, max beta0), then the seed column in Kr_bar and each "
+                  "row in beta0 from the previous one; threshold n = 2 in closed form; "
+                  "bistrip_jax.maps._fold_window")
+        extra = {"degenerate": [{"Kr_bar": float(k), "beta0": float(b), "beta_n": float(n)}
+                                for k, b, n in zip(Kr, res["degenerate_beta0"], res["degenerate_beta_n"])
+                                if np.isfinite(b)]}
+    else:
+        win = WindowSettings(shooting=sh, num_points=_common.count("--window-points", args.window_points, 2))
+        res, info, seconds = _tiled(window_map, Kr, b0, win, args, 4, store, "window map tiles")
+        method = ("ridge threshold n = 2 (exact Jacobian), branch switch along the null "
+                  "vector, fixed-shape pseudo-arclength continuation under vmap, fold as the "
+                  "zero of dp/ds by bordered solves (bisection); bistrip_jax.maps._window")
+        extra = {"threshold_counts": status.count_statuses(res["threshold_status"])}
     data = {**res, "status_names": np.asarray(status.NAMES)}
     solved = res["status"] == status.to_code(status.RESULTS.solved)
     meta = {
-        "command": "bistrip map --window", "argv": sys.argv[1:],
-        "method": "ridge threshold n = 2 (exact Jacobian), branch switch along the null "
-                  "vector, fixed-shape pseudo-arclength continuation under vmap, fold as the "
-                  "zero of dp/ds by bordered solves (bisection); bistrip_jax.maps._window",
+        "command": "bistrip map --window", "argv": sys.argv[1:], "route": args.window_route,
+        "method": method,
         "grid": _grid_meta(Kr, b0),
-        "counts": status.count_statuses(res["status"]),
-        "threshold_counts": status.count_statuses(res["threshold_status"]),
+        "counts": status.count_statuses(res["status"]), **extra,
         "range": {"fold": [float(np.nanmin(res["fold"])), float(np.nanmax(res["fold"]))]
                   if solved.any() else None,
                   "width": [float(np.nanmin(res["width"])), float(np.nanmax(res["width"]))]
@@ -333,7 +358,7 @@ def _summary(meta):
     keys = ("grid", "counts", "files", "tiles", "compute_seconds")
     return {k: meta[k] for k in keys if k in meta} | {
         k: meta[k] for k in ("max_abs_diff_closed_form", "threshold_counts", "range",
-                             "tile_dir") if k in meta}
+                             "tile_dir", "route", "degenerate") if k in meta}
 
 
 def run(args) -> int:

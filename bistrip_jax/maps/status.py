@@ -36,12 +36,17 @@ class RESULTS(continuation_results.RESULTS):
     no_fold = "no fold of the ridge branch within the step budget (num_points)"
     fold_not_located = ("a fold was bracketed but the bordered solve along the branch did not "
                         "converge")
+    supercritical = ("supercritical: the fold curve reached the degenerate point before this grid "
+                     "point (the fold met the branch point), so the ridge bifurcation n = 2 has no "
+                     "fold and no bistability window here (a normal outcome)")
+    fold_not_converged = ("Newton on the fold system did not converge from the fold curve's "
+                          "predictor (the fold curve continued past this grid point)")
 
 
 #: the stored integer of each status is its index here (NPZ, JSON, map tiles)
 NAMES = ("solved", "no_bracket", "not_converged", "nonfinite", "padding", "threshold_failed",
          "switch_failed", "fell_back", "no_fold", "step_too_small", "stop_condition", "p_bound",
-         "fold_not_located")
+         "fold_not_located", "supercritical", "fold_not_converged")
 
 # stored integer of each member of RESULTS (-1: a member that no map stores)
 _CODE_OF_VALUE = np.full(len(RESULTS), -1, np.int32)

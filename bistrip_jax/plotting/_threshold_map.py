@@ -158,11 +158,19 @@ def _cell_edges(x, log):
 
 def _failed_panel(ax, ek, eb, status, names):
     """Grey + cross-hatched cells where `status` ([K, B]) is not 0 (solved), one legend
-    entry per status present."""
+    entry per status present; cells of the status `supercritical` (no window: a normal
+    outcome, not a failure) light blue, not hatched."""
     from matplotlib.patches import Patch, Rectangle
 
-    failed = status != 0
     handles = []
+    if "supercritical" in names:
+        sup = status == names.index("supercritical")
+        if sup.any():
+            blue = np.ma.masked_where(~sup, np.ones_like(status, dtype=float))
+            ax.pcolormesh(ek, eb, blue.T, cmap="Blues", vmin=0, vmax=4, shading="flat")
+            handles.append(Patch(facecolor=matplotlib_blue(), label=f"supercritical: no window ({int(sup.sum())})"))
+        status = np.where(sup, 0, status)
+    failed = status != 0
     if failed.any():
         grey = np.ma.masked_where(~failed, np.ones_like(status, dtype=float))
         ax.pcolormesh(ek, eb, grey.T, cmap="Greys", vmin=0, vmax=2.5, shading="flat")
@@ -175,6 +183,12 @@ def _failed_panel(ax, ek, eb, status, names):
     return handles
 
 
+def matplotlib_blue():
+    import matplotlib
+
+    return matplotlib.colormaps["Blues"](0.25)
+
+
 def _value_panel(fig, ax, Kr, b0, z, status, names, title, label, cmap="viridis", norm=None):
     import matplotlib
 
@@ -184,7 +198,7 @@ def _value_panel(fig, ax, Kr, b0, z, status, names, title, label, cmap="viridis"
     mesh = ax.pcolormesh(ek, eb, np.ma.masked_invalid(z).T, cmap=cm, norm=norm, shading="flat")
     handles = _failed_panel(ax, ek, eb, status, names)
     if handles:
-        ax.legend(handles=handles, fontsize=7, loc="lower left", title="failed", title_fontsize=7)
+        ax.legend(handles=handles, fontsize=7, loc="lower left", title="not solved", title_fontsize=7)
     fig.colorbar(mesh, ax=ax, label=label)
     ax.set_title(title, fontsize=10)
     ax.set_xscale("log")
@@ -263,9 +277,17 @@ def plot_window_map(data, *, scene=DEFAULT_SCENE, figsize=None):
                  "fold of the ridge branch", r"$\beta_n$ (rad)")
     _value_panel(fig, axes[2], Kr, b0, np.asarray(data["width"]), status, names,
                  "bistability window: fold - threshold", r"$\Delta\beta_n$ (rad)", cmap="magma")
+    deg = np.asarray(data.get("degenerate_beta0", np.full(Kr.size, np.nan)), float)
     for ax in axes:
         if scene is not None and Kr.min() <= scene[0] <= Kr.max() and b0.min() <= scene[1] <= b0.max():
             ax.plot(*scene, marker="*", color="r", markersize=9, linestyle="none")
+        if np.isfinite(deg).any():
+            ax.plot(Kr, deg, "o-", color="tab:cyan", markersize=3, linewidth=1.5,
+                    label="degenerate point: the window closes")
+    if np.isfinite(deg).any():
+        if axes[2].get_legend() is not None:  # keep the status legend beside this one
+            axes[2].add_artist(axes[2].get_legend())
+        axes[2].legend(handles=axes[2].get_lines()[-1:], loc="upper right", fontsize=7)
     fig.suptitle("Ridge branch n = 2: circle and buckled ring coexist between threshold and "
-                 "fold; grey, hatched: failed (status)", fontsize=11)
+                 "fold; grey, hatched: not solved (status)", fontsize=11)
     return fig

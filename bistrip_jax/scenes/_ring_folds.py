@@ -140,12 +140,17 @@ def _fold_system_jvp(static, primals, tangents):
     dy, dtheta, _ = tangents
     sh, family, b, c = eqx.combine(dynamic, static)
     x = jnp.concatenate([y, theta])
-    J, F = _jacobian_and_F(x, sh, family)
+    # F's linearisation applies the segments' transition matrices block by block, so the
+    # tangent costs O(M 17^2) per direction; `J @ dx` with the dense J would make every
+    # materialisation of the fold Jacobian (a batch of N + 1 directions) a dense matmul
+    F, F_lin = jax.linearize(lambda x_: _F_of_x(x_, sh, family), x)
+    J = jax.vmap(F_lin, out_axes=1)(jnp.eye(x.shape[0], dtype=x.dtype))
     v, g, w = _bordered(J, b, c)
     direction = jnp.concatenate([v, jnp.zeros(3, x.dtype)])
     D = jax.jvp(lambda x_: _jacobian_and_F(x_, sh, family)[0], (x,), (direction,))[1]
+    g_row = w @ D  # w^T F_xx[v, .]: one row, contracted once, not per direction
     dx = jnp.concatenate([dy, dtheta])
-    return jnp.concatenate([F, g[None]]), jnp.concatenate([J @ dx, -(w @ D @ dx)[None]])
+    return jnp.concatenate([F, g[None]]), jnp.concatenate([F_lin(dx), -(g_row @ dx)[None]])
 
 
 def fold_system(y, theta, args: FoldArgs):
@@ -182,6 +187,15 @@ _jacobian = export_jit(lambda x, sh, family: _jacobian_and_F(x, sh, family)[0])
 FOLD_NEWTON_TOL = 1e-11
 
 
+def newton_fold(theta, y0, args: FoldArgs, tol: float = FOLD_NEWTON_TOL, max_steps: int = 20):
+    """:func:`solve_fold` with its tolerance (`rtol = atol = tol`, Cauchy termination) and
+    the number of Newton steps: `(y, ok, num_steps)` (traced, not jitted)."""
+    sol = optx.root_find(lambda y, th: fold_system(y, th, args), optx.Newton(rtol=tol, atol=tol), y0,
+                         args=theta, max_steps=max_steps, throw=False)
+    ok = (sol.result == optx.RESULTS.successful) & jnp.all(jnp.isfinite(sol.value))
+    return sol.value, ok, sol.stats["num_steps"]
+
+
 @eqx.filter_jit
 def solve_fold(theta, y0, args: FoldArgs, max_steps: int = 20):
     """The fold at `theta = (Kr_bar, beta0)` by `optimistix.Newton` on :func:`fold_system`
@@ -190,10 +204,8 @@ def solve_fold(theta, y0, args: FoldArgs, max_steps: int = 20):
 
     **Returns:** `(y, ok)`: the solution `(z, beta_n)` and whether Newton converged.
     """
-    sol = optx.root_find(lambda y, th: fold_system(y, th, args), optx.Newton(rtol=FOLD_NEWTON_TOL,
-                         atol=FOLD_NEWTON_TOL), y0, args=theta, max_steps=max_steps, throw=False)
-    ok = (sol.result == optx.RESULTS.successful) & jnp.all(jnp.isfinite(sol.value))
-    return sol.value, ok
+    y, ok, _ = newton_fold(theta, y0, args, FOLD_NEWTON_TOL, max_steps)
+    return y, ok
 
 
 def fold_beta_n(Kr_bar, beta0, y0, args: FoldArgs):
@@ -399,10 +411,15 @@ def start_fold(params: RingParameters, shooting: Shooting, family: str = "ridge"
                          f"has no {family} branch point n = {n}: no fold to follow.")
     br = follow_branch(bps[0], params, shooting)
     if not br.folds:
+        # a branch that ran to the model's edge without a fold is supercritical; one that
+        # the discretisation stopped first (|mu|) may have a fold further on
+        unresolved = "discretisation" in br.end_reason
+        why = ("the discretisation stopped the branch before any fold: more segments or steps may reach it"
+               if unresolved else f"the bifurcation at beta_n = {bps[0].beta_n:.6f} is supercritical: no "
+               "bistability window")
         raise ValueError(
             f"the {family} branch n = {n} at Kr_bar = {float(params.Kr_bar):g}, beta0 = {float(params.beta0):g} "
-            f"has no fold (the bifurcation at beta_n = {bps[0].beta_n:.6f} is supercritical: no bistability "
-            f"window; branch end: {br.end_reason}).")
+            f"has no fold ({why}; branch end: {br.end_reason}).")
     i = int(np.argmin(np.abs(br.beta_n - br.folds[0])))
     y0 = np.concatenate([br.u[i], [br.folds[0]]])
     args = fold_args(params, shooting, family, y0)
