@@ -261,14 +261,18 @@ from .scenes import (  # noqa: E402
     solve_pinch as solve_pinch,
 )
 
-# fitting: Kr_hat from the pinch test, Kr_bar from ring onsets and the ridge branch
+# fitting: Kr_hat from the pinch test, Kr_bar from ring onsets, the ridge branch and its folds
 from .fitting import (  # noqa: E402
     BranchFit as BranchFit,
+    FoldFit as FoldFit,
     OnsetFit as OnsetFit,
     PinchFit as PinchFit,
     fit_branch as fit_branch,
+    fit_folds as fit_folds,
     fit_onset as fit_onset,
     fit_pinch as fit_pinch,
+    fold_fit_curve as fold_fit_curve,
+    fold_points as fold_points,
     kr_bar_from_kr_hat as kr_bar_from_kr_hat,
     onset_fit_objective as onset_fit_objective,
     onset_test_function as onset_test_function,

@@ -1,6 +1,7 @@
 """``bistrip fit pinch DATA.csv``: the ridge stiffness from pinch-test angles (sec. 6.2);
 ``bistrip fit onset DATA.csv``: the ridge stiffness from observed ridge buckling onsets of
-rings (sec. 5; ``docs/fitting_ring.md``).
+rings (sec. 5; ``docs/fitting_ring.md``); ``bistrip fit fold DATA.csv --Kr-init K``: the
+ridge stiffness from observed snap-back points (the fold of the buckled branch, sec. 7).
 
 CSV format: a header row, then one row per measurement, comma-separated, with columns
 
@@ -16,6 +17,12 @@ Onset CSV: a header row, then one row per ring at its ridge buckling onset, with
 - ``beta_n``: natural half ridge angle of the crease, radians;
 - ``beta0`` (circular ridge angle, radians) or ``gamma`` (removed sector, radians,
   ``eq:planar-beta0``): exactly one of the two.
+
+Fold CSV: a header row, then one row per ring, with columns
+
+- ``beta0``: circular ridge angle of the ring, radians, in ``(0, pi/2)``;
+- ``beta_n``: the natural half ridge angle at which the buckled ring snapped back to the
+  circle (the fold of the ridge branch), radians.
 """
 
 import argparse
@@ -25,7 +32,7 @@ from pathlib import Path
 
 import numpy as np
 
-from .. import fit_onset, fit_pinch, kr_bar_from_kr_hat
+from .. import fit_folds, fit_onset, fit_pinch, fold_fit_curve, kr_bar_from_kr_hat
 from . import _common
 
 CSV_HELP = (
@@ -40,6 +47,13 @@ ONSET_CSV_HELP = (
     "CSV with a header row and columns beta_n and either beta0 or gamma (radians): the "
     "crease's natural half angle and the ring's circular ridge angle, or the removed sector "
     "gamma (beta0 = arccos(1 - gamma/2pi)); other columns are ignored."
+)
+
+
+FOLD_CSV_HELP = (
+    "CSV with a header row and columns beta0 (the ring's circular ridge angle, radians, in "
+    "(0, pi/2)) and beta_n (the natural half angle at which its buckled shape snapped back to "
+    "the circle: the fold of the branch, radians); other columns are ignored."
 )
 
 
@@ -98,6 +112,28 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
                        help="output folder for onset_fit.json (default: out/fit)")
     onset.add_argument("--json", action="store_true",
                        help="print the result as one JSON object on stdout")
+    fold = sub.add_parser(
+        "fold",
+        help="ridge stiffness Kr_bar from observed snap-back points (folds of the ridge branch)",
+        description=(
+            "Fit Kr_bar (and with --fit-beta0 a common offset of beta0) to the natural angles "
+            "at which buckled rings snapped back to the circle: the folds of the ridge branch of "
+            "wavenumber n, from the shooting BVP plus the fold condition, derivatives by the "
+            "implicit function theorem (docs/fitting_ring.md). Prints the estimate with its "
+            "standard error, writes fold_fit.json, fold_fit.csv and fold_fit.png into --out."
+        ),
+        epilog=FOLD_CSV_HELP,
+    )
+    fold.add_argument("data", metavar="DATA.csv", help=FOLD_CSV_HELP)
+    fold.add_argument("--Kr-init", dest="Kr_init", type=float, required=True, metavar="K",
+                      help="initial guess of Kr_bar (the fold has no closed form)")
+    fold.add_argument("--fit-beta0", action="store_true",
+                      help="also fit one offset common to every beta0 (needs two different beta0)")
+    fold.add_argument("--n", type=int, default=2, help="wavenumber of the branch (default 2)")
+    fold.add_argument("--out", default="out/fit", metavar="DIR",
+                      help="output folder for fold_fit.json, .csv and .png (default: out/fit)")
+    fold.add_argument("--json", action="store_true",
+                      help="print the result as one JSON object on stdout")
     return parser
 
 
@@ -221,6 +257,53 @@ def run_onset(args) -> int:
     return 0
 
 
+def read_fold_csv(path) -> dict:
+    """Read a fold CSV: ``{"beta0", "beta_n"}`` as float arrays.
+
+    **Raises:** `ValueError` for a bad file (:func:`read_csv_columns`).
+    """
+    return read_csv_columns(path, ("beta0", "beta_n"))
+
+
+def run_fold(args) -> int:
+    """Run ``bistrip fit fold``; return 0 on success.
+
+    **Raises:** `ValueError` (the main CLI prints it and exits 2) for bad data or options
+    (before any solve: nothing written), or a fit that did not converge (the JSON is still
+    written, flagged).
+    """
+    data = read_fold_csv(args.data)
+    n = _common.count("--n", args.n, 2)
+    fit = fit_folds(data["beta0"], data["beta_n"], Kr_bar_init=args.Kr_init, fit_beta0=args.fit_beta0, n=n)
+    summary = {**fit.to_dict(), "beta_n_data": _as_list(data["beta_n"]), "Kr_init": float(args.Kr_init),
+               "data": str(args.data)}
+    curve = fold_fit_curve(fit) if summary["converged"] else None
+    out = _common.ensure_out_dir(args.out)
+    cols = np.column_stack([data["beta0"], data["beta_n"], np.asarray(fit.beta_n_model), np.asarray(fit.residuals)])
+    np.savetxt(out / "fold_fit.csv", cols, delimiter=",", header="beta0,beta_n,beta_n_model,residual",
+               comments="", fmt="%.17g")
+    if curve is not None:
+        from ..plotting import close_figure, ensure_backend, plot_fold_fit
+
+        ensure_backend()
+        fig = plot_fold_fit(curve, np.asarray(fit.beta0), data["beta_n"], Kr_bar=fit.Kr_bar, Kr_bar_se=fit.Kr_bar_se)
+        fig.savefig(out / "fold_fit.png", dpi=120)
+        close_figure(fig)
+    _write_summary(out, "fold", summary)
+    if args.json:
+        _common.print_json(summary)
+    else:
+        lines = [f"Kr_bar = {summary['Kr_bar']:.6g} +/- {summary['Kr_bar_se']:.3g}  "
+                 f"(r0^2 Kr / B, 1 standard error; snap-back points, ridge n = {n})"]
+        if args.fit_beta0:
+            lines.append(f"beta0 offset = {summary['beta0_offset']:.3g} +/- {summary['beta0_offset_se']:.3g} rad")
+        lines += [f"residual norm = {summary['residual_norm']:.3g} rad, sigma = {summary['sigma']:.3g} rad, "
+                  f"{len(summary['beta0'])} rings, {summary['num_steps']} steps, converged",
+                  f"wrote {out / 'fold_fit.json'}, {out / 'fold_fit.csv'} and {out / 'fold_fit.png'}"]
+        print("\n".join(lines))
+    return 0
+
+
 def read_pinch_csv(path) -> dict:
     """Read a pinch CSV: ``{"theta0", "phi", "force" (or None)}`` as float arrays.
 
@@ -253,8 +336,10 @@ def run(args) -> int:
     target = getattr(args, "fit_target", None)
     if target == "onset":
         return run_onset(args)
+    if target == "fold":
+        return run_fold(args)
     if target != "pinch":
-        raise ValueError(f"unknown fit target {target!r}; expected 'pinch' or 'onset'.")
+        raise ValueError(f"unknown fit target {target!r}; expected 'pinch', 'onset' or 'fold'.")
     if (args.r0 is None) != (args.w is None):
         raise ValueError("--r0 and --w go together (Kr_bar = (r0/w)^2 Kr_hat); give both.")
     if not args.fit_beta_n and args.beta_n is None:

@@ -1,12 +1,13 @@
 """Plot of a fold curve: the fold and the circle's threshold against the varied
-parameter, the bistability window between them shaded, the degenerate point marked."""
+parameter, the bistability window between them shaded, the degenerate point marked; and
+of a fold fit: the fitted fold curve through the observed snap-back points."""
 
 import matplotlib.figure
 import numpy as np
 
 from ..scenes._ring_folds import FoldCurve
 
-__all__ = ["plot_fold_curve"]
+__all__ = ["plot_fold_curve", "plot_fold_fit"]
 
 
 def plot_fold_curve(curve: FoldCurve, ax=None) -> matplotlib.figure.Figure:
@@ -38,5 +39,25 @@ def plot_fold_curve(curve: FoldCurve, ax=None) -> matplotlib.figure.Figure:
     ax.set_xlabel("Kr_bar" if curve.vary == "Kr_bar" else "beta0 (rad)")
     ax.set_ylabel("beta_n (rad)")
     ax.set_title(f"fold curve, {curve.family} n = {curve.n}")
+    ax.legend(fontsize=8)
+    return fig
+
+
+def plot_fold_fit(curve: FoldCurve, beta0, beta_n, *, Kr_bar=None, Kr_bar_se=None, ax=None) -> matplotlib.figure.Figure:
+    """The fold curve in `beta0` of the fitted `Kr_bar` (:func:`plot_fold_curve`) with the
+    observed snap-back points `(beta0_i, beta_n_i)` on it.
+
+    **Arguments:** `curve`: the fitted model's :class:`scenes.ring_folds.FoldCurve` (varied
+    parameter `beta0`, e.g. `fitting.fold_fit_curve`); `beta0`, `beta_n`: the data
+    (radians); `Kr_bar`, `Kr_bar_se`: the estimate, for the title; `ax`: an Axes.
+
+    **Returns:** the figure.
+    """
+    fig = plot_fold_curve(curve, ax=ax)
+    ax = fig.axes[0] if ax is None else ax
+    ax.plot(np.asarray(beta0), np.asarray(beta_n), "ko", ms=4, label="observed snap-back")
+    if Kr_bar is not None:
+        se = "" if Kr_bar_se is None else f" +/- {float(Kr_bar_se):.3g}"
+        ax.set_title(f"fold fit, {curve.family} n = {curve.n}: Kr_bar = {float(Kr_bar):.6g}{se}")
     ax.legend(fontsize=8)
     return fig
