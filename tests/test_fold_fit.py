@@ -110,13 +110,13 @@ def test_fold_derivatives_equal_central_differences(truth):
 @pytest.mark.slow
 def test_noise_free_recovery_and_fit_jacobian(truth):
     """Noise-free snap-back points at Kr_bar = 155, fit from 130 (16 % off): Kr_bar back to
-    1e-6 relative (Levenberg--Marquardt to 1e-10 in log Kr_bar; the folds are solved to
-    1e-11); the fit's Jacobian d residual / d log Kr_bar at the optimum equals central
+    1e-6 relative (Levenberg--Marquardt to 1e-8 in log Kr_bar, converging quadratically on
+    noise-free data; the folds are solved to 1e-11); the fit's Jacobian d residual / d log Kr_bar at the optimum equals central
     differences in log Kr_bar (step 1e-3) to 1e-6 relative."""
     fit = fit_folds(BETA0, truth["beta_n"], Kr_bar_init=130.0, shooting=SHOOTING, start=truth["start"])
     assert bool(fit.converged), fit.reason
     assert abs(float(fit.Kr_bar) / KR - 1) < 1e-6, float(fit.Kr_bar)
-    assert float(np.max(np.abs(fit.residuals))) < 1e-9
+    assert float(np.max(np.abs(fit.residuals))) < 1e-7  # the Kr_bar bound times d beta_fold / d log Kr_bar ~ 0.03
     K, h = float(fit.Kr_bar), 1e-3
     for i in (0, 4):
         y0 = np.asarray(fit.folds[i])
@@ -143,3 +143,34 @@ def test_noisy_recovery_and_standard_error_scaling(truth):
         fits[sigma] = fit
     ratio = float(fits[1e-3].Kr_bar_se) / float(fits[1e-4].Kr_bar_se)
     assert 9.0 < ratio < 11.0, ratio
+
+
+@pytest.mark.slow
+def test_beta0_offset_recovered(truth):
+    """The rings' beta0 recorded 2e-3 rad too small (a systematic error of the sectors),
+    noise-free folds: fit_beta0 recovers Kr_bar = 155 and the offset 2e-3 from (135, 0)
+    (to 1e-5 relative and 1e-6 rad: the offset is weakly identified, condition of the
+    Jacobian ~1e3, so that the tolerance of Levenberg--Marquardt, 1e-8, maps to up to ~1e-5
+    along the weak direction; quadratic convergence on noise-free data gives far less)."""
+    fit = fit_folds(BETA0 - 2e-3, truth["beta_n"], Kr_bar_init=135.0, fit_beta0=True, shooting=SHOOTING,
+                    start=truth["start"])
+    assert bool(fit.converged), fit.reason
+    assert abs(float(fit.Kr_bar) / KR - 1) < 1e-5, float(fit.Kr_bar)
+    assert abs(float(fit.beta0_offset) - 2e-3) < 1e-6, float(fit.beta0_offset)
+    np.testing.assert_allclose(np.asarray(fit.beta0), BETA0, atol=1e-6)
+
+
+@pytest.mark.slow
+def test_cli_fold_fit_writes_json_csv_and_plot(truth, tmp_path, capsys):
+    """``bistrip fit fold`` on the default discretisation (Dopri8 32 x 8) with the Tsit5
+    folds as data (the two discretisations differ by ~4e-7 in the fold: the data's
+    'noise'): Kr_bar within 0.1 % of 155, the JSON's keys, the three files."""
+    data = _csv(tmp_path / "folds.csv", "beta0,beta_n", list(zip(BETA0[[0, 2, 4]], truth["beta_n"][[0, 2, 4]])))
+    out = tmp_path / "out"
+    assert main(["fit", "fold", str(data), "--Kr-init", "155", "--out", str(out), "--json"]) == 0
+    rec = json.loads(capsys.readouterr().out)
+    assert rec["converged"] and abs(rec["Kr_bar"] / KR - 1) < 1e-3, rec
+    assert {"Kr_bar", "Kr_bar_se", "beta0", "beta_n_model", "beta_n_data", "residuals", "sigma"} <= set(rec)
+    assert {p.name for p in out.iterdir()} == {"fold_fit.json", "fold_fit.csv", "fold_fit.png"}
+    rows = np.loadtxt(out / "fold_fit.csv", delimiter=",", skiprows=1)
+    assert rows.shape == (3, 4)

@@ -344,8 +344,8 @@ def fit_folds(
     n: int = 2,
     shooting: Shooting | None = None,
     start=None,
-    rtol: float = 1e-10,
-    atol: float = 1e-10,
+    rtol: float = 1e-8,
+    atol: float = 1e-8,
     max_steps: int = 50,
     max_points: int = 200,
 ) -> FoldFit:
@@ -367,7 +367,9 @@ def fit_folds(
       32 x 8: the diagram's); `start`: a fold `(y, args)` to begin the warm-start curve
       from (:func:`scenes.start_fold` or :func:`fold_points`' last two outputs), default one
       branch continuation at `(Kr_bar_init, min beta0_i)`.
-    - `rtol`, `atol`, `max_steps`: Levenberg--Marquardt settings (in `log Kr_bar`);
+    - `rtol`, `atol`, `max_steps`: Levenberg--Marquardt settings (in `log Kr_bar`; the
+      folds are solved to 1e-11, so that much tighter tolerances stall on the model's
+      own noise: with 1e-10, measured, 50 steps without convergence on Dopri8 32 x 8);
       `max_points` of each warm-start fold curve.
 
     **Returns:** :class:`FoldFit`; a fit whose fold solves fail at the optimum, or that does
