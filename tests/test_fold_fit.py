@@ -17,7 +17,7 @@ import pytest
 
 from bistrip_jax import RingParameters, Shooting, fold_beta_n, start_fold
 from bistrip_jax.cli.main import main
-from bistrip_jax.fitting import fit_folds, fold_fit_curve, fold_points
+from bistrip_jax.fitting import fit_folds, fold_points
 
 KR = 155.0
 #: the rings' circular angles: around the default scene's 0.535, where the window is
@@ -111,12 +111,14 @@ def test_fold_derivatives_equal_central_differences(truth):
 def test_noise_free_recovery_and_fit_jacobian(truth):
     """Noise-free snap-back points at Kr_bar = 155, fit from 130 (16 % off): Kr_bar back to
     1e-6 relative (Levenberg--Marquardt to 1e-8 in log Kr_bar, converging quadratically on
-    noise-free data; the folds are solved to 1e-11); the fit's Jacobian d residual / d log Kr_bar at the optimum equals central
-    differences in log Kr_bar (step 1e-3) to 1e-6 relative."""
+    noise-free data; the folds are solved to 1e-11; measured 1e-12); the fit's Jacobian
+    d residual / d log Kr_bar at the optimum equals central differences in log Kr_bar
+    (step 1e-3: truncation ~1e-7 relative) to 1e-6 relative."""
     fit = fit_folds(BETA0, truth["beta_n"], Kr_bar_init=130.0, shooting=SHOOTING, start=truth["start"])
     assert bool(fit.converged), fit.reason
     assert abs(float(fit.Kr_bar) / KR - 1) < 1e-6, float(fit.Kr_bar)
-    assert float(np.max(np.abs(fit.residuals))) < 1e-7  # the Kr_bar bound times d beta_fold / d log Kr_bar ~ 0.03
+    # the Kr_bar bound times d beta_fold / d log Kr_bar ~ 0.03
+    assert float(np.max(np.abs(fit.residuals))) < 1e-7
     K, h = float(fit.Kr_bar), 1e-3
     for i in (0, 4):
         y0 = np.asarray(fit.folds[i])
