@@ -253,6 +253,24 @@ def maps(rec) -> list:
         f"{w['num_points']} points a branch): {w['points']} grid points, cold {sec(w['cold_s'])}, "
         f"warm {sec(w['warm_s'])} ({sec(w['warm_s_per_point'])} a point). See [maps.md](maps.md).",
         "",
+        *_fold_window(rec),
+    ]
+
+
+def _fold_window(rec) -> list:
+    f = rec.get("fold_window")
+    if f is None:
+        return []
+    g = f["grid"]
+    return [
+        f"Window map from fold curves (`maps.fold_window_map`, {f['shooting']}) on {g['Kr_bar'][2]} x "
+        f"{g['beta0'][2]} points (`Kr_bar` {g['Kr_bar'][0]:g}-{g['Kr_bar'][1]:g} log, `beta0` "
+        f"{g['beta0'][0]:g}-{g['beta0'][1]:g}): cold {sec(f['cold_s'])}, warm {sec(f['warm_s'])}, "
+        f"**{f['warm_points_per_s']:.2f} points/s** (target {f['target_points_per_s']:g}), "
+        f"{f['speedup_vs_per_point_warm']:.0f}x the per-point route in the same run; "
+        f"{f['newton_steps_per_point']:.2f} Newton steps a point; folds equal to the per-point route's "
+        f"to {sci(f['max_abs_diff_vs_per_point'])} at the points both compute; statuses {f['counts']}.",
+        "",
     ]
 
 
@@ -327,6 +345,11 @@ def headline(records: dict) -> str:
         rows.append(("numeric threshold map (`benchmarks/maps.py`)",
                      f"{v['points_per_s']:.0f} points/s (vmap), within {v['max_abs_err_vs_closed_form']:.1e} "
                      "of the closed forms", r))
+        if "fold_window" in r:
+            f = r["fold_window"]
+            rows.append(("ridge window map from fold curves, warm (`benchmarks/maps.py`)",
+                         f"{f['warm_points_per_s']:.2f} points/s on {f['grid']['Kr_bar'][2]} x "
+                         f"{f['grid']['beta0'][2]}, {f['speedup_vs_per_point_warm']:.0f}x the per-point route", r))
     body = table(("measurement", "result", "commit", "machine"),
                  [(what, result, f"`{r.get('commit', 'unknown')}`", r.get("machine", "unknown"))
                   for what, result, r in rows])

@@ -173,12 +173,17 @@ def fold_sweep(y_start, thetas, s, args: FoldArgs, settings: FoldWindowSettings,
             # when it lies between the last fold and this point
             Y, T, S, C, A2, n = hist
             slope = (A2[0] - A2[1]) / jnp.where(S[0] == S[1], 1.0, S[0] - S[1])
-            root = S[0] - A2[0] / jnp.where(slope == 0, jnp.inf, slope)
-            w = _extrapolation_weights(S, n, root, 2)
-            dw = jax.jacfwd(lambda r: _extrapolation_weights(S, n, r, 2))(root)
+            line = S[0] - A2[0] / jnp.where(slope == 0, jnp.inf, slope)
+            w = _extrapolation_weights(S, n, line, 2)
+            dw = jax.jacfwd(lambda r: _extrapolation_weights(S, n, r, 2))(line)
             q, dq = w @ A2, dw @ A2
-            root = jnp.where((n >= 3) & (dq != 0), root - q / jnp.where(dq == 0, 1.0, dq), root)
-            return root, (n >= 2) & ((root - S[0]) * (sj - S[0]) > 0) & (jnp.abs(root - S[0]) <= jnp.abs(sj - S[0]))
+            root = jnp.where((n >= 3) & (dq != 0), line - q / jnp.where(dq == 0, 1.0, dq), line)
+            before = lambda r: ((r - S[0]) * (sj - S[0]) > 0) & (jnp.abs(r - S[0]) <= jnp.abs(sj - S[0]))  # noqa: E731
+            # expected when either estimate lies before this point (the line's errs early,
+            # the parabola's either way: a failure there is what the closing window predicts)
+            # the reported point lies between the last fold and this point, as the statuses say
+            root = jnp.where(before(root), root, jnp.where(before(line), line, sj))
+            return root, (n >= 2) & (before(root) | before(line))
 
         _, expected = crossing(hist)
 
