@@ -17,7 +17,7 @@ import sys
 
 from . import _common
 
-COMMAND_MODULES = ("thresholds", "map", "solve", "diagram", "fit", "fold_curve")
+COMMAND_MODULES = ("thresholds", "map", "solve", "diagram", "fit", "fold_curve", "phase_map")
 
 #: exit status for bad input (the same as argparse's)
 EXIT_USAGE = 2

@@ -8,6 +8,9 @@
   (the coefficient `a2` of its reduced bifurcation equation) and where it changes sign.
 - :mod:`bistrip_jax.scenes._ring_diagram`: the bifurcation diagram of the ring as one call
   (`ring_diagram`): every branch, its special points and stability, resumable through a store.
+- :mod:`bistrip_jax.scenes._phase_map`: the stable-state map of an experiment at one
+  `Kr_bar` over `(beta0 or gamma, beta_n)` (`phase_map`): circle, ridge and centerline
+  `n = 2`, and where two are stable.
 - :mod:`bistrip_jax.scenes._ring_geometry`: the ridge and both flaps of a ring state as
   surfaces in 3-D (for pictures).
 """
@@ -30,6 +33,15 @@ from ._ring_folds import (
     fold_system,
     solve_fold,
     start_fold,
+)
+from ._phase_map import (
+    FamilyBoundary,
+    PhaseMap,
+    centerline_end,
+    check_phase_map_input,
+    diagram_check,
+    phase_map,
+    region_labels,
 )
 from ._pinch import (
     PinchShooting,
