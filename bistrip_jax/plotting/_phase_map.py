@@ -24,6 +24,11 @@ REGION_COLOURS = {0: "#ffffff", CIRCLE: "#d9d9d9", RIDGE: "#f4a261", CENTERLINE:
                   CIRCLE | RIDGE: "#c0392b", CIRCLE | CENTERLINE: "#6a3d9a", RIDGE | CENTERLINE: "#2a9d8f",
                   CIRCLE | RIDGE | CENTERLINE: "#000000"}
 
+_RIDGE_LINE, _CTL_LINE = "#a04000", "#1f3f8f"
+
+#: the default scene's beta0 (sec. 7, fig. `PhaseDiagram`): marked where in range
+_SCENE_BETA0 = 0.535
+
 _LEGEND = {0: "none of the three", CIRCLE: "circle", RIDGE: "ridge n = 2", CENTERLINE: "centerline n = 2",
            CIRCLE | RIDGE: "bistable: circle + ridge", CIRCLE | CENTERLINE: "bistable: circle + centerline",
            RIDGE | CENTERLINE: "bistable: ridge + centerline", CIRCLE | RIDGE | CENTERLINE: "all three"}
@@ -51,7 +56,7 @@ def plot_phase_map(pm: PhaseMap, num_beta0: int = 400, num_beta_n: int = 800) ->
 
     **Returns:** the figure.
     """
-    fig = matplotlib.figure.Figure(figsize=(12.0, 5.2))
+    fig = matplotlib.figure.Figure(figsize=(12.0, 6.4))
     ax, bx = fig.subplots(1, 2, gridspec_kw=dict(width_ratios=(1.25, 1.0)))
     K = pm.Kr_bar
     if pm.axis == "gamma":
@@ -70,8 +75,8 @@ def plot_phase_map(pm: PhaseMap, num_beta0: int = 400, num_beta_n: int = 800) ->
     thr_r, thr_c = np.asarray(ridge_threshold(K, b0, 2)), np.asarray(centerline_threshold(K, b0, 2))
     e_r = pm.ridge.edge(K, b0)
     ylim = (pm.beta_n[0], pm.beta_n[-1])
-    ax.plot(x, thr_r, color="C1", lw=1.4, label="ridge threshold n = 2")
-    ax.plot(x, thr_c, color="C0", lw=1.4, label="centerline threshold n = 2")
+    ax.plot(x, thr_r, color=_RIDGE_LINE, lw=1.4, label="ridge threshold n = 2")
+    ax.plot(x, thr_c, color=_CTL_LINE, lw=1.4, label="centerline threshold n = 2")
     ax.plot(x, np.asarray(transition_beta_n(K, b0)), color="0.3", ls="--", lw=0.9, label="over/undercurved")
     sub = np.isfinite(e_r) & (np.abs(e_r - thr_r) > 0)
     if sub.any():
@@ -79,9 +84,13 @@ def plot_phase_map(pm: PhaseMap, num_beta0: int = 400, num_beta_n: int = 800) ->
     e_c = pm.centerline.edge(K, b0)
     if pm.centerline.subcritical is not None:
         ax.plot(x, e_c, color="C4", lw=1.4, label="centerline fold")
-    ax.plot(x, centerline_end(K, b0), color="C0", ls=":", lw=1.4, label="centerline branch end (3-covered circle)")
+    ax.plot(x, centerline_end(K, b0), color=_CTL_LINE, ls=":", lw=1.4, label="centerline branch end (3-covered circle)")
     for d in list(pm.ridge.degenerate) + list(pm.centerline.degenerate):
         ax.plot(_x(pm, d["beta0"]), d["beta_n"], "ko", mfc="none", ms=8)
+    if pm.beta0[0] <= _SCENE_BETA0 <= pm.beta0[-1]:
+        for a in (ax, bx):
+            a.axvline(float(_x(pm, _SCENE_BETA0)), color="k", lw=0.7, ls="-.",
+                      label="beta0 = 0.535 (fig. PhaseDiagram)" if a is ax else None)
     ax.set_ylim(*ylim)
     ax.set_xlim(x[0], x[-1])
     xlabel = "gamma, removed sector (rad)" if pm.axis == "gamma" else "beta0 (rad)"
@@ -96,7 +105,6 @@ def plot_phase_map(pm: PhaseMap, num_beta0: int = 400, num_beta_n: int = 800) ->
 
         handles.append(Line2D([], [], marker="o", mfc="none", color="k", ls="", label="degenerate point"))
     lines, _ = ax.get_legend_handles_labels()
-    ax.legend(handles=handles + lines, fontsize=7, loc="upper left", framealpha=0.9)
 
     # (b): the ridge window, beta_n measured from the ridge threshold
     width = np.where(np.isfinite(e_r), e_r - thr_r, np.nan)
@@ -105,9 +113,11 @@ def plot_phase_map(pm: PhaseMap, num_beta0: int = 400, num_beta_n: int = 800) ->
     d = np.linspace(-0.6 * span, span, num_beta_n)
     grid = pm.labels_at(b0, thr_r[None, :] + d[:, None])  # each column shifted by its threshold
     inside = (thr_r[None, :] + d[:, None] >= ylim[0]) & (thr_r[None, :] + d[:, None] <= ylim[1])
-    grid = np.where(inside, grid, 0)
-    present_b, _ = _regions(bx, pm, x, d, grid)
-    bx.axhline(0.0, color="C1", lw=1.4, label="ridge threshold n = 2")
+    _regions(bx, pm, x, d, grid)
+    if not inside.all():  # outside the map's beta_n range: no claim
+        bx.contourf(x, d, (~inside).astype(float), levels=[0.5, 1.5], colors="white", hatches=[".."])
+        handles.append(Patch(facecolor="white", hatch="..", edgecolor="0.4", label="outside the beta_n range"))
+    bx.axhline(0.0, color=_RIDGE_LINE, lw=1.4, label="ridge threshold n = 2")
     if sub.any():
         bx.plot(np.where(sub, x, np.nan), width, color="C3", lw=1.4, label="ridge fold")
     for dd in pm.ridge.degenerate:
@@ -117,6 +127,6 @@ def plot_phase_map(pm: PhaseMap, num_beta0: int = 400, num_beta_n: int = 800) ->
     bx.set_xlabel(xlabel)
     bx.set_ylabel("beta_n - beta_n,crit^ridge (rad)")
     bx.set_title("(b) the ridge side: bistability window")
-    bx.legend(fontsize=7, loc="upper left", framealpha=0.9)
-    fig.tight_layout()
+    fig.legend(handles=handles + lines, fontsize=8, loc="lower center", ncol=4, framealpha=0.9)
+    fig.tight_layout(rect=(0, 0.14, 1, 1))
     return fig

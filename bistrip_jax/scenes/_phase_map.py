@@ -133,6 +133,12 @@ def check_phase_map_input(Kr_bar, beta0_range=None, gamma_range=None, beta_n_ran
     return lo, hi, blo, bhi, axis
 
 
+def _frozen(x, dtype=float) -> np.ndarray:
+    a = np.array(x, dtype=dtype)
+    a.setflags(write=False)
+    return a
+
+
 class FamilyBoundary(eqx.Module):
     """Where one family's branch stops being stable, over `beta0` (host data).
 
@@ -146,8 +152,8 @@ class FamilyBoundary(eqx.Module):
     """
 
     family: str
-    fold_beta0: np.ndarray
-    fold_beta_n: np.ndarray
+    fold_beta0: np.ndarray = eqx.field(converter=_frozen)
+    fold_beta_n: np.ndarray = eqx.field(converter=_frozen)
     known: tuple
     subcritical: tuple | None
     degenerate: tuple
@@ -240,12 +246,6 @@ def region_labels(Kr_bar, beta0, beta_n, ridge: FamilyBoundary, centerline: Fami
     return labels.astype(np.int8)
 
 
-def _frozen(x) -> np.ndarray:
-    a = np.array(x, dtype=float)
-    a.setflags(write=False)
-    return a
-
-
 class PhaseMap(eqx.Module):
     """The result of :func:`phase_map` (read-only host arrays; columns: `beta0`).
 
@@ -268,7 +268,7 @@ class PhaseMap(eqx.Module):
     beta0: np.ndarray = eqx.field(converter=_frozen)
     gamma: np.ndarray = eqx.field(converter=_frozen)
     beta_n: np.ndarray = eqx.field(converter=_frozen)
-    labels: np.ndarray
+    labels: np.ndarray = eqx.field(converter=lambda x: _frozen(x, np.int8))
     ridge_threshold: np.ndarray = eqx.field(converter=_frozen)
     centerline_threshold: np.ndarray = eqx.field(converter=_frozen)
     transition: np.ndarray = eqx.field(converter=_frozen)
