@@ -110,7 +110,9 @@ def default_map():
 @pytest.mark.slow
 def test_map_boundaries_are_the_thresholds_and_the_fold_curve(default_map):
     """The ridge edge at the default scene is the diagram's fold (the fold curve starts
-    there: 1e-10, the fold solve's convergence); the degenerate point is the fold curve's
+    there, a knot of the spline: 1e-10, the fold solve's convergence); the fold between the
+    curve's points by the spline, estimated error below 1e-6 (measured 2.4e-8 over
+    0.27..1.2); the degenerate point is the fold curve's
     (1e-5, as in test_fold_curve); below it the ridge edge is the closed-form threshold
     exactly, above it the fold, strictly above the threshold; the criticality samples agree
     (ridge supercritical at 0.25 < 0.27214, subcritical at 0.6; centerline supercritical at
@@ -118,6 +120,7 @@ def test_map_boundaries_are_the_thresholds_and_the_fold_curve(default_map):
     the first row above each threshold is the first with the circle bit)."""
     pm = default_map
     assert abs(float(pm.ridge.edge(KR, np.array([BETA0]))[0]) - FOLD_DEFAULT) < 1e-10
+    assert pm.ridge.interpolation_error() < 1e-6
     (d,) = pm.ridge.degenerate
     assert abs(d["beta0"] - BETA0_DEGENERATE) < 1e-5
     assert abs(d["beta_n"] - float(ridge_threshold(KR, d["beta0"], 2))) < 1e-8
@@ -135,9 +138,11 @@ def test_map_boundaries_are_the_thresholds_and_the_fold_curve(default_map):
         top = rows[-1] + 1
         if top < len(pm.beta_n):
             assert pm.beta_n[top - 1] < pm.centerline_threshold[j] <= pm.beta_n[top]
-    # bistable circle + ridge exactly above the degenerate point; no other bistable region
+    # bistable circle + ridge only above the degenerate point, on every column whose window
+    # is wider than two rows (narrower ones may fall between rows); no other bistable region
     bist = ((pm.labels & 7) == CIRCLE | RIDGE).any(axis=0)
-    assert np.all(bist[above]) and not np.any(bist[below])
+    wide = pm.ridge_edge - pm.ridge_threshold > 2 * (pm.beta_n[1] - pm.beta_n[0])
+    assert not np.any(bist[below]) and np.all(bist[wide]) and wide.sum() > len(pm.beta0) // 2
     assert set(np.unique(pm.labels & 7)) <= {CIRCLE, RIDGE, CENTERLINE, CIRCLE | RIDGE, 0}
 
 

@@ -41,6 +41,7 @@ import math
 
 import equinox as eqx
 import numpy as np
+from scipy.interpolate import CubicSpline
 
 from .._validation import check_beta0, check_gamma, check_Kr_bar
 from ..analysis import BETA_N_MAX, centerline_threshold, ridge_threshold
@@ -162,20 +163,36 @@ class FamilyBoundary(eqx.Module):
 
     def edge(self, Kr_bar, beta0) -> np.ndarray:
         """`beta_n` past which the branch is stable at each `beta0`: the fold where
-        subcritical, the threshold where supercritical, `NaN` where not determined."""
+        subcritical (a cubic spline through the fold curve's points), the threshold where
+        supercritical, `NaN` where not determined."""
         b = np.asarray(beta0, dtype=float)
         thr = np.asarray((ridge_threshold if self.family == "ridge" else centerline_threshold)(Kr_bar, b, N))
         out = np.where((b >= self.known[0]) & (b <= self.known[1]), thr, np.nan)
         if self.subcritical is not None and len(self.fold_beta0) >= 2:
             s = (b >= self.subcritical[0]) & (b <= self.subcritical[1])
-            out = np.where(s, np.interp(b, self.fold_beta0, self.fold_beta_n), out)
+            out = np.where(s, self._spline()(np.clip(b, self.fold_beta0[0], self.fold_beta0[-1])), out)
         return out
+
+    def _spline(self):
+        if len(self.fold_beta0) < 4:
+            return lambda x: np.interp(x, self.fold_beta0, self.fold_beta_n)
+        return CubicSpline(self.fold_beta0, self.fold_beta_n)
+
+    def interpolation_error(self) -> float | None:
+        """An estimate of the error of the fold between the curve's points (the cubic
+        spline of :meth:`edge`): the largest difference, at the left-out points, of the
+        spline through every other point, divided by 16 (the spline's error goes as
+        `h^4`); `None` with fewer than 8 points."""
+        b, f = self.fold_beta0, self.fold_beta_n
+        if len(b) < 8:
+            return None
+        return float(np.max(np.abs(CubicSpline(b[0::2], f[0::2])(b[1:-1:2]) - f[1:-1:2]))) / 16.0
 
     def record(self) -> dict:
         return dict(family=self.family, known=list(self.known),
                     subcritical=None if self.subcritical is None else list(self.subcritical),
                     degenerate=list(self.degenerate), end_reasons=list(self.end_reasons),
-                    start_beta0=self.start_beta0,
+                    start_beta0=self.start_beta0, interpolation_error=self.interpolation_error(),
                     fold=[dict(beta0=float(a), beta_n=float(b)) for a, b in zip(self.fold_beta0, self.fold_beta_n)])
 
 
@@ -212,9 +229,11 @@ def family_boundary(Kr_bar, family, lo, hi, starts, shooting=None, max_points=20
         b0s.append(np.asarray(c.beta0))
         bns.append(np.asarray(c.beta_n))
         reach = float(c.beta0[-1]) if len(c.beta0) else s0
-        if c.degenerate is not None:
+        if c.degenerate is not None:  # the fold meets the threshold there: a point of the curve
             degenerate.append(dict(family=family, **c.degenerate))
             reach = float(c.degenerate["beta0"])
+            b0s.append(np.array([reach]))
+            bns.append(np.array([float(c.degenerate["beta_n"])]))
         far = to if (c.degenerate is not None or c.end_reason.startswith("reached")) else reach
         if to < s0:
             k_lo, sub_lo = far, reach
