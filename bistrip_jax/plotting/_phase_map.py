@@ -12,9 +12,12 @@ ridge both stable) is visible (it is 0.018 wide at the default scene).
 import matplotlib.figure
 import numpy as np
 from matplotlib.colors import ListedColormap
+from matplotlib.lines import Line2D
 from matplotlib.patches import Patch
 
-from ..scenes._phase_map import CENTERLINE, CIRCLE, REGION_NAMES, RIDGE, UNKNOWN, PhaseMap
+from ..analysis import centerline_threshold, ridge_threshold
+from ..base_state import transition_beta_n
+from ..scenes._phase_map import CENTERLINE, CIRCLE, RIDGE, UNKNOWN, PhaseMap, centerline_end
 
 __all__ = ["plot_phase_map", "REGION_COLOURS"]
 
@@ -43,7 +46,7 @@ def _x(pm: PhaseMap, beta0):
 def _regions(ax, pm, x, y, labels):
     cmap = ListedColormap([REGION_COLOURS[k] for k in range(8)])
     ax.pcolormesh(x, y, labels & 7, cmap=cmap, vmin=-0.5, vmax=7.5, shading="nearest", rasterized=True)
-    unknown = (labels & UNKNOWN) > 0
+    unknown = (labels & UNKNOWN) > 0  # hatched: a family's boundary not determined there
     if unknown.any():
         ax.contourf(x, y, unknown.astype(float), levels=[0.5, 1.5], colors="none", hatches=["///"])
     return sorted(set(np.unique(labels & 7).tolist())), bool(unknown.any())
@@ -68,10 +71,6 @@ def plot_phase_map(pm: PhaseMap, num_beta0: int = 400, num_beta_n: int = 800) ->
     x = _x(pm, b0)
     bn = np.linspace(pm.beta_n[0], pm.beta_n[-1], num_beta_n)
     present, unknown = _regions(ax, pm, x, bn, pm.labels_at(b0, bn))
-    from ..analysis import centerline_threshold, ridge_threshold
-    from ..base_state import transition_beta_n
-    from ..scenes._phase_map import centerline_end
-
     thr_r, thr_c = np.asarray(ridge_threshold(K, b0, 2)), np.asarray(centerline_threshold(K, b0, 2))
     e_r = pm.ridge.edge(K, b0)
     ylim = (pm.beta_n[0], pm.beta_n[-1])
@@ -84,7 +83,8 @@ def plot_phase_map(pm: PhaseMap, num_beta0: int = 400, num_beta_n: int = 800) ->
     e_c = pm.centerline.edge(K, b0)
     if pm.centerline.subcritical is not None:
         ax.plot(x, e_c, color="C4", lw=1.4, label="centerline fold")
-    ax.plot(x, centerline_end(K, b0), color=_CTL_LINE, ls=":", lw=1.4, label="centerline branch end (3-covered circle)")
+    ax.plot(x, centerline_end(K, b0), color=_CTL_LINE, ls=":", lw=1.4,
+            label="centerline branch end (3-covered circle)")
     for d in list(pm.ridge.degenerate) + list(pm.centerline.degenerate):
         ax.plot(_x(pm, d["beta0"]), d["beta_n"], "ko", mfc="none", ms=8)
     if pm.beta0[0] <= _SCENE_BETA0 <= pm.beta0[-1]:
@@ -101,8 +101,6 @@ def plot_phase_map(pm: PhaseMap, num_beta0: int = 400, num_beta_n: int = 800) ->
     if unknown:
         handles.append(Patch(facecolor="none", hatch="///", edgecolor="0.3", label="not determined"))
     if pm.ridge.degenerate or pm.centerline.degenerate:
-        from matplotlib.lines import Line2D
-
         handles.append(Line2D([], [], marker="o", mfc="none", color="k", ls="", label="degenerate point"))
     lines, _ = ax.get_legend_handles_labels()
 
