@@ -17,9 +17,9 @@ What each boundary is, and what it rests on (``docs/phase_map.md``):
   the threshold where it is supercritical.  The fold is the fold curve of
   :func:`scenes.ring_folds.fold_curve` continued in `beta0`; where the window closes (the
   degenerate point) the bifurcation turns supercritical.  Below the fold the branch is
-  *assumed* stable down to the map's lower edge (measured at the default scene only: the
-  diagram's points past the fold have no unstable direction down to `beta_n = -0.013`,
-  ``docs/stability.md``);
+  *assumed* stable down to the map's lower edge (measured at `beta0 = 0.535`: no unstable
+  direction past the fold down to `beta_n = 0.011`, and at 0.9 down to 0.50, below which
+  the discrete energy does not resolve the localised branch: ``docs/phase_map.md``);
 - **the centerline branch** is stable above its threshold where the bifurcation is
   supercritical (above its fold where subcritical), up to where it reaches the triply
   covered circle, $\beta_n = \beta_0' - \tan\beta_0' / (2\overline{K}_r)$ with
@@ -70,7 +70,7 @@ ASSUMPTIONS = (
     "eq:centerlineModeCriterion); n = 2 binds for both families",
     "ridge branch: stable below its fold (subcritical) or below its threshold (supercritical), down to the "
     "map's lower edge -- the leg between threshold and fold is unstable; stability past the fold measured "
-    "at the default scene only (docs/stability.md)",
+    "at beta0 = 0.535 (down to beta_n = 0.011) and 0.9 (down to 0.50) only (docs/phase_map.md)",
     "centerline branch: stable above its threshold (supercritical) or fold (subcritical), up to the triply "
     "covered circle's threshold (centerline_end) and pi/2; measured at the default scene only",
     "criticality: the ridge family's from its fold curve (the degenerate point closes the window); both "
