@@ -233,7 +233,7 @@ def test_map_out_is_a_file(capsys, tmp_path):
 
 
 def test_command_modules():
-    assert set(COMMAND_MODULES) == {"thresholds", "map", "solve", "diagram", "fit", "fold_curve"}
+    assert set(COMMAND_MODULES) == {"thresholds", "map", "solve", "diagram", "fit", "fold_curve", "phase_map"}
     assert set(load_commands()) == set(COMMAND_MODULES)  # every listed command imports
     mods = load_commands(("thresholds", "map", "no_such_command_module"))
     assert set(mods) == {"thresholds", "map"}  # an absent module is skipped

@@ -49,6 +49,14 @@ def test_cli_bad_input_exit_2_nothing_written(tmp_path, capsys, argv, needle):
     assert not out.exists()
 
 
+def test_cli_out_an_existing_file_exit_2(tmp_path, capsys):
+    """--out naming a file fails before any solve; the file is left as it was."""
+    f = tmp_path / "afile"
+    f.write_text("x")
+    assert main(["phase-map", "--out", str(f)]) == 2
+    assert "--out must be a folder" in capsys.readouterr().err and f.read_text() == "x"
+
+
 def test_centerline_end_is_the_triply_covered_circles_threshold():
     """At the default scene the closed form equals the centerline branch's largest beta_n on
     the diagram, 1.269180 (docs/discrepancies.md, 7 digits quoted: 5e-7), and the
@@ -75,7 +83,7 @@ def _synthetic():
 
 
 def test_region_labels_follow_the_boundaries():
-    """Cheap (closed forms and interpolation only): just inside and outside each boundary
+    """Cheap (closed forms and a spline, one call): just inside and outside each boundary
     (1e-9 rad: far above round-off, far below the grid) the bits switch as the boundaries
     say."""
     ridge, ctl = _synthetic()
@@ -84,20 +92,15 @@ def test_region_labels_follow_the_boundaries():
     thr_c = np.asarray(centerline_threshold(KR, b0, 2))
     end = centerline_end(KR, b0)
     e = 1e-9
-
-    def at(j, bn):
-        return int(region_labels(KR, b0[j:j + 1], np.array([bn]), ridge, ctl)[0, 0])
-
+    probes = [thr_r - e, thr_r + e, thr_r + 0.02 - e, thr_r + 0.02 + e, thr_c - e, thr_c + e, end - e, end + e]
+    lab = region_labels(KR, b0, np.stack(probes), ridge, ctl)  # rows: the probes, columns: b0
     # beta0 = 0.2: supercritical ridge, its edge is the threshold
-    assert at(0, thr_r[0] - e) == RIDGE and at(0, thr_r[0] + e) == CIRCLE
-    # beta0 = 0.5: subcritical, bistable between threshold and fold
-    assert at(1, thr_r[1] - e) == RIDGE
-    assert at(1, thr_r[1] + e) == CIRCLE | RIDGE and at(1, thr_r[1] + 0.02 - e) == CIRCLE | RIDGE
-    assert at(1, thr_r[1] + 0.02 + e) == CIRCLE
-    assert at(1, thr_c[1] - e) == CIRCLE and at(1, thr_c[1] + e) == CENTERLINE
-    assert at(1, end[1] - e) == CENTERLINE and at(1, end[1] + e) == 0
+    assert lab[0, 0] == RIDGE and lab[1, 0] == CIRCLE
+    # beta0 = 0.5: subcritical, bistable between threshold and fold, then the circle, the
+    # centerline above its threshold up to the triply covered circle
+    assert list(lab[:, 1]) == [RIDGE, CIRCLE | RIDGE, CIRCLE | RIDGE, CIRCLE, CIRCLE, CENTERLINE, CENTERLINE, 0]
     # beta0 = 1.0: the ridge undetermined (the whole column flagged), the circle still known
-    assert at(2, thr_r[2] + e) == CIRCLE | UNKNOWN and at(2, thr_r[2] - e) == UNKNOWN
+    assert lab[1, 2] == CIRCLE | UNKNOWN and lab[0, 2] == UNKNOWN
 
 
 @pytest.fixture(scope="module")

@@ -72,7 +72,7 @@ def plot_phase_map(pm: PhaseMap, num_beta0: int = 400, num_beta_n: int = 800) ->
     bn = np.linspace(pm.beta_n[0], pm.beta_n[-1], num_beta_n)
     present, unknown = _regions(ax, pm, x, bn, pm.labels_at(b0, bn))
     thr_r, thr_c = np.asarray(ridge_threshold(K, b0, 2)), np.asarray(centerline_threshold(K, b0, 2))
-    e_r = pm.ridge.edge(K, b0)
+    e_r = pm.ridge.edge(K, b0, thr_r)
     ylim = (pm.beta_n[0], pm.beta_n[-1])
     ax.plot(x, thr_r, color=_RIDGE_LINE, lw=1.4, label="ridge threshold n = 2")
     ax.plot(x, thr_c, color=_CTL_LINE, lw=1.4, label="centerline threshold n = 2")
@@ -80,7 +80,7 @@ def plot_phase_map(pm: PhaseMap, num_beta0: int = 400, num_beta_n: int = 800) ->
     sub = np.isfinite(e_r) & (np.abs(e_r - thr_r) > 0)
     if sub.any():
         ax.plot(np.where(sub, x, np.nan), e_r, color="C3", lw=1.4, label="ridge fold")
-    e_c = pm.centerline.edge(K, b0)
+    e_c = pm.centerline.edge(K, b0, thr_c)
     if pm.centerline.subcritical is not None:
         ax.plot(x, e_c, color="C4", lw=1.4, label="centerline fold")
     ax.plot(x, centerline_end(K, b0), color=_CTL_LINE, ls=":", lw=1.4,

@@ -161,12 +161,14 @@ class FamilyBoundary(eqx.Module):
     end_reasons: tuple
     start_beta0: float | None
 
-    def edge(self, Kr_bar, beta0) -> np.ndarray:
-        """`beta_n` past which the branch is stable at each `beta0`: the fold where
+    def edge(self, Kr_bar, beta0, threshold=None) -> np.ndarray:
+        """`beta_n` past which the branch is stable at each `beta0` (1-D): the fold where
         subcritical (a cubic spline through the fold curve's points), the threshold where
-        supercritical, `NaN` where not determined."""
+        supercritical (`threshold`, the family's closed form at `beta0` when not given),
+        `NaN` where not determined."""
         b = np.asarray(beta0, dtype=float)
-        thr = np.asarray((ridge_threshold if self.family == "ridge" else centerline_threshold)(Kr_bar, b, N))
+        thr = np.asarray((ridge_threshold if self.family == "ridge" else centerline_threshold)(Kr_bar, b, N)
+                         if threshold is None else threshold)
         out = np.where((b >= self.known[0]) & (b <= self.known[1]), thr, np.nan)
         if self.subcritical is not None and len(self.fold_beta0) >= 2:
             s = (b >= self.subcritical[0]) & (b <= self.subcritical[1])
@@ -229,12 +231,15 @@ def family_boundary(Kr_bar, family, lo, hi, starts, shooting=None, max_points=20
         b0s.append(np.asarray(c.beta0))
         bns.append(np.asarray(c.beta_n))
         reach = float(c.beta0[-1]) if len(c.beta0) else s0
-        if c.degenerate is not None:  # the fold meets the threshold there: a point of the curve
-            degenerate.append(dict(family=family, **c.degenerate))
-            reach = float(c.degenerate["beta0"])
+        deg = c.degenerate if c.degenerate is not None else _extrapolated_degenerate(c)
+        if deg is not None and c.degenerate is None:
+            reasons[-1] += f"; degenerate point extrapolated from the window's square root: beta0 = {deg['beta0']:.8f}"
+        if deg is not None:  # the fold meets the threshold there: a point of the curve
+            degenerate.append(dict(family=family, **deg))
+            reach = float(deg["beta0"])
             b0s.append(np.array([reach]))
-            bns.append(np.array([float(c.degenerate["beta_n"])]))
-        far = to if (c.degenerate is not None or c.end_reason.startswith("reached")) else reach
+            bns.append(np.array([float(deg["beta_n"])]))
+        far = to if (deg is not None or c.end_reason.startswith("reached")) else reach
         if to < s0:
             k_lo, sub_lo = far, reach
         else:
@@ -248,16 +253,43 @@ def family_boundary(Kr_bar, family, lo, hi, starts, shooting=None, max_points=20
                           start_beta0=s0)
 
 
+#: the last points of a fold curve from which :func:`_extrapolated_degenerate` fits
+DEGENERATE_FIT_POINTS = 4
+
+
+def _extrapolated_degenerate(curve):
+    """The degenerate point of a fold curve that stopped at a small amplitude without
+    locating it (its fixed-amplitude solves failed): the window `w = beta_n - threshold`
+    grows like the square of the distance to it (measured exponent 2.02,
+    ``docs/criticality.md``), so `sqrt(w)` is linear in `beta0` there; the root of the line
+    through the last :data:`DEGENERATE_FIT_POINTS` points, `beta_n` the threshold there.
+    `None` unless the curve ended that way with positive windows."""
+    if not curve.end_reason.startswith("the fold's amplitude fell to 0") or len(curve.beta0) < DEGENERATE_FIT_POINTS:
+        return None
+    b = np.asarray(curve.beta0[-DEGENERATE_FIT_POINTS:])
+    w = np.asarray(curve.beta_n[-DEGENERATE_FIT_POINTS:]) - np.asarray(curve.threshold[-DEGENERATE_FIT_POINTS:])
+    if not np.all(w > 0):
+        return None
+    slope, icpt = np.polyfit(b, np.sqrt(w), 1)
+    if slope == 0:
+        return None
+    b_star = -icpt / slope
+    thr = ridge_threshold if curve.family == "ridge" else centerline_threshold
+    return dict(Kr_bar=float(curve.Kr_bar[-1]), beta0=float(b_star),
+                beta_n=float(thr(float(curve.Kr_bar[-1]), b_star, N)), method="extrapolated")
+
+
 def region_labels(Kr_bar, beta0, beta_n, ridge: FamilyBoundary, centerline: FamilyBoundary) -> np.ndarray:
     """The region bits (module docstring) on the grid `beta_n[:, None]`, `beta0[None, :]`:
     shape `(len(beta_n), len(beta0))`; a 2-D `beta_n` `(R, len(beta0))` gives each column
     its own rows."""
-    b0, bn = np.asarray(beta0, dtype=float)[None, :], np.asarray(beta_n, dtype=float)
+    b0, bn = np.asarray(beta0, dtype=float), np.asarray(beta_n, dtype=float)
     bn = bn[:, None] if bn.ndim == 1 else bn
-    thr_r = np.asarray(ridge_threshold(Kr_bar, b0, N))
-    thr_c = np.asarray(centerline_threshold(Kr_bar, b0, N))
-    e_r, e_c = ridge.edge(Kr_bar, b0[0])[None, :], centerline.edge(Kr_bar, b0[0])[None, :]
-    top = np.minimum(centerline_end(Kr_bar, b0), BETA_N_MAX)
+    # the closed forms once per column (1-D: one compiled shape), broadcast over the rows
+    r, c = np.asarray(ridge_threshold(Kr_bar, b0, N)), np.asarray(centerline_threshold(Kr_bar, b0, N))
+    e_r, e_c = ridge.edge(Kr_bar, b0, r)[None, :], centerline.edge(Kr_bar, b0, c)[None, :]
+    thr_r, thr_c = r[None, :], c[None, :]
+    top = np.minimum(centerline_end(Kr_bar, b0), BETA_N_MAX)[None, :]
     labels = np.where((bn > thr_r) & (bn < thr_c), CIRCLE, 0)
     labels |= np.where(bn < e_r, RIDGE, 0)  # NaN compares False
     labels |= np.where((bn > e_c) & (bn < top), CENTERLINE, 0)
@@ -395,19 +427,19 @@ def phase_map(Kr_bar, beta0_range=None, *, gamma_range=None, beta_n_range=(0.0, 
 
     if axis == "gamma":
         gamma = np.linspace(float(gamma_from_beta0(lo)), float(gamma_from_beta0(hi)), num_beta0)
-        beta0 = np.asarray(beta0_from_gamma(np.clip(gamma, 1e-300, 2 * math.pi - 1e-12)))
+        beta0 = np.array(beta0_from_gamma(np.clip(gamma, 1e-300, 2 * math.pi - 1e-12)))
         beta0[0], beta0[-1] = lo, hi
     else:
         beta0 = np.linspace(lo, hi, num_beta0)
         gamma = np.asarray(gamma_from_beta0(beta0))
     beta_n = np.linspace(blo, bhi, num_beta_n)
+    thr_r, thr_c = np.asarray(ridge_threshold(K, beta0, N)), np.asarray(centerline_threshold(K, beta0, N))
     return PhaseMap(
         Kr_bar=K, axis=axis, beta0=beta0, gamma=gamma, beta_n=beta_n,
         labels=region_labels(K, beta0, beta_n, ridge, centerline),
-        ridge_threshold=np.asarray(ridge_threshold(K, beta0, N)),
-        centerline_threshold=np.asarray(centerline_threshold(K, beta0, N)),
+        ridge_threshold=thr_r, centerline_threshold=thr_c,
         transition=np.asarray(transition_beta_n(K, beta0)),
-        ridge_edge=ridge.edge(K, beta0), centerline_edge=centerline.edge(K, beta0),
+        ridge_edge=ridge.edge(K, beta0, thr_r), centerline_edge=centerline.edge(K, beta0, thr_c),
         centerline_end=centerline_end(K, beta0), ridge=ridge, centerline=centerline,
         criticality=tuple(crit), timings=timings)
 
