@@ -115,8 +115,9 @@ def test_map_boundaries_are_the_thresholds_and_the_fold_curve(default_map):
     """The ridge edge at the default scene is the diagram's fold (the fold curve starts
     there, a knot of the spline: 1e-10, the fold solve's convergence); the fold between the
     curve's points by the spline, estimated error below 1e-6 (measured 2.4e-8 over
-    0.27..1.2); the degenerate point is the fold curve's
-    (1e-5, as in test_fold_curve); below it the ridge edge is the closed-form threshold
+    0.27..1.2); the degenerate point is the fold curve's (1e-5, as in test_fold_curve:
+    on this range the curve's own location fails and the map extrapolates sqrt(window) from
+    its last points, 4e-4 .. 8e-4 away, whose O(distance^2) error is ~1e-7); below it the ridge edge is the closed-form threshold
     exactly, above it the fold, strictly above the threshold; the criticality samples agree
     (ridge supercritical at 0.25 < 0.27214, subcritical at 0.6; centerline supercritical at
     both); the grid's labels change exactly at the closed-form thresholds (on every column:
@@ -188,3 +189,26 @@ def test_cli_gamma_axis_json_and_files(tmp_path, capsys):
     assert {p.name for p in out.iterdir()} == {"phase_map.json", "phase_map.npz", "phase_map.csv", "phase_map.png"}
     z = np.load(out / "phase_map.npz")
     assert z["labels"].shape == (50, 7)
+
+
+def test_extrapolated_degenerate_recovers_a_quadratic_window():
+    """Cheap (no solve): a fold curve that ended at a small amplitude without locating its
+    degenerate point, with a window exactly 3 (beta0 - b*)^2 (+ 5 (beta0 - b*)^3, the next
+    term): the extrapolation of sqrt(window) from the last four points, 4e-4 .. 8e-4 from
+    b*, gives b* to 2e-6 (the cubic term's O(distance^2) shift, 5/6 x 6e-4^2 = 3e-7, with
+    margin) and beta_n the threshold there."""
+    from types import SimpleNamespace
+
+    from bistrip_jax.scenes._phase_map import _extrapolated_degenerate
+
+    b_star = 0.27214
+    b = b_star + np.array([8e-4, 6.7e-4, 5.3e-4, 4e-4])
+    thr = np.asarray(ridge_threshold(KR, b, 2))
+    d = b - b_star
+    c = SimpleNamespace(end_reason="the fold's amplitude fell to 0 but the fixed-amplitude solves next to it did "
+                        "not converge", family="ridge", beta0=b, beta_n=thr + 3 * d**2 + 5 * d**3, threshold=thr,
+                        Kr_bar=np.full(4, KR))
+    deg = _extrapolated_degenerate(c)
+    assert abs(deg["beta0"] - b_star) < 2e-6
+    assert abs(deg["beta_n"] - float(ridge_threshold(KR, deg["beta0"], 2))) < 1e-15
+    assert _extrapolated_degenerate(SimpleNamespace(**dict(vars(c), end_reason="reached beta0 = 0.25"))) is None
