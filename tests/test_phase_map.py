@@ -117,8 +117,8 @@ def test_map_boundaries_are_the_thresholds_and_the_fold_curve(default_map):
     curve's points by the spline, estimated error below 1e-6 (measured 2.4e-8 over
     0.27..1.2); the degenerate point is the fold curve's (1e-5, as in test_fold_curve:
     on this range the curve's own location fails and the map extrapolates sqrt(window) from
-    its last points, 4e-4 .. 8e-4 away, whose O(distance^2) error is ~1e-7); below it the ridge edge is the closed-form threshold
-    exactly, above it the fold, strictly above the threshold; the criticality samples agree
+    its last points, 4e-4 .. 8e-4 away, whose O(distance^2) error is ~1e-7); below it the
+    ridge edge is the closed-form threshold exactly, above it the fold, strictly above the threshold; the criticality samples agree
     (ridge supercritical at 0.25 < 0.27214, subcritical at 0.6; centerline supercritical at
     both); the grid's labels change exactly at the closed-form thresholds (on every column:
     the first row above each threshold is the first with the circle bit)."""
@@ -143,10 +143,12 @@ def test_map_boundaries_are_the_thresholds_and_the_fold_curve(default_map):
         if top < len(pm.beta_n):
             assert pm.beta_n[top - 1] < pm.centerline_threshold[j] <= pm.beta_n[top]
     # bistable circle + ridge only above the degenerate point, on every column whose window
-    # is wider than two rows (narrower ones may fall between rows); no other bistable region
+    # is wider than two rows, 0.0079 (narrower ones may fall between rows): the window is
+    # 0.0040 at 0.4 and 0.018 at 0.535 (docs/phase_map.md), so the 16 columns 0.45 .. 0.6
+    # (measured) and at least 12; no other bistable region
     bist = ((pm.labels & 7) == CIRCLE | RIDGE).any(axis=0)
     wide = pm.ridge_edge - pm.ridge_threshold > 2 * (pm.beta_n[1] - pm.beta_n[0])
-    assert not np.any(bist[below]) and np.all(bist[wide]) and wide.sum() > len(pm.beta0) // 2
+    assert not np.any(bist[below]) and np.all(bist[wide]) and wide.sum() >= 12
     assert set(np.unique(pm.labels & 7)) <= {CIRCLE, RIDGE, CENTERLINE, CIRCLE | RIDGE, 0}
 
 
