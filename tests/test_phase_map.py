@@ -120,7 +120,8 @@ def test_map_boundaries_are_the_thresholds_and_the_fold_curve(default_map):
     its last points, 4e-4 .. 8e-4 away, whose O(distance^2) error is ~1e-7); below it the
     ridge edge is the closed-form threshold exactly, above it the fold, strictly above the
     threshold; the criticality samples agree (ridge supercritical at 0.25 < 0.27214,
-    subcritical at 0.6; centerline supercritical at both); the grid's labels change exactly at the closed-form thresholds (on every column:
+    subcritical at 0.6; centerline supercritical at both); the grid's labels change exactly
+    at the closed-form thresholds (on every column:
     the first row above each threshold is the first with the circle bit)."""
     pm = default_map
     assert abs(float(pm.ridge.edge(KR, np.array([BETA0]))[0]) - FOLD_DEFAULT) < 1e-10
