@@ -64,8 +64,9 @@ for b, bn in zip(curve.at_beta0, curve.at_beta_n):
     print(f"fold at beta0 = {b:.2f}: beta_n = {bn:.8f}")
 
 # %%
-fig = plot_fold_curve(curve)
-fig
+fig, ax = plt.subplots(figsize=(6, 4.5))
+plot_fold_curve(curve, ax=ax)
+plt.show()
 
 # %% [markdown]
 # Next to the degenerate point the window's width grows like the square of the
@@ -121,5 +122,5 @@ print("degenerate beta0 per row:", np.round(wm["degenerate_beta0"], 4))
 print("Newton steps per point:", wm["newton_steps"].mean())
 
 # %%
-fig = plot_window_map({**wm, "status_names": np.asarray(maps.status.NAMES)})
-fig
+plot_window_map({**wm, "status_names": np.asarray(maps.status.NAMES)})
+plt.show()
