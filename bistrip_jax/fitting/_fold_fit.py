@@ -70,7 +70,8 @@ from ..scenes._ring_folds import (
     start_fold,
 )
 from ..solvers.shooting import Shooting
-from ._least_squares import AbstractKrBarFit, callback_residuals, fit_statistics, kr_bar_fields, levenberg_marquardt
+from ._least_squares import (AbstractKrBarFit, callback_residuals, failed_solves, fit_statistics, kr_bar_fields,
+                             levenberg_marquardt)
 
 __all__ = ["FoldFit", "fit_folds", "fold_points", "fold_fit_curve"]
 
@@ -114,10 +115,7 @@ class FoldFit(AbstractKrBarFit):
         return self._inner_failure(), optx.RESULTS[self.result]
 
     def _inner_failure(self) -> str:
-        if bool(np.all(np.asarray(self.solves_ok))):
-            return ""
-        bad = np.flatnonzero(~np.asarray(self.solves_ok)).tolist()
-        return f"the fold solve did not converge on a fold at points {bad} at the optimum"
+        return failed_solves(self.solves_ok, "the fold solve did not converge on a fold")
 
     def to_dict(self) -> dict:
         """The result as a JSON-able dict (floats and lists)."""

@@ -80,6 +80,15 @@ class AbstractFit(eqx.Module):
         return next((m for m in self._failures() if m), self._singular)
 
 
+def failed_solves(solves_ok, what: str) -> str:
+    """`""` when every inner solve at the optimum succeeded (`solves_ok`, one flag a
+    point), else `what` and the indices of the points whose solve failed."""
+    ok = np.asarray(solves_ok)
+    if bool(np.all(ok)):
+        return ""
+    return f"{what} at points {np.flatnonzero(~ok).tolist()} at the optimum"
+
+
 class AbstractKrBarFit(AbstractFit):
     """The statistics of :class:`AbstractFit` and the fitted ring stiffness, shared by the
     fits of `Kr_bar` (:class:`.OnsetFit`, :class:`.BranchFit`).

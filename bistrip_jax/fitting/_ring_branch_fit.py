@@ -47,7 +47,8 @@ from ..solvers import NewtonOptions, Shooting, mode_guess
 from ..solvers._results import RESULTS
 from ..solvers.shooting import family_code
 from ..solvers._solve import _solve
-from ._least_squares import AbstractKrBarFit, callback_residuals, fit_statistics, kr_bar_fields, levenberg_marquardt
+from ._least_squares import (AbstractKrBarFit, callback_residuals, failed_solves, fit_statistics, kr_bar_fields,
+                             levenberg_marquardt)
 from ._ring_fit import _closed_form_coefficients
 
 __all__ = ["BranchFit", "fit_branch", "ridge_branch_points"]
@@ -163,10 +164,7 @@ class BranchFit(AbstractKrBarFit):
         return self._inner_failure(), optx.RESULTS[self.result]
 
     def _inner_failure(self) -> str:
-        if bool(np.all(np.asarray(self.solves_ok))):
-            return ""
-        bad = np.flatnonzero(~np.asarray(self.solves_ok)).tolist()
-        return f"the shooting solve failed or fell back onto the circle at points {bad} at the optimum"
+        return failed_solves(self.solves_ok, "the shooting solve failed or fell back onto the circle")
 
 
 class _WarmStartModel:
