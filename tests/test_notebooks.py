@@ -15,9 +15,10 @@ import pytest
 NOTEBOOK_DIR = Path(__file__).resolve().parents[1] / "notebooks"
 SCRIPTS = sorted(NOTEBOOK_DIR.glob("[0-9][0-9]_*.py"))
 CELL_TIMEOUT_S = 300
-#: notebooks whose execution compiles the fold system and its sweeps (minutes on 2 cores):
-#: run by `make test-slow`; their stored outputs are checked by the fast suite
-SLOW_NOTEBOOKS = {"07_fold_curves_and_window"}
+#: notebooks run by `make test-slow` (their stored outputs are checked by the fast suite):
+#: 07 compiles the fold system and its sweeps (minutes on 2 cores); 02 and 06 took 70 s and
+#: 44 s of the fast suite's 900 s on a 2-core AMD EPYC (the 15-minute budget)
+SLOW_NOTEBOOKS = {"02_solve_and_branches", "06_ring_fit", "07_fold_curves_and_window"}
 
 
 def _runner():
