@@ -38,8 +38,6 @@ converged fold: the discretisation does not resolve it).  `fold` and `width` are
 except where `solved`.
 """
 
-import math
-
 import equinox as eqx
 import jax
 import jax.numpy as jnp
@@ -206,7 +204,6 @@ def fold_sweep(y_start, thetas, s, args: FoldArgs, settings: FoldWindowSettings,
         none = (Y0[0] * nan, jnp.asarray(False), nan, jnp.asarray(False))
         hist, _, (y, ok, amp, resolved), steps = jax.lax.while_loop(
             lambda state: state[1] < 3, attempt, (hist, jnp.where(closed | ~act, 3, 0), none, jnp.asarray(0)))
-        Y, T, S, C, A2, n = hist
         mu = ShootingUnknowns.mu_of(y[:-1])
         small = jnp.abs(amp) < settings.min_amplitude
         root, crossed = crossing(hist)  # with the half-way fold, when one was solved
