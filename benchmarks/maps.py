@@ -153,8 +153,13 @@ def main(argv=None):
         print(f"window map from fold curves: {fK.size} x {fb.size}", flush=True)
         _, f_cold = _timed(lambda: fold_window_map(fK, fb, fs))
         print(f"fold route cold {f_cold:.1f} s", flush=True)
+        load_before = os.getloadavg()
         fm, f_warm = _timed(lambda: fold_window_map(fK, fb, fs))
         print(f"fold route warm {f_warm:.1f} s", flush=True)
+        # the same map on one thread (one chain of rows): what the row chunks buy
+        fm1, f_warm1 = _timed(lambda: fold_window_map(fK, fb, fs, workers=1))
+        load_after = os.getloadavg()
+        print(f"fold route warm, one thread {f_warm1:.1f} s", flush=True)
         ki = np.unique(np.linspace(0, fK.size - 1, a.window_points + 2).round().astype(int)[1:-1])
         bj = int(round(0.6 * (fb.size - 1)))
         wK, wb = fK[ki], fb[bj:bj + 1]
@@ -182,6 +187,11 @@ def main(argv=None):
                      "beta0": [float(fb[0]), float(fb[-1]), int(fb.size)]},
             "shooting": f"{a.segments} x 8 Tsit5", "settings": fs.settings(),
             "cold_s": f_cold, "warm_s": f_warm, "warm_points_per_s": P_f / f_warm,
+            "workers": fm["info"]["workers"], "one_thread_warm_s": f_warm1,
+            "one_thread_points_per_s": P_f / f_warm1,
+            "one_thread_max_abs_diff": float(np.nanmax(np.abs(fm1["fold"] - fm["fold"]))),
+            "one_thread_same_statuses": bool(np.array_equal(fm1["status"], fm["status"])),
+            "load_average_before_after": [list(load_before), list(load_after)],
             "speedup_vs_per_point_warm": (P_f / f_warm) / (wK.size / w_warm),
             "target_points_per_s": 4.0,
             "counts": status.count_statuses(fm["status"]),
@@ -193,7 +203,9 @@ def main(argv=None):
             "fold_range": [float(np.nanmin(fm["fold"])), float(np.nanmax(fm["fold"]))] if solved.any() else None,
             "degenerate_beta0": [None if not np.isfinite(x) else float(x) for x in fm["degenerate_beta0"]],
         }
-        rows.append((f"window map, fold curves (warm)", int(P_f), f_warm, P_f / f_warm))
+        rows.append((f"window map, fold curves, {fm['info']['workers']} threads (warm)", int(P_f), f_warm,
+                     P_f / f_warm))
+        rows.append(("window map, fold curves, 1 thread (warm)", int(P_f), f_warm1, P_f / f_warm1))
 
     print(f"{'route':34s} {'points':>6s} {'time (s)':>10s} {'points/s':>10s}")
     for name, p, t, r in rows:

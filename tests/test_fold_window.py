@@ -42,6 +42,12 @@ def test_settings_reject_bad_values(kwargs, needle):
         FoldWindowSettings(**kwargs)
 
 
+@pytest.mark.parametrize("workers", [0, 1.5, True])
+def test_workers_must_be_a_positive_integer(workers):
+    with pytest.raises(ValueError, match="workers"):
+        fold_window_map([100.0], [0.4], workers=workers)
+
+
 @pytest.mark.parametrize("Kr, b0, needle", [
     ([200.0, 100.0], [0.4, 0.5], "increase"), ([100.0], [0.4, 0.4], "distinct"),
     ([-1.0], [0.4], "Kr_bar"), ([100.0], [1.7], "beta0")])
@@ -128,3 +134,18 @@ def test_resume_loads_every_row(small_map):
     assert store.saved == saved and again["info"]["loaded"] == list(range(Kr.size))
     for k in ("fold", "status", "degenerate_beta0"):
         np.testing.assert_array_equal(again[k], m[k])
+
+
+@pytest.mark.slow
+def test_row_chunks_on_threads_give_the_one_chain_map(small_map):
+    # the fixture's map ran its 3 rows in 2 chunks on 2 threads (the default), the second
+    # chunk's row without a reference row; one chain of rows predicts every row from the
+    # previous one.  Different predictors, the same converged folds: Newton's last step
+    # is below tol = 1e-6 and convergence quadratic, so they agree far below 1e-9
+    sh, Kr, b0, _, m = small_map
+    assert m["info"]["workers"] == 2
+    one = fold_window_map(Kr, b0, FoldWindowSettings(shooting=sh), workers=1)
+    np.testing.assert_array_equal(one["status"], m["status"])
+    solved = m["status"] == SOLVED
+    assert np.max(np.abs(one["fold"][solved] - m["fold"][solved])) < 1e-9
+    assert np.max(np.abs(one["degenerate_beta0"] - m["degenerate_beta0"])) < 1e-6

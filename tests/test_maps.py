@@ -292,6 +292,14 @@ def test_cli_window_route_must_be_known(tmp_path, capsys):
     assert not (tmp_path / "m").exists()
 
 
+def test_cli_window_workers_must_be_positive(tmp_path, capsys):
+    # checked with the other window options, before the map or any file is written
+    assert main(["map", "--window", "--workers", "0", "--num-Kr", "2", "--num-beta0", "2",
+                 "--out", str(tmp_path / "m")]) == 2
+    assert "--workers" in capsys.readouterr().err
+    assert not (tmp_path / "m").exists()
+
+
 def test_centerline_import_used():
     # the closed forms used above are the library's (sanity of the grid's regimes)
     assert float(centerline_threshold(10.0, 1.2, 2)) > math.pi / 2

@@ -33,6 +33,7 @@ import json
 import math
 import os
 import sys
+import threading
 import time
 import zipfile
 from pathlib import Path
@@ -97,6 +98,8 @@ def add_parser(subparsers):
     g.add_argument("--window-route", choices=("folds", "per-point"), default="folds",
                    help="folds: the fold continued along the grid's rows (maps.fold_window_map, default); "
                         "per-point: one branch continuation per grid point (maps.window_map)")
+    g.add_argument("--workers", type=_common.number, default=2,
+                   help="folds route: the rows in this many chunks swept on as many threads at once (default 2)")
     g = p.add_argument_group("tiles")
     g.add_argument("--tile-size", type=_common.number, default=None,
                    help="grid points per tile (default 256 numeric, 4 window)")
@@ -231,14 +234,17 @@ def _write_arrays(out_dir, stem, data, meta, plot, dpi):
 
 
 def _tile_progress(desc):
-    bar = {}
+    bar, lock = {"done": 0}, threading.Lock()
 
     def on_tile(i, total, loaded):
-        if "bar" not in bar:
-            bar["bar"] = _common.progress(total=total, desc=desc)
-        bar["bar"].update(1)
-        if i + 1 == total:
-            bar["bar"].close()
+        # tiles may finish out of order, on several threads (the fold route's row chunks)
+        with lock:
+            if "bar" not in bar:
+                bar["bar"] = _common.progress(total=total, desc=desc)
+            bar["bar"].update(1)
+            bar["done"] += 1
+            if bar["done"] == total:
+                bar["bar"].close()
 
     return on_tile
 
@@ -320,7 +326,8 @@ def run_window(args, out_dir, dpi, store):
     if args.window_route == "folds":
         t0 = time.perf_counter()
         res = fold_window_map(Kr, b0, FoldWindowSettings(shooting=sh), store=store,
-                              on_row=_tile_progress("window map rows (fold curves)"))
+                              on_row=_tile_progress("window map rows (fold curves)"),
+                              workers=_common.count("--workers", args.workers, 1))
         seconds = time.perf_counter() - t0
         info = res.pop("info")
         method = ("the fold of the ridge branch n = 2 continued along the grid (the minimally "
@@ -394,8 +401,8 @@ def run(args) -> int:
     }
     if args.window:  # validate the window options before anything is written
         for name, v in (("--segments", args.segments), ("--steps", args.steps),
-                        ("--window-points", args.window_points)):
-            _common.count(name, v, 2 if name != "--steps" else 1)
+                        ("--window-points", args.window_points), ("--workers", args.workers)):
+            _common.count(name, v, {"--steps": 1, "--workers": 1}.get(name, 2))
     if args.tile_size is not None:
         _common.count("--tile-size", args.tile_size, 1)
     if args.numeric:

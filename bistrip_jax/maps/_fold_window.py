@@ -38,6 +38,8 @@ converged fold: the discretisation does not resolve it).  `fold` and `width` are
 except where `solved`.
 """
 
+from concurrent.futures import ThreadPoolExecutor
+
 import equinox as eqx
 import jax
 import jax.numpy as jnp
@@ -268,18 +270,23 @@ ROW_KEYS = ("fold", "status", "mu", "amplitude", "newton_steps", "u", "degenerat
 
 
 def fold_window_map(Kr_bar, beta0, settings: FoldWindowSettings | None = None, *, start=None, store=None,
-                    on_row=None):
+                    on_row=None, workers: int = 2):
     """The ridge bistability window `[threshold, fold]` (`n = 2`) on the grid
     `Kr_bar[K] x beta0[B]` from fold curves (module docstring).
 
-    The seed column runs first, then the rows one after the other in the order of
-    `Kr_bar`, each predicted from the previous one (:func:`fold_sweep`'s `ref`): one
-    compiled program serves every row.  A `store` (the protocol of :func:`maps.run_tiles`,
-    one "tile" per row) gets each finished row, so an interrupted map resumes.
+    The seed column runs first, then the rows in `workers` chunks of consecutive `Kr_bar`
+    on as many threads at once, each row predicted from the previous one of its chunk
+    (:func:`fold_sweep`'s `ref`): one compiled program serves every row.  A `store` (the
+    protocol of :func:`maps.run_tiles`, one "tile" per row) gets each finished row, so an
+    interrupted map resumes.
 
     **Arguments:** the grid (1-D, `K, B >= 1`); `settings`: :class:`FoldWindowSettings`;
     `start`: `(y, args)` of `scenes.start_fold` at `(Kr_bar[0], max beta0)` (default:
-    computed); `store`; `on_row(index, num_rows, loaded)`: called after each row.
+    computed); `store`; `on_row(index, num_rows, loaded)`: called after each row (from the
+    chunk's thread); `workers`: the number of chunks and threads (a chunk's first row starts
+    from its seed-column fold without a reference row, so the predictors, hence the
+    Newton iterates, depend on it: part of the store's key; the folds agree to the
+    tolerance).
 
     **Returns:** dict of NumPy arrays: the grid, `threshold[K,B]` (the closed-form ridge
     threshold `n = 2`), `fold[K,B]`, `width[K,B]` (`NaN` unless solved), `status[K,B]`,
@@ -287,10 +294,12 @@ def fold_window_map(Kr_bar, beta0, settings: FoldWindowSettings | None = None, *
     (where each row's window closes, `NaN` where the row does not reach it); the seed
     column's `seed_status[K]` and `seed_newton_steps[K]`; and `"info"`.
 
-    **Raises:** `ValueError` for a bad grid, or when the seed point has no resolved fold
-    (`scenes.start_fold`'s message).
+    **Raises:** `ValueError` for a bad grid or `workers`, or when the seed point has no
+    resolved fold (`scenes.start_fold`'s message).
     """
     settings = FoldWindowSettings() if settings is None else settings
+    if isinstance(workers, bool) or not isinstance(workers, (int, np.integer)) or workers < 1:
+        raise ValueError(f"workers must be an integer >= 1, got {workers!r}.")
     Kr, b0, _ = _checked(Kr_bar, beta0, [2])
     if np.any(np.diff(Kr) <= 0) or np.any(np.diff(b0) == 0):
         raise ValueError("Kr_bar must increase and beta0 have distinct values (the rows are swept in order).")
@@ -308,24 +317,35 @@ def fold_window_map(Kr_bar, beta0, settings: FoldWindowSettings | None = None, *
     L = max(K, B)
     col = _padded_sweep(y0, np.stack([Kr, np.full(K, b_sweep[0])], axis=1), Kr, args, settings, np.zeros((K, N)),
                         np.zeros(K, bool), L)
-    key = fingerprint({"map": "ridge_window_fold_curves", "window": settings.settings()}, Kr, b0, np.asarray(y0))
-    rows, loaded_rows, ref, ref_ok = [], [], np.zeros((B, N)), np.zeros(B, bool)
-    for r in range(K):
-        row = store.load(key, r) if store is not None else None
-        loaded = row is not None and set(row) == set(ROW_KEYS)
-        if not loaded:
-            y_start = col["u"][r] if np.isfinite(col["u"][r]).all() else np.asarray(y0)
-            TH = np.stack([np.full(B, Kr[r]), b_sweep], axis=1)
-            row = _padded_sweep(y_start, TH, b_sweep, args, settings, ref, ref_ok, L)
-            if store is not None:
-                store.save(key, r, row, {"index": r, "Kr_bar": float(Kr[r]), "num_rows": K})
-        row = {k: np.asarray(row[k]) for k in ROW_KEYS}
-        rows.append(row)
-        ref_ok = np.isfinite(row["u"]).all(axis=1)  # converged folds, resolved or not
-        ref = np.where(ref_ok[:, None], row["u"], 0.0)
-        loaded_rows.append(bool(loaded))
-        if on_row is not None:
-            on_row(r, K, loaded)
+    chunks = int(min(workers, K))
+    key = fingerprint({"map": "ridge_window_fold_curves", "window": settings.settings(), "row_chunks": chunks},
+                      Kr, b0, np.asarray(y0))
+
+    def sweep_rows(indices):
+        # one chunk of consecutive rows, each predicted from the previous one
+        done, ref, ref_ok = {}, np.zeros((B, N)), np.zeros(B, bool)
+        for r in indices:
+            row = store.load(key, r) if store is not None else None
+            loaded = row is not None and set(row) == set(ROW_KEYS)
+            if not loaded:
+                y_start = col["u"][r] if np.isfinite(col["u"][r]).all() else np.asarray(y0)
+                TH = np.stack([np.full(B, Kr[r]), b_sweep], axis=1)
+                row = _padded_sweep(y_start, TH, b_sweep, args, settings, ref, ref_ok, L)
+                if store is not None:
+                    store.save(key, r, row, {"index": r, "Kr_bar": float(Kr[r]), "num_rows": K})
+            row = {k: np.asarray(row[k]) for k in ROW_KEYS}
+            done[r] = (row, bool(loaded))
+            ref_ok = np.isfinite(row["u"]).all(axis=1)  # converged folds, resolved or not
+            ref = np.where(ref_ok[:, None], row["u"], 0.0)
+            if on_row is not None:
+                on_row(r, K, loaded)
+        return done
+
+    bounds = np.linspace(0, K, chunks + 1).round().astype(int)
+    with ThreadPoolExecutor(max_workers=chunks, thread_name_prefix="fold-rows") as pool:
+        parts = pool.map(sweep_rows, [range(a, b) for a, b in zip(bounds[:-1], bounds[1:])])
+        done = {r: v for part in parts for r, v in part.items()}
+    rows, loaded_rows = [done[r][0] for r in range(K)], [done[r][1] for r in range(K)]
     back = np.argsort(order)  # sweep order -> grid order
     grid = {k: np.stack([row[k] for row in rows])[:, back] for k in ("fold", "status", "mu", "amplitude",
                                                                       "newton_steps")}
@@ -340,4 +360,4 @@ def fold_window_map(Kr_bar, beta0, settings: FoldWindowSettings | None = None, *
             "info": {"key": key, "store_key": key, "settings": settings.settings(), "num_tiles": K,
                      "computed": [r for r in range(K) if not loaded_rows[r]],
                      "loaded": [r for r in range(K) if loaded_rows[r]], "tile_size": B, "num_devices": 1,
-                     "devices": [str(jax.devices()[0])]}}
+                     "workers": chunks, "devices": [str(jax.devices()[0])]}}
