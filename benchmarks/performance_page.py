@@ -266,8 +266,13 @@ def _fold_window(rec) -> list:
         f"Window map from fold curves (`maps.fold_window_map`, {f['shooting']}) on {g['Kr_bar'][2]} x "
         f"{g['beta0'][2]} points (`Kr_bar` {g['Kr_bar'][0]:g}-{g['Kr_bar'][1]:g} log, `beta0` "
         f"{g['beta0'][0]:g}-{g['beta0'][1]:g}): cold {sec(f['cold_s'])}, warm {sec(f['warm_s'])}, "
-        f"**{f['warm_points_per_s']:.2f} points/s** (target {f['target_points_per_s']:g}), "
-        f"{f['speedup_vs_per_point_warm']:.0f}x the per-point route in the same run; "
+        f"**{f['warm_points_per_s']:.2f} points/s** (target {f['target_points_per_s']:g})"
+        + (f" with the rows in {f['workers']} chunks on as many threads; one thread "
+           f"{sec(f['one_thread_warm_s'])}, {f['one_thread_points_per_s']:.2f} points/s ("
+           f"{'the same statuses' if f['one_thread_same_statuses'] else 'other statuses'}, folds equal to "
+           f"{sci(f['one_thread_max_abs_diff'])})"
+           if "workers" in f else "")
+        + f"; {f['speedup_vs_per_point_warm']:.0f}x the per-point route in the same run; "
         f"{f['newton_steps_per_point']:.2f} Newton steps a point; folds equal to the per-point route's "
         f"to {sci(f['max_abs_diff_vs_per_point'])} at the points both compute; statuses {f['counts']}.",
         "",
