@@ -10,6 +10,7 @@ import pytest
 
 from bistrip_jax import analysis
 from bistrip_jax.base_state import RingParameters
+from bistrip_jax.model import state as st
 from bistrip_jax.solvers import NewtonOptions, Shooting, solve_ring
 from bistrip_jax.solvers._block_linear import (
     BlockLayout,
@@ -75,6 +76,59 @@ def test_structured_solve_equals_dense_solve(Kr_bar, beta0, M, family):
     print(Kr_bar, M, family, "cond", cond, "block vs dense", err)
     assert err <= 1e3 * cond * EPS
     assert float(jnp.max(jnp.abs(J @ x - rhs))) <= 1e3 * EPS * scale * float(jnp.max(jnp.abs(x)))
+
+
+@pytest.mark.parametrize("Kr_bar, beta0, M, family", [(155.0, 0.535, 16, "ridge"), (40.0, 0.9, 16, "centerline")])
+def test_transposed_structured_solve_equals_the_dense_transposed_solve(Kr_bar, beta0, M, family):
+    """`BlockShooting.transpose` (the adjoint of a Newton step's solve) solves with `J^T`:
+    equal to `jnp.linalg.solve(J.T, rhs)` within the backward-stable bound of the forward
+    solve above (`cond(J) eps` times a modest factor), its residual at round-off; and
+    transposing twice gives back the forward solve."""
+    p, sh, z = _point(Kr_bar, beta0, M, family)
+    op, _, _ = _linear_map(z, p, sh, family)
+    J = shooting_jacobian(z, p, sh, family_code(family))
+    rhs = jax.random.normal(jax.random.PRNGKey(7), z.shape)
+    solver = BlockShooting(M)
+    state = solver.init(op, {})
+    t_state, t_opts = solver.transpose(state, {})
+    x = solver.compute(t_state, rhs, t_opts)[0]
+    xd = jnp.linalg.solve(J.T, rhs)
+    cond = float(jnp.linalg.cond(J))
+    assert float(jnp.max(jnp.abs(x - xd)) / jnp.max(jnp.abs(xd))) <= 1e3 * cond * EPS
+    scale = float(jnp.max(jnp.abs(J)))
+    assert float(jnp.max(jnp.abs(J.T @ x - rhs))) <= 1e3 * EPS * scale * float(jnp.max(jnp.abs(x)))
+    back = solver.compute(solver.transpose(t_state, {})[0], rhs, {})[0]
+    np.testing.assert_array_equal(np.asarray(back), np.asarray(solver.compute(state, rhs, {})[0]))
+
+
+def test_reverse_mode_through_a_block_route_newton_equals_the_dense_route():
+    """`jax.grad` of a functional of a ring solution (the sum of squares of `beta` at the
+    nodes) in `beta_n`, through `optimistix.Newton` with the structured solver
+    (the implicit function theorem's adjoint solve is `BlockShooting.transpose`), equals
+    the same gradient with the dense LU: both differentiate the same converged solution
+    (Newton to 1e-12), so they agree to ~1e-9 relative (the adjoint solves' round-off
+    times the Jacobian's condition number, 1e4-1e5 here)."""
+    import optimistix as optx
+
+    sh = Shooting(num_segments=32)  # the default scene's
+    p0 = RingParameters(155.0, 0.535, 0.18)
+    z0 = sh.pack(solve_ring(p0, seed="ridge", n=2, amplitude=0.05, shooting=sh).nodes, p0)  # a buckled ring
+    w = family_code("ridge")
+
+    def functional(beta_n, solver):
+        p = RingParameters(155.0, 0.535, beta_n)
+        sol = optx.root_find(lambda z, _: shooting_residual(z, p, sh, w),
+                             optx.Newton(rtol=1e-12, atol=1e-12, linear_solver=solver), z0, max_steps=30,
+                             adjoint=optx.ImplicitAdjoint(linear_solver=solver))
+        nodes = sh.unpack(sol.value, p).nodes
+        return jnp.sum(nodes[:, st.BETA] ** 2)
+
+    beta_n = jnp.asarray(0.181)
+    g_block = float(jax.grad(functional)(beta_n, BlockShooting(32)))
+    g_dense = float(jax.grad(functional)(beta_n, lx.LU()))
+    print("grad block", g_block, "dense", g_dense)
+    assert np.isfinite(g_block) and abs(g_block) > 0
+    assert abs(g_block - g_dense) <= 1e-9 * abs(g_dense)
 
 
 def test_condensation_by_transition_products_fails_on_the_stiff_ring():

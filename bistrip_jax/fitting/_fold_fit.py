@@ -199,7 +199,7 @@ def _start_guesses(Kr_bar, beta0, family, n, shooting, start, max_points):
                              f"Kr_bar_init = {Kr_bar:g} ({c.end_reason}): pass a start fold closer to it.")
         y = _solve_one(np.array([Kr_bar, bs]), _at_u(c, Kr_bar), args)
     params = RingParameters(Kr_bar, bs, float(y[-1]))
-    args = fold_args(params, shooting, family, y)
+    args = fold_args(params, shooting, family, y, n=n)
     guesses = np.empty((beta0.shape[0], y.shape[0]))
     guesses[beta0 == bs] = y
     for sel, to in ((beta0 < bs, lo), (beta0 > bs, hi)):
@@ -434,7 +434,7 @@ def fold_fit_curve(fit: FoldFit, beta0_range=None, *, shooting: Shooting | None 
     sh = default_fold_shooting() if shooting is None else shooting
     y = np.asarray(fit.folds[k])
     params = RingParameters(float(fit.Kr_bar), float(b0[k]), float(y[-1]))
-    args = fold_args(params, sh, fit.family, y)
+    args = fold_args(params, sh, fit.family, y, n=fit.n)
     if lo < b0[k]:  # start at the lower end so that one curve covers the range
         c = fold_curve(params, fit.family, fit.n, vary="beta0", to=lo, at=[lo], shooting=sh, max_points=max_points,
                        start=(y, args))
@@ -442,7 +442,7 @@ def fold_fit_curve(fit: FoldFit, beta0_range=None, *, shooting: Shooting | None 
             raise ValueError(f"the fold curve does not reach beta0 = {lo:g} ({c.end_reason}).")
         y = _solve_one(np.array([float(fit.Kr_bar), lo]), _at_u(c, lo), args)
         params = RingParameters(float(fit.Kr_bar), lo, float(y[-1]))
-        args = fold_args(params, sh, fit.family, y)
+        args = fold_args(params, sh, fit.family, y, n=fit.n)
     to = hi if hi > params.beta0 else float(params.beta0) + 1e-3
     return fold_curve(params, fit.family, fit.n, vary="beta0", to=to, at=list(np.unique(b0)), shooting=sh,
                       max_points=max_points, start=(y, args))

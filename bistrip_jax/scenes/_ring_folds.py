@@ -82,6 +82,7 @@ class FoldArgs(eqx.Module):
     - `shooting`: the discretisation.
     - `border_b`, `border_c` `(N,)`: the bordering vectors (module docstring).
     - `parameter`: the continued parameter, `"Kr_bar"` or `"beta0"` (static).
+    - `n`: the wavenumber of the branch (static): the mode of :func:`fold_amplitude`.
     """
 
     params: RingParameters
@@ -90,6 +91,7 @@ class FoldArgs(eqx.Module):
     border_b: jax.Array
     border_c: jax.Array
     parameter: str = eqx.field(static=True, default="beta0")
+    n: int = eqx.field(static=True, default=2)
 
     def __check_init__(self):
         if self.parameter not in FOLD_PARAMETERS:
@@ -168,16 +170,18 @@ def fold_residual(u, p, args: FoldArgs):
     return fold_system(u, args.theta(p), args)
 
 
-def fold_args(params: RingParameters, shooting: Shooting, family: str, y, parameter: str = "beta0") -> FoldArgs:
+def fold_args(params: RingParameters, shooting: Shooting, family: str, y, parameter: str = "beta0",
+              n: int = 2) -> FoldArgs:
     """The :class:`FoldArgs` whose border vectors are the left and right null vectors of
-    `F_z` at `y = (z, beta_n)` (a fold, or a point near one: host SVD, once)."""
+    `F_z` at `y = (z, beta_n)` (a fold, or a point near one: host SVD, once), for the branch
+    of wavenumber `n`."""
     fam = family_code(family)
     x = jnp.concatenate([jnp.asarray(y), jnp.stack([jnp.asarray(params.Kr_bar, float),
                                                      jnp.asarray(params.beta0, float)])])
     J = np.asarray(_jacobian(x, shooting, fam))
     U, _, Vt = np.linalg.svd(J[:, :-3])
     return FoldArgs(params=params, family=fam, shooting=shooting, border_b=jnp.asarray(U[:, -1]),
-                    border_c=jnp.asarray(Vt[-1]), parameter=parameter)
+                    border_c=jnp.asarray(Vt[-1]), parameter=parameter, n=int(n))
 
 
 _jacobian = export_jit(lambda x, sh, family: _jacobian_and_F(x, sh, family)[0])
@@ -215,12 +219,21 @@ def fold_beta_n(Kr_bar, beta0, y0, args: FoldArgs):
 
 
 def fold_amplitude(y, theta, args: FoldArgs):
-    """Signed amplitude of the buckled shape at a point of the fold system: `beta(0)`
-    minus the mean of `beta` over the segment starts (0 on the circle; the ridge branch
-    has `s = 0` at a maximum of `beta`, :func:`scenes.ring.switch_amplitude`)."""
+    r"""Signed amplitude of the buckled shape at a point of the fold system: the cosine
+    coefficient of the mode `args.n` of `beta` over the `M` segment starts,
+    $A = \frac{2}{M}\sum_k \beta_k \cos(n s_k)$ (0 on the circle; positive on the ridge
+    branch, which has `s = 0` at a maximum of `beta`, :func:`scenes.ring.switch_amplitude`).
+
+    It is an odd function of the branch's amplitude `alpha`: the shift of the ring by
+    `L / (2 n)` maps the branch's `alpha` to `-alpha` and `cos(n s)` to `-cos(n s)` (on the
+    nodes exactly when `2 n` divides `M`), so the parameters of the fold are even functions
+    of `A`, with no `A^3` term (which `beta(0) - mean(beta)`, the even harmonics included,
+    has): the degenerate point's extrapolation in `A^2` (:func:`locate_degenerate`) errs by
+    `O(A^6)`."""
     params = RingParameters(theta[0], theta[1], y[-1])
     beta = args.shooting.unpack(y[:-1], params).nodes[:, st.BETA]
-    return beta[0] - jnp.mean(beta)
+    M = beta.shape[0]
+    return 2.0 / M * beta @ jnp.cos(2.0 * jnp.pi * args.n * jnp.arange(M, dtype=beta.dtype) / M)
 
 
 #: the fold curve stops where the fold's amplitude (:func:`fold_amplitude`) falls below
@@ -228,7 +241,7 @@ def fold_amplitude(y, theta, args: FoldArgs):
 #: (:func:`locate_degenerate`).  The fold system has a second solution curve there (the
 #: circle at its threshold), which the continuation's corrector meets: on the default
 #: scene's beta0 curve its steps stalled at amplitude ~3e-4 (measured)
-DEGENERATE_APPROACH = 5e-3
+DEGENERATE_APPROACH = 1e-2
 
 #: the amplitudes, as fractions of the last point's, of the fixed-amplitude fold solves
 #: from which the degenerate point is extrapolated (`p` and `beta_n` are even in the
@@ -422,12 +435,12 @@ def start_fold(params: RingParameters, shooting: Shooting, family: str = "ridge"
             f"has no fold ({why}; branch end: {br.end_reason}).")
     i = int(np.argmin(np.abs(br.beta_n - br.folds[0])))
     y0 = np.concatenate([br.u[i], [br.folds[0]]])
-    args = fold_args(params, shooting, family, y0)
+    args = fold_args(params, shooting, family, y0, n=n)
     theta = jnp.asarray([float(params.Kr_bar), float(params.beta0)])
     y, ok = solve_fold(theta, jnp.asarray(y0), args)
     if not bool(ok):
         raise ValueError(f"the fold system did not converge from the branch's fold at beta_n = {br.folds[0]:.8f}.")
-    return np.asarray(y), fold_args(params, shooting, family, y)
+    return np.asarray(y), fold_args(params, shooting, family, y, n=n)
 
 
 def _solve_at(curve_u, curve_p, value, args: FoldArgs):
@@ -471,7 +484,7 @@ def fold_curve(params: RingParameters, family: str = "ridge", n: int = 2, vary: 
     sh = default_fold_shooting() if shooting is None else shooting
     y0, args = start_fold(params, sh, family, n) if start is None else start
     args = FoldArgs(params=args.params, family=args.family, shooting=args.shooting, border_b=args.border_b,
-                    border_c=args.border_c, parameter=vary)
+                    border_c=args.border_c, parameter=vary, n=args.n)
     problem = fold_problem(args)
     span = abs(to - p0)
     alg = fold_algorithm(sh, span, max_points)

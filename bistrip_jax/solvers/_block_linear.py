@@ -239,6 +239,18 @@ class BlockFactorisation(eqx.Module):
         return jnp.concatenate([y0, Y.ravel(), YL, b])
 
 
+class TransposedFactorisation(eqx.Module):
+    """The transpose of a :class:`BlockFactorisation`'s matrix: :meth:`solve` is the
+    transpose of the structured solve (a linear map of the right-hand side:
+    `jax.linear_transpose` runs its scans, orthogonal factors and triangular solves
+    backwards), `x` with `matrix^T @ x = rhs` in the same `O(M (2m + q)^2)`."""
+
+    factorisation: BlockFactorisation
+
+    def solve(self, rhs):
+        return jax.linear_transpose(self.factorisation.solve, rhs)(rhs)[0]
+
+
 def factorise(system: BlockSystem) -> BlockFactorisation:
     """The structured QR of `system` (module docstring).
 
@@ -332,13 +344,17 @@ class BlockShooting(lx.AbstractLinearSolver):
         system = blocks_from_linear_map(operator.mv, operator.transpose().mv, self.layout(n_in), dtype)
         return factorise(system)
 
-    def compute(self, state: BlockFactorisation, vector, options: dict[str, Any]):
+    def compute(self, state, vector, options: dict[str, Any]):
         x = state.solve(vector)
         result = lx.RESULTS.where(jnp.all(jnp.isfinite(x)), lx.RESULTS.successful, lx.RESULTS.singular)
         return x, result, {}
 
     def transpose(self, state, options):
-        raise NotImplementedError("BlockShooting has no transposed solve (use lineax.LU for adjoints).")
+        """The solve with the transposed matrix, for adjoints (reverse mode through a
+        Newton on this solver: `lineax`'s transpose rule of `linear_solve`)."""
+        if isinstance(state, TransposedFactorisation):
+            return state.factorisation, options
+        return TransposedFactorisation(state), options
 
     def conj(self, state, options):
         return state, options
