@@ -127,20 +127,37 @@ def test_a2_is_the_curvature_of_the_computed_branch(scene):
     assert circle_criticality(params, "centerline", 2, SHOOTING).criticality == "supercritical"
 
 
-@pytest.mark.slow  # the jacfwd program's compile: > 20 min and > 14 GB on the 2-core machine (docs/criticality.md)
-def test_jacfwd_of_a2_equals_central_differences():
-    """d a2 / d(Kr_bar, beta0) by jax.jacfwd against central differences with steps h = 1e-3
-    (Kr_bar) and 1e-5 (beta0): their truncation error a2''' h^2 / 6 and round-off 1e-13 / h
-    (a2 is computed to ~1e-13, its closed-form threshold to 1e-16) are both below 1e-6
-    relative."""
-    f = lambda x: circle_criticality(RingParameters(x[0], x[1], x[1]), "ridge", 2, SHOOTING).a2
-    x = jnp.array([155.0, 0.535])
-    d = np.asarray(jax.jacfwd(f)(x))
-    for i, h in enumerate((1e-3, 1e-5)):
-        e = np.zeros(2)
-        e[i] = h
-        fd = (float(f(x + e)) - float(f(x - e))) / (2 * h)
-        assert abs(d[i] - fd) <= 1e-6 * abs(fd), (i, d[i], fd)
+@pytest.mark.slow  # one compile of the third-order reduction's JVP: 394 s at load 4 on 2 cores, 2.1 GB
+def test_jvp_of_a2_equals_central_differences():
+    """d a2 / d(Kr_bar, beta0) by forward mode (`jax.jvp` through the closed-form threshold,
+    the circle, the bordered solves and the nested `jvp`s of the reduction; one program for
+    both directions, the tangent an argument) against central differences.  On a small
+    discretisation (Kr_bar = 20: Tsit5, 16 segments x 8 steps; the default scene's
+    Dopri8 32 x 8 program did not finish compiling, docs/criticality.md).  The central
+    difference errs by its truncation (third derivative times h^2 / 6) plus a2's round-off
+    over h: measured at h = 0.02 in Kr_bar 4e-8 absolute (6.4e-7 relative); the tolerance
+    is 1e-5 relative at both steps h and h / 2 (h = 1e-3 in beta0)."""
+    sh = Shooting(num_segments=16, steps_per_segment=8)
+    x0 = (20.0, 0.535)
+
+    def a2(K, b):
+        return circle_criticality(RingParameters(K, b, b), "ridge", 2, sh).a2
+
+    value = jax.jit(a2)
+    slope = jax.jit(lambda K, b, tK, tb: jax.jvp(a2, (K, b), (tK, tb))[1])
+    for i, h in enumerate((0.02, 1e-3)):  # Kr_bar, beta0
+        t = [0.0, 0.0]
+        t[i] = 1.0
+        d = float(slope(*x0, *t))
+        fds = []
+        for step in (h, h / 2):
+            up, down = list(x0), list(x0)
+            up[i] += step
+            down[i] -= step
+            fds.append((float(value(*up)) - float(value(*down))) / (2 * step))
+        print("direction", i, "jvp", d, "central differences", fds)
+        for fd in fds:
+            assert abs(d - fd) <= 1e-5 * abs(fd), (i, d, fds)
 
 
 @pytest.mark.slow

@@ -117,7 +117,7 @@ BETA0_DEGENERATE = 0.27214
 def test_degenerate_point_and_quadratic_rate(default_start):
     """The curve in beta0 down from the default scene ends at the degenerate point, whose
     beta_n is the circle's threshold there (the fold meets the branch point: 1e-8, the
-    extrapolation's error from amplitudes ~4e-3 being O(A^6)); next to it the window width
+    extrapolation's error from amplitudes 8e-3 .. 4e-3 being O(A^6)); next to it the window width
     grows like the square of the distance (the measured exponent of width against
     beta0 - beta0* over [2e-3, 1.6e-2] within 0.1 of 2: the next term of the width is
     O(distance^3))."""
@@ -133,12 +133,29 @@ def test_degenerate_point_and_quadratic_rate(default_start):
     slope = np.polyfit(np.log(curve.at_beta0 - d["beta0"]), np.log(width), 1)[0]
     assert abs(slope - 2.0) < 0.1, slope
     # the other route: a2 = 0 along the threshold curve (Lyapunov-Schmidt, same discretisation).
-    # Measured on Dopri8 32 x 8: beta0* = 0.2721398869 (a2 = 0) and 0.27214022 (fold curve,
-    # extrapolated to zero amplitude from folds at amplitudes ~4e-3), 3.3e-7 apart: the
-    # tolerance 1e-6 is three times that, well below the 1e-5 to which each route is pinned above
+    # Measured on Dopri8 32 x 8: beta0* = 0.2721398869 (a2 = 0) and 0.2721398914 (fold curve,
+    # extrapolated in A^2 to zero amplitude from folds at amplitudes 8e-3 .. 4e-3, error O(A^6)),
+    # 4.5e-9 apart: the tolerance 5e-8 is ten times that
     by_a2 = degenerate_point(params, "ridge", 2, vary="beta0", bracket=(0.2, 0.3), shooting=default_fold_shooting())
-    assert abs(by_a2["beta0"] - d["beta0"]) < 1e-6, (by_a2, d)
-    assert abs(by_a2["beta_n"] - d["beta_n"]) < 1e-6, (by_a2, d)
+    assert abs(by_a2["beta0"] - d["beta0"]) < 5e-8, (by_a2, d)
+    assert abs(by_a2["beta_n"] - d["beta_n"]) < 5e-8, (by_a2, d)
+
+
+@pytest.mark.slow
+def test_degenerate_point_in_kr_bar_agrees_with_a2(default_start):
+    """The curve in Kr_bar down from the default scene (beta0 = 0.535 held) ends at the
+    degenerate point too, and it is where a2 changes sign along the threshold curve in
+    Kr_bar (docs/criticality.md: 44.23537387).  Measured: 44.23537391 (fold curve), 4e-8
+    from the a2 route; the tolerance 1e-6 relative is 25 times that."""
+    params, start = default_start
+    curve = fold_curve(params, vary="Kr_bar", to=30.0, start=start, max_points=120)
+    d = curve.degenerate
+    assert d is not None, curve.end_reason
+    assert d["beta0"] == 0.535 and curve.end_reason.startswith("degenerate point at Kr_bar")
+    by_a2 = degenerate_point(params, "ridge", 2, vary="Kr_bar", bracket=(40.0, 80.0), shooting=default_fold_shooting())
+    assert abs(by_a2["Kr_bar"] - d["Kr_bar"]) < 1e-6 * by_a2["Kr_bar"], (by_a2, d)
+    assert abs(by_a2["beta_n"] - d["beta_n"]) < 1e-7, (by_a2, d)
+    assert abs(d["beta_n"] - float(ridge_threshold(d["Kr_bar"], 0.535, 2))) < 1e-10
 
 
 @pytest.mark.slow

@@ -267,8 +267,9 @@ def circle_criticality(params: RingParameters, family: str, n: int = 2, shooting
     `(params.Kr_bar, params.beta0)` (`params.beta_n` is not used): the Lyapunov-Schmidt
     coefficient `a2` on the shooting system (module docstring, ``docs/criticality.md``).
     One jitted program per discretisation (family and `n` are traced); traced in
-    `(Kr_bar, beta0)`, so `jax.jacfwd` applies, but its program did not finish compiling on
-    2 cores (``docs/criticality.md``).
+    `(Kr_bar, beta0)`, so forward mode applies: `jax.jvp` equals central differences to
+    6.4e-7 on Tsit5 16 x 8 (394 s to compile on 2 cores); with Dopri8 32 x 8 the
+    `jax.jacfwd` program did not finish compiling (``docs/criticality.md``).
 
     **Arguments:**
 

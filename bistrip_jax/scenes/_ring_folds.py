@@ -32,13 +32,16 @@ turns supercritical.  Near it `beta_n - beta_thr = a2 A^2 + a4 A^4` with `a2 -> 
 The fold curve stops where the fold's amplitude falls below `DEGENERATE_APPROACH` (next
 to the crossing with the circle's curve, whose singular Jacobian stalls the corrector), and
 the degenerate point is extrapolated to zero amplitude from folds solved at three fixed
-amplitudes (`p` and `beta_n` are even in the amplitude).
+amplitudes (`p` and `beta_n` are even in the amplitude of :func:`fold_amplitude`).
 
 Measured (Dopri8 32 x 8, 2 shared CPU cores): the ridge `n = 2` curve of the default scene
 in `beta0` at `Kr_bar = 155` runs from the fold 0.19560871068 at `beta0 = 0.535` (the
-diagram's) down to the degenerate point `beta0 = 0.27214022`, `beta_n = 0.02439231`, whose
-`beta_n` is the closed-form threshold there to 3e-10; the width at distances 2e-3 to
-1.6e-2 from it grows with exponent 2.02 (`tests/test_fold_curve.py`, slow).  Towards
+diagram's) down to the degenerate point `beta0 = 0.27213989`, `beta_n = 0.02439221`, whose
+`beta_n` is the closed-form threshold there and whose `beta0` is the zero of `a2`
+(`scenes.degenerate_point`, 0.2721398869) to 5e-9 (to 2e-9 when the curve is asked to
+stop at `beta0 = 0.25`); the width at distances 2e-3 to 1.6e-2 from it grows with
+exponent 2.02 (`tests/test_fold_curve.py`, slow).  The curve in `Kr_bar` at `beta0 =
+0.535` ends at `Kr_bar = 44.23537391`, the zero of `a2` 44.23537387.  Towards
 larger `beta0` the window widens (0.061 at `beta0 = 0.8`).  One fold solve from a
 neighbour's fold (`beta0` 0.01 away) took 0.95 s warm with Tsit5 32 x 8, 4.6 s with
 Dopri8 32 x 8.
