@@ -97,3 +97,27 @@ def test_n3_ridge_branch_changes_stability_only_at_its_fold():
     lo, hi = sorted(change["between"])
     assert lo - 1e-3 <= fold <= hi + 1e-3, (fold, change)  # the two points about the fold
     assert summary["num_unresolved"] >= raw_flips
+
+
+@pytest.mark.slow  # the adaptive n = 3 ridge branch and its stability: 132 s on 2 cores at load 3
+def test_n3_ridge_branch_on_the_adaptive_mesh_is_resolved_everywhere():
+    """`bistrip diagram --n 3 --mesh adaptive`: the mesh follows the localising profile past
+    the fold, so the whole branch to beta_n = -0.2 has |mu| <= 1e-6 (measured: 3.5e-7 at
+    most, 64 points), every point is resolved and polished, and the count of unstable
+    directions changes exactly once, 3 -> 2 at the fold, where the third-lowest eigenvalue
+    goes through zero (docs/stability.md): no raw flip anywhere."""
+    from bistrip_jax.solvers import MeshAdaptation
+
+    params = RingParameters(155.0, 0.535, 0.535)
+    d = ring_diagram(params, DiagramSettings(families=("ridge",), ns=(3,), workers=1, max_points=200,
+                                             mesh=MeshAdaptation()))
+    b, s = d.branches[0], d.stability[0]
+    assert float(b.beta_n[-1]) <= -0.2 + 1e-9, b.end_reason  # the whole range
+    assert np.max(np.abs(b.mu)) <= STABILITY_MU_TOL
+    assert np.all(s.resolved) and np.all(s.polished)
+    assert int(np.sum(np.diff(s.num_unstable) != 0)) == 1
+    (change,) = s.summary(b.beta_n)["changes"]
+    assert (change["unstable_before"], change["unstable_after"]) == (3, 2)
+    (fold,) = b.folds
+    lo, hi = sorted(change["between"])
+    assert lo - 1e-3 <= fold <= hi + 1e-3, (fold, change)
