@@ -214,6 +214,7 @@ from .scenes import (  # noqa: E402
     FoldArgs as FoldArgs,
     FoldCurve as FoldCurve,
     default_fold_shooting as default_fold_shooting,
+    fold_amplitude as fold_amplitude,
     fold_args as fold_args,
     fold_beta_n as fold_beta_n,
     fold_curve as fold_curve,

@@ -26,6 +26,7 @@ from ._ring_folds import (
     FoldArgs,
     FoldCurve,
     default_fold_shooting,
+    fold_amplitude,
     fold_args,
     fold_beta_n,
     fold_curve,
