@@ -57,6 +57,15 @@ def write_json(path, obj) -> Path:
     return path
 
 
+def write_csv(path, columns: dict) -> Path:
+    """The 1-D arrays `columns` (name -> values, one length) as a CSV file with a header row,
+    full precision (`%.17g`: every float64 read back exactly)."""
+    path = Path(path)
+    np.savetxt(path, np.column_stack([np.asarray(v) for v in columns.values()]), delimiter=",",
+               header=",".join(columns), comments="", fmt="%.17g")
+    return path
+
+
 def error(message: str) -> None:
     """``bistrip: error: <message>`` on stderr, like argparse."""
     print(f"bistrip: error: {message}", file=sys.stderr)

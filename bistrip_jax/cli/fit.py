@@ -279,9 +279,8 @@ def run_fold(args) -> int:
                "data": str(args.data)}
     curve = fold_fit_curve(fit) if summary["converged"] else None
     out = _common.ensure_out_dir(args.out)
-    cols = np.column_stack([data["beta0"], data["beta_n"], np.asarray(fit.beta_n_model), np.asarray(fit.residuals)])
-    np.savetxt(out / "fold_fit.csv", cols, delimiter=",", header="beta0,beta_n,beta_n_model,residual",
-               comments="", fmt="%.17g")
+    _common.write_csv(out / "fold_fit.csv", {"beta0": data["beta0"], "beta_n": data["beta_n"],
+                                              "beta_n_model": fit.beta_n_model, "residual": fit.residuals})
     if curve is not None:
         from ..plotting import close_figure, ensure_backend, plot_fold_fit
 

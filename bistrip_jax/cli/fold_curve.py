@@ -55,9 +55,8 @@ def _write(out, curve, rec):
                   threshold=curve.threshold, width=curve.beta_n - curve.threshold, at_Kr_bar=curve.at_Kr_bar,
                   at_beta0=curve.at_beta0, at_beta_n=curve.at_beta_n, at_I_r=curve.at_I_r)
     np.savez(out / "fold_curve.npz", **arrays)
-    cols = ("Kr_bar", "beta0", "beta_n", "I_r", "threshold", "width")
-    np.savetxt(out / "fold_curve.csv", np.column_stack([arrays[c] for c in cols]), delimiter=",",
-               header=",".join(cols), comments="", fmt="%.17g")
+    _common.write_csv(out / "fold_curve.csv",
+                      {c: arrays[c] for c in ("Kr_bar", "beta0", "beta_n", "I_r", "threshold", "width")})
     from ..plotting import close_figure, plot_fold_curve
 
     fig = plot_fold_curve(curve)

@@ -80,8 +80,7 @@ def _write(out, pm, rec):
     _common.write_json(out / "phase_map.json", rec)
     arrays = {c: getattr(pm, c) for c in COLUMNS}
     np.savez(out / "phase_map.npz", labels=pm.labels, beta_n=pm.beta_n, **arrays)
-    np.savetxt(out / "phase_map.csv", np.column_stack([arrays[c] for c in COLUMNS]), delimiter=",",
-               header=",".join(COLUMNS), comments="", fmt="%.17g")
+    _common.write_csv(out / "phase_map.csv", {c: arrays[c] for c in COLUMNS})
     from ..plotting import close_figure, plot_phase_map
 
     fig = plot_phase_map(pm)
