@@ -159,9 +159,11 @@ from .solvers import (  # noqa: E402
 # continuation: pseudo-arclength on a residual F(u, p), folds, branch points (physics-free)
 from .continuation import (  # noqa: E402
     AbstractCorrector as AbstractCorrector,
+    BlockJacobian as BlockJacobian,
     Branch as Branch,
     ChordCorrector as ChordCorrector,
     ContinuationProblem as ContinuationProblem,
+    DenseJacobian as DenseJacobian,
     Detection as Detection,
     FoldPoint as FoldPoint,
     NewtonCorrector as NewtonCorrector,

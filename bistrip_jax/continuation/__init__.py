@@ -6,8 +6,9 @@ Pseudo-arclength with a weighted norm on top of `optimistix.Newton` / `optimisti
 detection and location (singular values, null vectors, null-space dimension), branch
 switching, and a fixed-shape `lax.scan` variant for `jax.vmap`. Forward-mode autodiff only.
 
-Modules, each importing only those before it: `problem` (the residual and the algebra on
-`x = (u, p)`), `correctors`, `algorithm` (`PseudoArclength` and its settings), `branch`
+Modules, each importing only those before it: `jacobian` (how `[F_u F_p]` is held and
+solved with: dense, or the blocks of a multiple-shooting layout, `O(M)`), `problem` (the
+residual and the algebra on `x = (u, p)`), `correctors`, `algorithm` (`PseudoArclength` and its settings), `branch`
 (results), `step` (the jitted step), `special_points`, `pseudo_arclength` (the drivers),
 `switching`.
 """
@@ -15,6 +16,7 @@ Modules, each importing only those before it: `problem` (the residual and the al
 from ._algorithm import Detection, NewtonSettings, PseudoArclength, StepControl
 from ._branch import RESULTS, Branch, SpecialPoint, count_sign_changes, fold_mask
 from ._correctors import AbstractCorrector, ChordCorrector, NewtonCorrector
+from ._jacobian import BlockJacobian, DenseJacobian
 from ._problem import ContinuationProblem
 from ._pseudo_arclength import continue_branch, continue_branch_fixed
 from ._special_points import FoldPoint, find_special_points, first_fold, locate_fold
@@ -23,9 +25,11 @@ from ._switching import switch_branch
 __all__ = [
     "RESULTS",
     "AbstractCorrector",
+    "BlockJacobian",
     "Branch",
     "ChordCorrector",
     "ContinuationProblem",
+    "DenseJacobian",
     "Detection",
     "FoldPoint",
     "NewtonCorrector",

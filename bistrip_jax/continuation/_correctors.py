@@ -13,21 +13,21 @@ from typing import ClassVar
 import equinox as eqx
 import jax
 import jax.numpy as jnp
-import lineax as lx
 import optimistix as optx
 from equinox import AbstractClassVar
 
 from ._problem import all_finite
 
 
-def _root_find(fn, y0, newton, method, max_steps):
+def _root_find(fn, y0, newton, method, max_steps, linear_solver):
     """`method` (`optimistix.Newton` or `optimistix.Chord`) on `fn(y) = 0` from `y0` with
-    the tolerances of `newton` (a `NewtonSettings`), without a check of its own.
+    the tolerances of `newton` (a `NewtonSettings`) and the `lineax` `linear_solver` of the
+    problem's route, without a check of its own.
 
     **Returns:** `(y, num_steps, converged)`: `converged` is optimistix's verdict (a small
     step and a small residual at the *previous* iterate) and a finite `y`.
     """
-    solver = method(rtol=newton.rtol, atol=newton.atol, linear_solver=lx.LU())
+    solver = method(rtol=newton.rtol, atol=newton.atol, linear_solver=linear_solver)
     sol = optx.root_find(lambda y, _: fn(y), solver, y0, None, max_steps=max_steps, throw=False)
     y = sol.value
     return y, sol.stats["num_steps"], (sol.result == optx.RESULTS.successful) & all_finite(y)
@@ -40,12 +40,13 @@ def _bordered(F, normal, anchor):
     return G
 
 
-def with_fixed_jacobian(F, J):
+def with_fixed_jacobian(F, J, mv=jnp.matmul):
     """`F` whose derivative is replaced by the fixed matrix `J` (`F` itself is unchanged):
     optimistix's Chord then iterates with `J` instead of forming a Jacobian of its own.
 
-    `F: R^{N+1} -> R^N`, `J` `(N, N + 1)`. Used by the chord corrector with `J` the
-    Jacobian at the last point of the branch, which the tangent already computed."""
+    `F: R^{N+1} -> R^N`, `J` `(N, N + 1)` (or any form with `mv(J, dx) = J dx`: the blocks
+    of `BlockJacobian`). Used by the chord corrector with `J` the Jacobian at the last
+    point of the branch, which the tangent already computed."""
 
     @jax.custom_jvp
     def G(x, J):
@@ -55,7 +56,7 @@ def with_fixed_jacobian(F, J):
     def _jvp(primals, tangents):
         x, J = primals
         dx, _ = tangents
-        return F(x), J @ dx
+        return F(x), mv(J, dx)
 
     return lambda x: G(x, J)
 
@@ -66,18 +67,20 @@ def newton_correct(problem, newton, x0, normal, anchor):
 
     **Returns:** `(x, num_steps, converged)`.
     """
-    return _root_find(_bordered(problem.F, normal, anchor), x0, newton, optx.Newton, newton.max_steps)
+    return _root_find(_bordered(problem.F, normal, anchor), x0, newton, optx.Newton, newton.max_steps,
+                      problem.linear_algebra.linear_solver())
 
 
 def chord_correct(problem, newton, x0, normal, anchor, J, max_steps):
-    """`optimistix.Chord` with the fixed bordered matrix `[J; normal]` (one LU, no new
-    Jacobian), `J` `(N, N + 1)` a Jacobian `[F_u F_p]` near `x0`, at most `max_steps`
-    steps. No final check.
+    """`optimistix.Chord` with the fixed bordered matrix `[J; normal]` (one factorisation,
+    no new Jacobian), `J` a Jacobian `[F_u F_p]` near `x0` in the form of the problem's
+    route, at most `max_steps` steps. No final check.
 
     **Returns:** `(x, num_steps, converged)`.
     """
-    F = with_fixed_jacobian(problem.F, J)
-    return _root_find(_bordered(F, normal, anchor), x0, newton, optx.Chord, max_steps)
+    la = problem.linear_algebra
+    F = with_fixed_jacobian(problem.F, J, la.mv)
+    return _root_find(_bordered(F, normal, anchor), x0, newton, optx.Chord, max_steps, la.linear_solver())
 
 
 class AbstractCorrector(eqx.Module):

@@ -1,7 +1,9 @@
 """The continuation problem: a residual `F(u, p, args)` and the algebra on `x = (u, p)`.
 
-Only forward-mode autodiff is used (`jax.jacfwd`, `jax.jvp`): the application's residual
-goes through `diffrax` with `ForwardMode`, which has no reverse mode.
+Only forward-mode autodiff is used (`jax.jacfwd`, `jax.jvp`, `jax.linearize`): the
+application's residual goes through `diffrax` with `ForwardMode`, which has no reverse
+mode; the block route (module `jacobian`) transposes the linearisation
+(`jax.linear_transpose`), which needs only that the linearised map be linear.
 """
 
 from collections.abc import Callable
@@ -12,6 +14,7 @@ import jax
 import jax.numpy as jnp
 from jaxtyping import Array, Float, PyTree
 
+from ._jacobian import JACOBIAN_ROUTES, BlockJacobian, DenseJacobian
 
 
 class ContinuationProblem(eqx.Module):
@@ -30,24 +33,37 @@ class ContinuationProblem(eqx.Module):
       the branch stops there (reason `RESULTS.stop_condition`) when it is true, keeping the
       point, so the turning point is still bracketed and located. Use it where a branch
       retraces itself beyond a turning point.
+    - `linear_algebra`: how `J = [F_u F_p]` is held and solved with: `DenseJacobian()`
+      (default, any residual) or `BlockJacobian(num_segments)` (a multiple-shooting
+      residual, `O(M)`; module `jacobian`).
+
+    **Raises:** `ValueError` for another `linear_algebra`.
     """
 
     residual: Callable
     args: PyTree = None
     stop_condition: Callable | None = None
     stop_at_turn: Callable | None = None
+    linear_algebra: DenseJacobian | BlockJacobian = eqx.field(default_factory=DenseJacobian)
+
+    def __check_init__(self):
+        if not isinstance(self.linear_algebra, JACOBIAN_ROUTES):
+            raise ValueError("linear_algebra must be a DenseJacobian or a BlockJacobian, "
+                             f"got {self.linear_algebra!r}.")
 
     def F(self, x: Float[Array, " N1"]) -> Float[Array, " N"]:
         """`F` at `x = concatenate([u, [p]])`."""
         return self.residual(x[:-1], x[-1], self.args)
 
     def jacobian(self, x: Float[Array, " N1"]) -> Float[Array, "N N1"]:
-        """`[F_u F_p]` at `x`, shape `(N, N + 1)`, by `jax.jacfwd`."""
+        """The dense `[F_u F_p]` at `x`, shape `(N, N + 1)`, by `jax.jacfwd` (whatever the
+        route: the branch points' SVDs and checks)."""
         return jax.jacfwd(self.F)(x)
 
     def residual_and_jacobian(self, x: Float[Array, " N1"]):
-        """`([F_u F_p], F)` at `x` from one `jax.jacfwd` (the residual is its primal)."""
-        return jax.jacfwd(lambda y: (self.F(y),) * 2, has_aux=True)(x)
+        """`(J, F)` at `x`: `J` in the form of `linear_algebra` (dense: one `jax.jacfwd`,
+        the residual its primal; blocks: one `jax.linearize`)."""
+        return self.linear_algebra.linearise(self.F, x)
 
     def F_u_times(self, x, v):
         """`F_u(x) v` by one forward-mode JVP (no Jacobian formed)."""
@@ -95,41 +111,35 @@ def accepted(newton, x, Fx, normal, anchor, converged):
 def tangent(problem, x, t_ref, w):
     """Unit tangent at `x`: the null vector of `J = [F_u F_p]`, oriented along `t_ref`.
 
-    Solved from the bordered system `[[J], [(W t_ref)^T]] t = e_{N+1}` (LU), which fixes
-    `t_ref^T W t > 0`; if that is singular or non-finite (e.g. exactly at a branch
-    point) the last right singular vector of `J` is used, signed along `t_ref`.
-    Normalised to `t^T W t = 1`.
+    Solved from the bordered system `[[J], [(W t_ref)^T]] t = e_{N+1}` (the route's
+    solve), which fixes `t_ref^T W t > 0`; if that is singular or non-finite (e.g.
+    exactly at a branch point) the route's `null_direction` is used (dense: the last
+    right singular vector of `J`), signed along `t_ref`. Normalised to `t^T W t = 1`.
 
-    **Returns:** `(t, J, F(x))` (`F` from the same forward-mode pass as `J`).
+    **Returns:** `(t, J, F(x))` (`F` from the same forward-mode pass as `J`; `J` in the
+    route's form).
     """
-    J, Fx = problem.residual_and_jacobian(x)
+    la = problem.linear_algebra
+    J, Fx = la.linearise(problem.F, x)
     n1 = x.shape[0]
-    A = jnp.concatenate([J, (w * t_ref)[None, :]], axis=0)
     rhs = jnp.zeros(n1, dtype=x.dtype).at[-1].set(1.0)
-    t_lu = jnp.linalg.solve(A, rhs)
-
-    def from_svd():
-        _, _, vt = jnp.linalg.svd(J, full_matrices=True)
-        v = vt[-1]
-        return jnp.where(wdot(w, v, t_ref) < 0, -v, v)
-
-    t = jax.lax.cond(all_finite(t_lu), lambda: t_lu, from_svd)
+    t_lu = la.bordered_solve(J, w * t_ref, rhs)
+    t = jax.lax.cond(all_finite(t_lu), lambda: t_lu, lambda: la.null_direction(J, t_ref, w))
     t = t / wnorm(w, t)
     return t, J, Fx
 
 
-def branch_test_functions(J, t, w, enabled: bool):
-    """Branch-point test functions at a point with Jacobian `J` and tangent `t`.
+def branch_test_functions(problem, J, t, w, enabled: bool):
+    """Branch-point test functions at a point with Jacobian `J` (in the form of
+    `problem.linear_algebra`) and tangent `t`.
 
     **Returns:** `(sigma_min, det_sign)`: the smallest singular value of
     `J W^{-1/2}` (zero exactly where `J` loses rank, i.e. at branch points, but not at
     folds, where `F_u` alone is singular) and the sign of `det [[J], [(W t)^T]]` from
-    `slogdet` (sign only: the magnitude can under/overflow).
+    `slogdet` (sign only: the magnitude can under/overflow); NaN when not `enabled`.
     """
     if not enabled:
-        nan = jnp.array(jnp.nan, dtype=J.dtype)
+        nan = jnp.array(jnp.nan, dtype=t.dtype)
         return nan, nan
-    sv = jnp.linalg.svd(J / jnp.sqrt(w)[None, :], compute_uv=False)
-    A = jnp.concatenate([J, (w * t)[None, :]], axis=0)
-    sign, _ = jnp.linalg.slogdet(A)
-    return sv[-1], sign.astype(J.dtype)
+    la = problem.linear_algebra
+    return la.sigma_min(J, w), la.bordered_sign(J, w * t)

@@ -93,7 +93,7 @@ def fold_probe(problem, algorithm, xa, ta, s):
     x0 = xa + s * ta
     ds0 = jnp.asarray(algorithm.steps.ds, dtype=xa.dtype)
     free = jnp.asarray([-jnp.inf, jnp.inf], dtype=xa.dtype)
-    return _step(problem, algorithm, x0, ta, ds0, free, jnp.array(True), w * ta, no_jacobian(x0))
+    return _step(problem, algorithm, x0, ta, ds0, free, jnp.array(True), w * ta, no_jacobian(problem, x0))
 
 
 def locate_fold(problem, algorithm, xa, ta, xb, tb, *, atol, max_steps):
@@ -133,6 +133,16 @@ def locate_fold(problem, algorithm, xa, ta, xb, tb, *, atol, max_steps):
 @export_jit
 def _jacobian(problem, x):
     return problem.jacobian(x)
+
+
+@export_jit
+def _fold_vectors(problem, x, t_ref, w):
+    """A fold's tangent and unit right and left null vectors of `F_u` `(N, 1)` without an
+    SVD (the block route): the tangent's `u` part (`dp/ds = 0` there) and
+    `BlockJacobian.left_null_vector`."""
+    t, J, _ = tangent(problem, x, t_ref, w)
+    v = t[:-1] / jnp.linalg.norm(t[:-1])
+    return t, v[:, None], problem.linear_algebra.left_null_vector(J, w * t)[:, None]
 
 
 def _host_info(problem, x, t_ref, w, neighbours, J=None):
@@ -334,11 +344,16 @@ def find_special_points(
         tp = T[:, -1]
         for i in np.nonzero(fold_mask(tp, np.ones(m, dtype=bool)))[0]:
             x, ok, J = _locate_fold_along_branch(problem, algorithm, X[i], T[i], X[i + 1], w, T[i + 1])
-            # the located probe's own Jacobian (no program of its own to compile, no
-            # Jacobians of the neighbours: the scale of F_u then comes from J at the fold)
-            neighbours = () if J is not None else (X[i], X[i + 1])
-            t, U, S, Vt, scale, _, _ = _host_info(problem, x, T[i], w, neighbours, J)
-            null_dim, right, left = _null_info(U, S, Vt, scale, det.null_rtol)
+            if problem.linear_algebra.supports_branch_points:
+                # the located probe's own Jacobian (no program of its own to compile, no
+                # Jacobians of the neighbours: the scale of F_u then comes from J at the fold)
+                neighbours = () if J is not None else (X[i], X[i + 1])
+                t, U, S, Vt, scale, _, _ = _host_info(problem, x, T[i], w, neighbours, J)
+                null_dim, right, left = _null_info(U, S, Vt, scale, det.null_rtol)
+            else:
+                t, right, left = (np.asarray(a) for a in _fold_vectors(problem, jnp.asarray(x), jnp.asarray(T[i]),
+                                                                        jnp.asarray(w)))
+                S, null_dim = np.zeros(0), 1
             out.append(
                 SpecialPoint(
                     kind="fold",

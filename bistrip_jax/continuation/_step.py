@@ -19,14 +19,14 @@ The weighted norm is the fix for unknowns of very different scales (`DESIGN.md`:
 `dLambda_+/dbeta_n ~ -600`): with weights `w_i ~ 1/scale_i^2` a step of length `ds`
 moves every scaled unknown by `O(ds)`.
 
-Only forward-mode AD is used (`jax.jacfwd`, and `jax.linearize` inside
-`optimistix.Newton`).
+Only forward-mode AD is used (`jax.jacfwd` or `jax.linearize`, and `jax.linearize` inside
+`optimistix.Newton`), with the transpose of the linearisation on the block route.
 """
 
 import equinox as eqx
 import jax
 import jax.numpy as jnp
-from jaxtyping import Array, Bool, Float, Int
+from jaxtyping import Array, Bool, Float, Int, PyTree
 
 from .._export_cache import export_jit
 from ._branch import RESULTS
@@ -46,17 +46,17 @@ class _Attempt(eqx.Module):
 
     x: Float[Array, " N1"]
     t: Float[Array, " N1"]
-    J: Float[Array, "N N1"]  # [F_u F_p] at x, from the tangent's jacfwd
+    J: PyTree  # [F_u F_p] at x, from the tangent's linearisation, in the route's form
     residual_norm: Float[Array, ""]
     steps: Int[Array, ""]
     ok: Bool[Array, ""]
 
     @classmethod
-    def placeholder(cls, n1, dtype):
+    def placeholder(cls, problem, n1, dtype):
         """Zeros of an attempt's shapes, built directly: `jax.eval_shape` of the attempt
         would trace the whole corrector and tangent a second time (measured: about half of
         the step's trace time, which a warm run pays too)."""
-        return cls(x=jnp.zeros(n1, dtype), t=jnp.zeros(n1, dtype), J=jnp.zeros((n1 - 1, n1), dtype),
+        return cls(x=jnp.zeros(n1, dtype), t=jnp.zeros(n1, dtype), J=problem.linear_algebra.zeros(n1, dtype),
                    residual_norm=jnp.zeros((), dtype), steps=jnp.zeros((), jnp.asarray(0).dtype),
                    ok=jnp.array(False))
 
@@ -84,14 +84,14 @@ class _StepState(eqx.Module):
 class Point(eqx.Module):
     """One step's outcome (the jitted step returns it).
 
-    `x`, `t`, `J`: the point, its tangent and its Jacobian `[F_u F_p]` (the chord
-    corrector's matrix for the next step); `record`: whether `x` is a new point of the
-    branch; `stop`: a `RESULTS`.
+    `x`, `t`, `J`: the point, its tangent and its Jacobian `[F_u F_p]` in the form of the
+    problem's route (the chord corrector's matrix for the next step); `record`: whether
+    `x` is a new point of the branch; `stop`: a `RESULTS`.
     """
 
     x: Float[Array, " N1"]
     t: Float[Array, " N1"]
-    J: Float[Array, "N N1"]
+    J: PyTree
     ds_next: Float[Array, ""]
     ds_used: Float[Array, ""]
     newton_steps: Int[Array, ""]
@@ -187,12 +187,12 @@ def _step(problem, alg, x, t, ds, bounds, start, normal0, J):
         done=jnp.array(False),
         use_jacobian=jnp.asarray(reuse) & ~start,
         by_jacobian=jnp.array(False),
-        last=_Attempt.placeholder(n1, x.dtype),
+        last=_Attempt.placeholder(problem, n1, x.dtype),
     )
     c = jax.lax.while_loop(cond, body, init)
     a = c.last
     xn, tn, ok, past = a.x, a.t, a.ok, c.past
-    sig, sgn = branch_test_functions(a.J, tn, w, alg.detection.branch_points)
+    sig, sgn = branch_test_functions(problem, a.J, tn, w, alg.detection.branch_points)
 
     outside = (xn[-1] < p_lo) | (xn[-1] > p_hi)
     finite0 = all_finite(problem.F(x))
@@ -219,7 +219,7 @@ def _step(problem, alg, x, t, ds, bounds, start, normal0, J):
     return Point(
         x=jnp.where(record, xn, x),
         t=jnp.where(record, tn, t),
-        J=jnp.where(record, a.J, J_x),
+        J=jax.tree.map(lambda a, b: jnp.where(record, a, b), a.J, J_x),
         ds_next=ds_next,
         ds_used=jnp.where(start, 0.0, ds_ok),
         newton_steps=a.steps,
@@ -234,16 +234,17 @@ def _step(problem, alg, x, t, ds, bounds, start, normal0, J):
 _step_compiled = export_jit(_step)
 
 
-def no_jacobian(x):
-    """The placeholder `J` of a step that has no Jacobian at `x` yet, `(N, N + 1)` zeros."""
-    return jnp.zeros((x.shape[0] - 1, x.shape[0]), dtype=x.dtype)
+def no_jacobian(problem, x):
+    """The placeholder `J` of a step that has no Jacobian at `x` yet: zeros in the form of
+    the problem's route (dense: `(N, N + 1)`)."""
+    return problem.linear_algebra.zeros(x.shape[0], x.dtype)
 
 
 def step(problem, alg, x, t, ds, bounds, start, normal0, J=None) -> Point:
     """The jitted :func:`_step` (exported and cached); `J`: the Jacobian at `x` for a
     corrector that reuses it, or `None` (zeros; a start solve; same compiled code
     either way)."""
-    J = no_jacobian(x) if J is None else J
+    J = no_jacobian(problem, x) if J is None else J
     return _step_compiled(problem, alg, x, t, ds, bounds, start, normal0, J)
 
 

@@ -33,9 +33,11 @@ from ..base_state._params import RingParameters
 from ..continuation import (
     RESULTS,
     AbstractCorrector,
+    BlockJacobian,
     Branch,
     ChordCorrector,
     ContinuationProblem,
+    DenseJacobian,
     Detection,
     NewtonSettings,
     PseudoArclength,
@@ -54,6 +56,7 @@ from ..solvers._mesh import (
 )
 from ..solvers._postprocess import solution_states as solution_states
 from ..solvers.shooting import (
+    FREE0,
     Shooting,
     ShootingUnknowns,
     check_dense_size,
@@ -63,7 +66,8 @@ from ..solvers.shooting import (
     shooting_jacobian,
     shooting_residual,
 )
-from ..solvers._solve import BETA_EDGE
+from ..solvers._block_linear import shooting_null_space
+from ..solvers._solve import BETA_EDGE, linear_route
 from ..stability import numeric_thresholds
 
 CONTINUATION_PARAMETERS = ("beta_n", "Kr_bar", "beta0")
@@ -138,22 +142,32 @@ def near_covered_circle(u, p, args):
 
 
 def ring_problem(params: RingParameters, shooting: Shooting, family: str, parameter: str = "beta_n",
-                 mu_stop: float = MU_STOP, beta_stop: float | None = None):
+                 mu_stop: float = MU_STOP, beta_stop: float | None = None, linear_solver: str = "auto"):
     """The continuation problem of the ring for one formulation (module docstring); the
     branch stops where the smallest node `beta` falls below `beta_stop` (`None`:
     :data:`BETA_STOP`) or `|mu| > mu_stop`.
 
-    **Raises:** `ValueError` for an unknown parameter or family, or a discretisation too
-    large for a dense Jacobian (:func:`solvers.shooting.check_dense_size`).
+    `linear_solver`: `"dense"` (`continuation.DenseJacobian`: LU, SVDs), `"block"`
+    (`continuation.BlockJacobian`: the structured QR of the shooting Jacobian, `O(M)`,
+    no size limit; folds, not branch points, are detected on it) or `"auto"` (block above
+    :data:`solvers.BLOCK_FROM_SEGMENTS` segments, as the Newton solve of `solve_ring`).
+
+    **Raises:** `ValueError` for an unknown parameter, family or `linear_solver`, or a
+    discretisation too large for a dense Jacobian on the dense route
+    (:func:`solvers.shooting.check_dense_size`).
     """
     if parameter not in CONTINUATION_PARAMETERS:
         raise ValueError(f"parameter must be one of {CONTINUATION_PARAMETERS}, got {parameter!r}.")
-    check_dense_size(shooting)
+    block = linear_route(linear_solver, shooting.num_segments) == "block"
+    if not block:
+        check_dense_size(shooting)
     args = RingArgs(params=params, family=family_code(family), shooting=shooting, parameter=parameter,
                     mu_stop=jnp.asarray(mu_stop, dtype=float),
                     beta_stop=None if beta_stop is None else jnp.asarray(beta_stop, dtype=float))
     return ContinuationProblem(ring_residual, args, stop_condition=_edge_or_unresolved,
-                               stop_at_turn=near_covered_circle)
+                               stop_at_turn=near_covered_circle,
+                               linear_algebra=BlockJacobian(shooting.num_segments, FREE0.size)
+                               if block else DenseJacobian())
 
 
 def default_algorithm(shooting: Shooting, *, max_points: int = 400,
@@ -229,9 +243,12 @@ def identify_mode(null_vectors, shooting: Shooting, params: RingParameters):
     return family, int(np.argmax(spectrum))
 
 
-def _circle_null_space(beta_n, params, shooting, k=2):
+def _circle_null_space(beta_n, params, shooting, k=2, linear_solver="auto"):
     p = params.replace(beta_n=beta_n)
     z, _ = _circle_unknowns(p, shooting)
+    if linear_route(linear_solver, shooting.num_segments) == "block":
+        S, V = _block_null_space(z, p, shooting, family_code("none"), k)
+        return np.asarray(z), np.asarray(S), np.asarray(V)
     J = np.asarray(_jacobian(z, p, shooting, family_code("none")))
     _, S, Vt = np.linalg.svd(J)
     return np.asarray(z), S / S[0], Vt[-k:].T
@@ -241,6 +258,7 @@ _jacobian = export_jit(shooting_jacobian)
 #: one program (evaluated op by op, the circle's unknowns compiled ~50 small programs)
 _circle_unknowns = export_jit(circle_unknowns)
 _null_vector = export_jit(null_vector)
+_block_null_space = export_jit(shooting_null_space)
 
 
 def circle_tangent(params: RingParameters, shooting: Shooting, beta_n):
@@ -250,13 +268,16 @@ def circle_tangent(params: RingParameters, shooting: Shooting, beta_n):
 
 
 def circle_bifurcations(params: RingParameters, shooting: Shooting, beta_n_bounds, ns=(2,),
-                        families=("ridge", "centerline"), null_tol=1e-6):
+                        families=("ridge", "centerline"), null_tol=1e-6, linear_solver: str = "auto"):
     r"""Bifurcation points of the circular branch within `beta_n_bounds`, without the
     closed forms: detected and located from the exact Jacobian of the ODE in the frame
     co-rotating with the circle, one wavenumber at a time
     (:func:`stability.numeric_thresholds`), family from its null vector.  Each point is
     then checked in the shooting discretisation: the plain BVP's Jacobian must have a
     two-dimensional null space there (the O(2) double point; its dimension is recorded).
+    `linear_solver` (as for :func:`ring_problem`): the null space from the SVD of the
+    dense Jacobian, or by inverse iteration with its structured QR
+    (:func:`solvers.block_linear.shooting_null_space`: the three smallest singular values).
 
     **Returns:** list of :class:`BranchPointInfo` sorted by `beta_n`.
     """
@@ -265,17 +286,24 @@ def circle_bifurcations(params: RingParameters, shooting: Shooting, beta_n_bound
         for bn, fam in numeric_thresholds(params.Kr_bar, params.beta0, n, beta_n_bounds):
             if fam not in families:
                 continue
-            z, S, V = _circle_null_space(bn, params, shooting)
+            z, S, V = _circle_null_space(bn, params, shooting, linear_solver=linear_solver)
             found.append(BranchPointInfo(bn, fam, int(n), int(np.sum(S < null_tol)), z,
                                          circle_tangent(params, shooting, bn), V))
     found.sort(key=lambda b: b.beta_n)
     return found
 
 
-def augmented_null_vector(bp: BranchPointInfo, params: RingParameters, shooting: Shooting, family: str):
+def augmented_null_vector(bp: BranchPointInfo, params: RingParameters, shooting: Shooting, family: str,
+                          linear_solver: str = "auto"):
     """The null vector of the phase-conditioned Jacobian at a circle branch point (the
-    copy of the mode that satisfies the phase condition), `(N,)`."""
-    v, S = _null_vector(jnp.asarray(bp.u), params.replace(beta_n=bp.beta_n), shooting, family_code(family))
+    copy of the mode that satisfies the phase condition), `(N,)`, and singular values
+    (dense route: all, descending; block route: the two smallest over the largest,
+    :func:`solvers.block_linear.shooting_null_space`)."""
+    u, p = jnp.asarray(bp.u), params.replace(beta_n=bp.beta_n)
+    if linear_route(linear_solver, shooting.num_segments) == "block":
+        S, V = _block_null_space(u, p, shooting, family_code(family), 1)
+        return np.asarray(V[:, -1]), np.asarray(S)
+    v, S = _null_vector(u, p, shooting, family_code(family))
     return np.asarray(v), np.asarray(S)
 
 
@@ -490,7 +518,8 @@ def switch_amplitude(null_vector, bp: BranchPointInfo, params: RingParameters, s
 
 def follow_branch(bp: BranchPointInfo, params: RingParameters, shooting: Shooting, algorithm=None,
                   amplitude=0.05, beta_n_bounds=(-math.pi / 2, math.pi / 2), callback=None,
-                  refine: Shooting | None = None, mesh: MeshAdaptation | None = None) -> RingBranch:
+                  refine: Shooting | None = None, mesh: MeshAdaptation | None = None,
+                  linear_solver: str = "auto") -> RingBranch:
     """Switch onto the buckled family at `bp` and continue it (stops: parameter bound,
     beta -> 0, |mu| growing past :data:`MU_STOP`, step too small, max points); folds are
     located by the bordered solve of `continuation/`.  The sign of `amplitude` is chosen
@@ -513,17 +542,22 @@ def follow_branch(bp: BranchPointInfo, params: RingParameters, shooting: Shootin
     node's `beta` falls below `BETA_EDGE` (the model's edge) instead of :data:`BETA_STOP`,
     or another stop; `RingBranch.lengths` holds each point's mesh.
 
+    `linear_solver`: the route of every linear solve (:func:`ring_problem`; the switching
+    direction from :func:`augmented_null_vector` on the same route).
+
     **Raises:** `ValueError` if `refine` has another segment count.
     """
     if refine is not None and refine.num_segments != shooting.num_segments:
         raise ValueError(f"refine must have the same num_segments as shooting ({shooting.num_segments}), "
                          f"got {refine.num_segments}.")
     algorithm = algorithm or default_algorithm(shooting, detection=dict(branch_points=False))
-    v, _ = augmented_null_vector(bp, params, shooting, bp.family)
+    v, _ = augmented_null_vector(bp, params, shooting, bp.family, linear_solver)
     amplitude = switch_amplitude(v, bp, params, shooting, amplitude)
     if mesh is not None:
-        return _follow_adaptive(bp, params, shooting, refine, algorithm, v, amplitude, beta_n_bounds, callback, mesh)
-    problem = ring_problem(params, shooting, bp.family, mu_stop=MU_STOP if refine is None else MU_REFINE)
+        return _follow_adaptive(bp, params, shooting, refine, algorithm, v, amplitude, beta_n_bounds, callback, mesh,
+                                linear_solver)
+    problem = ring_problem(params, shooting, bp.family, mu_stop=MU_STOP if refine is None else MU_REFINE,
+                           linear_solver=linear_solver)
     br = switch_branch(problem, bp.u, bp.beta_n, v, algorithm, amplitude,
                        tangent_old=bp.tangent, p_bounds=beta_n_bounds, callback=callback)
     if br.num_points == 0:
@@ -532,7 +566,7 @@ def follow_branch(bp: BranchPointInfo, params: RingParameters, shooting: Shootin
     mu_last = float(ShootingUnknowns.mu_of(br.u[-1]))
     room = algorithm.max_points - br.num_points + 1  # the hand-over point is computed again
     if refine is not None and br.result == RESULTS.stop_condition and abs(mu_last) > MU_REFINE and room > 1:
-        fine = ring_problem(params, refine, bp.family)
+        fine = ring_problem(params, refine, bp.family, linear_solver=linear_solver)
         offset = br.num_points - 1
         tick = None if callback is None else (lambda i, u, p: callback(offset + i, u, p))
         br_fine = continue_branch(fine, br.u[-1], br.p[-1], algorithm, p_bounds=beta_n_bounds,
@@ -551,7 +585,7 @@ def _empty_branch(bp: BranchPointInfo, reason: str) -> RingBranch:
 
 
 def _follow_adaptive(bp, params, shooting, refine, algorithm, v, amplitude, beta_n_bounds, callback,
-                     adaptation: MeshAdaptation) -> RingBranch:
+                     adaptation: MeshAdaptation, linear_solver: str) -> RingBranch:
     """:func:`follow_branch` with `mesh=adaptation`: stretches of `adaptation.every` points,
     re-meshed in between (its docstring)."""
     M = shooting.num_segments
@@ -560,7 +594,8 @@ def _follow_adaptive(bp, params, shooting, refine, algorithm, v, amplitude, beta
 
     def problem_for():
         mu_stop = MU_REFINE if refine is not None and not fine else MU_STOP
-        return ring_problem(params, current[fine], bp.family, mu_stop=mu_stop, beta_stop=BETA_EDGE)
+        return ring_problem(params, current[fine], bp.family, mu_stop=mu_stop, beta_stop=BETA_EDGE,
+                            linear_solver=linear_solver)
 
     chunk = adaptation.every + 1  # the first point of a stretch is the last of the one before
     w = np.asarray(algorithm.weights_for(len(bp.u) + 1, jnp.float64))

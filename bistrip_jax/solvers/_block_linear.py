@@ -374,11 +374,61 @@ def block_solve(mv, rmv, rhs, num_segments: int, head: int = 8, block: int = st.
 def shooting_slogdet(z, params: RingParameters, shooting: Shooting, family):
     """`(sign, log|det|)` of the shooting Jacobian at `z` by the structured QR
     (:meth:`BlockFactorisation.slogdet`: the sign up to a factor fixed by `M`; traced)."""
-    w = family_code(family)
+    return _shooting_factorisation(z, params, shooting, family_code(family))[1].slogdet()
+
+
+def _shooting_factorisation(z, params: RingParameters, shooting: Shooting, w):
+    """The linearisation of the shooting residual at `z` (a `lineax` operator) and the
+    structured QR of its Jacobian."""
     lin = jax.linearize(lambda y: shooting_residual(y, params, shooting, w), z)[1]
     op = lx.FunctionLinearOperator(lin, jax.eval_shape(lambda: z))
     layout = BlockLayout.from_sizes(shooting.num_segments, z.shape[0])
-    return factorise(blocks_from_linear_map(op.mv, op.transpose().mv, layout, z.dtype)).slogdet()
+    return op, factorise(blocks_from_linear_map(op.mv, op.transpose().mv, layout, z.dtype))
+
+
+#: inverse (subspace) iterations of :func:`shooting_null_space` and power iterations of its
+#: estimate of the largest singular value
+NULL_ITERATIONS, NORM_ITERATIONS = 4, 30
+
+
+def shooting_null_space(z, params: RingParameters, shooting: Shooting, family, k: int = 1):
+    r"""The `k` smallest singular values and right singular vectors of the shooting
+    Jacobian at `z` without forming it (the block route's counterpart of the SVD of
+    :func:`solvers.shooting.null_vector`; traced).
+
+    Inverse subspace iteration on `J^T J` with the structured QR and its transpose
+    (:data:`NULL_ITERATIONS` times `J^{-1} J^{-T}` on `k + 1` vectors from a fixed start,
+    then Rayleigh-Ritz: the SVD of `J Q`, `N x (k + 1)`), which converges like
+    `(sigma_i / sigma_{k+2})^{2 iterations}`: at once for a null space (a branch point,
+    `sigma_i ~ 1e-11` of the largest against `sigma_{k+2}` of order 1e-4), and the
+    `(k + 1)`-th value to ~1e-8 where it is 10 times below the next. The singular values are divided by an estimate of the largest (power iteration
+    on `J^T J`, :data:`NORM_ITERATIONS` steps, a few percent low at most), as the SVD route
+    divides by its first.
+
+    **Returns:** `(S, V)`: `S` `(k + 1,)` the `k + 1` smallest singular values over the
+    largest, descending; `V` `(N, k)` the right singular vectors of the `k` smallest, in
+    the same order (the last is the smallest's), unit.
+    """
+    op, fac = _shooting_factorisation(z, params, shooting, family_code(family))
+    n = z.shape[0]
+    Q, _ = jnp.linalg.qr(jax.random.normal(jax.random.PRNGKey(0), (n, k + 1), z.dtype))
+    back = TransposedFactorisation(fac)
+    # (J^T J)^{-1} = J^{-1} J^{-T}: its eigenvectors are J's right singular vectors; one
+    # column after the other (`lax.map`: no batched LAPACK)
+    solve = lambda X: jax.lax.map(lambda q: fac.solve(back.solve(q)), X.T).T
+    Q = jax.lax.fori_loop(0, NULL_ITERATIONS, lambda _, Q: jnp.linalg.qr(solve(Q))[0], Q)
+    _, S, Vt = jnp.linalg.svd(jax.lax.map(op.mv, Q.T).T, full_matrices=False)
+    V = Q @ Vt.T  # columns: descending singular values
+
+    rmv = op.transpose().mv
+
+    def power(_, v):
+        v = rmv(op.mv(v))
+        return v / jnp.linalg.norm(v)
+
+    v0 = jax.random.normal(jax.random.PRNGKey(1), (n,), z.dtype)
+    v = jax.lax.fori_loop(0, NORM_ITERATIONS, power, v0 / jnp.linalg.norm(v0))
+    return S / jnp.linalg.norm(op.mv(v)), V[:, 1:]
 
 
 def circle_singular_point(Kr_bar, beta0, lower, upper, *, shooting: Shooting, family="ridge",

@@ -1,0 +1,158 @@
+r"""How a continuation forms and solves with `J = [F_u F_p]`: densely, or by the blocks of
+a multiple-shooting layout.
+
+Every linear solve of a continuation step is a solve with a *bordered* Jacobian
+`[[J], [n^T]]` (`N + 1` square): the corrector's `[F(x); n^T (x - a)]` (`n = W t`, `e_p`
+or a hyperplane's normal), the tangent's `[[J], [(W t_ref)^T]] t = e_{N+1}` and the
+branch-point test `det [[J], [(W t)^T]]`. A route holds `J` in the form it solves with:
+
+- :class:`DenseJacobian` (default): `J` an `(N, N + 1)` array from `jax.jacfwd`, LU
+  solves, SVDs for the branch-point test and its fallbacks. `O(N^2)` memory, `O(N^3)`
+  time: any residual.
+- :class:`BlockJacobian`: `J` as the blocks of a multiple-shooting matrix
+  (:class:`solvers.block_linear.BlockSystem`; continuity rows coupling consecutive nodes,
+  a few dense rows, the border as one more dense row), read off `jax.linearize` of `F`
+  and its transpose, solved by the structured QR (`solvers.block_linear`: stable
+  compactification, AUTO-07p's condensation analogue). `O(M)` time and memory in the
+  segments `M`. The residual must have the shooting layout (`head` free components of
+  the first node, `block` per interior node, trailing unknowns, `p` last); branch points
+  are not detected on it (no SVD of a matrix that is never formed: `Detection(
+  branch_points=False)`, checked when the continuation starts).
+"""
+
+import equinox as eqx
+import jax
+import jax.numpy as jnp
+import lineax as lx
+
+from ..solvers._block_linear import (BlockLayout, BlockShooting, BlockSystem, TransposedFactorisation,
+                                     blocks_from_linear_map, factorise)
+
+
+class DenseJacobian(eqx.Module):
+    """`J` as a dense `(N, N + 1)` array (`jax.jacfwd`), bordered solves by LU (module
+    docstring)."""
+
+    supports_branch_points = True
+
+    def linearise(self, F, x):
+        """`(J, F(x))` from one forward-mode pass."""
+        return jax.jacfwd(lambda y: (F(y),) * 2, has_aux=True)(x)
+
+    def zeros(self, n1: int, dtype):
+        """A `J` of zeros (a point with no Jacobian yet)."""
+        return jnp.zeros((n1 - 1, n1), dtype)
+
+    def mv(self, J, v):
+        return J @ v
+
+    def linear_solver(self):
+        """The `lineax` solver of the bordered corrector systems."""
+        return lx.LU()
+
+    def bordered_solve(self, J, normal, rhs):
+        """`y` with `[[J], [normal^T]] y = rhs`."""
+        return jnp.linalg.solve(jnp.concatenate([J, normal[None, :]], axis=0), rhs)
+
+    def bordered_sign(self, J, normal):
+        """The sign of `det [[J], [normal^T]]` (`slogdet`: the magnitude can over/underflow)."""
+        sign, _ = jnp.linalg.slogdet(jnp.concatenate([J, normal[None, :]], axis=0))
+        return sign.astype(J.dtype)
+
+    def null_direction(self, J, t_ref, w):
+        """A null vector of `J` where the bordered tangent solve failed (exactly at a branch
+        point): the last right singular vector, signed along `W t_ref`."""
+        _, _, vt = jnp.linalg.svd(J, full_matrices=True)
+        v = vt[-1]
+        return jnp.where(jnp.sum(w * v * t_ref) < 0, -v, v)
+
+    def sigma_min(self, J, w):
+        """The smallest singular value of `J W^{-1/2}` (the branch-point test function)."""
+        return jnp.linalg.svd(J / jnp.sqrt(w)[None, :], compute_uv=False)[-1]
+
+
+class BlockJacobian(eqx.Module):
+    """`J` as the blocks of a multiple-shooting matrix, solved by the structured QR (module
+    docstring).
+
+    **Arguments:** `num_segments` (`M >= 2`); `head` (unknowns of the first node, 8 for
+    the ring); `block` (unknowns of an interior node, 17). The trailing unknowns are what
+    the size leaves (`mu` and `p` for the ring).
+    """
+
+    num_segments: int = eqx.field(static=True)
+    head: int = eqx.field(static=True, default=8)
+    block: int = eqx.field(static=True, default=17)
+
+    supports_branch_points = False
+
+    def layout(self, n1: int) -> BlockLayout:
+        """The bordered system's layout, `n1 = N + 1` unknowns (and rows)."""
+        return BlockLayout.from_sizes(self.num_segments, n1, self.head, self.block)
+
+    def linearise(self, F, x):
+        """`(J, F(x))`: `J` a :class:`BlockSystem` of the bordered layout whose border (the
+        last dense row) is zero, from `jax.linearize` of `F` and its transpose
+        (`2 block + head + tail` products and `head + tail` transposed ones)."""
+        Fx, lin = jax.linearize(F, x)
+        lin_t = jax.linear_transpose(lin, x)
+        zero = jnp.zeros(1, x.dtype)
+        system = blocks_from_linear_map(lambda v: jnp.concatenate([lin(v), zero]),
+                                        lambda r: lin_t(r[:-1])[0], self.layout(x.shape[0]), x.dtype)
+        return system, Fx
+
+    def zeros(self, n1: int, dtype):
+        L = self.layout(n1)
+        M, m, h, nb, q = L.num_segments, L.block, L.head, L.tail, L.dense_rows
+        z = lambda *shape: jnp.zeros(shape, dtype)
+        return BlockSystem(z(m, h), z(M - 2, m, m), z(M - 1, m, m), z(M - 1, m, nb), z(q, h), z(M - 1, q, m),
+                           z(q, nb), L)
+
+    def mv(self, J: BlockSystem, v):
+        return J.mv(v)[:-1]
+
+    def linear_solver(self):
+        return BlockShooting(self.num_segments, self.head, self.block)
+
+    def bordered(self, J: BlockSystem, normal) -> BlockSystem:
+        """`J` with `normal` as its last dense row."""
+        L = J.layout
+        n = L.head + L.block * (L.num_segments - 1)
+        return eqx.tree_at(lambda s: (s.D0, s.D, s.Db), J, (
+            J.D0.at[-1].set(normal[:L.head]),
+            J.D.at[:, -1, :].set(normal[L.head:n].reshape(L.num_segments - 1, L.block)),
+            J.Db.at[-1].set(normal[n:])))
+
+    def bordered_solve(self, J, normal, rhs):
+        return factorise(self.bordered(J, normal)).solve(rhs)
+
+    def bordered_sign(self, J, normal):
+        """The sign of the bordered determinant up to a factor fixed by the layout
+        (:meth:`BlockFactorisation.slogdet`): its changes along a branch are the
+        determinant's."""
+        return factorise(self.bordered(J, normal)).slogdet()[0]
+
+    def null_direction(self, J, t_ref, w):
+        """The bordered solve again with the border `w` (all unknowns at once) where the one
+        with `W t_ref` failed, signed along `W t_ref` (no SVD: the matrix is never formed)."""
+        n1 = t_ref.shape[0]
+        v = self.bordered_solve(J, w, jnp.zeros(n1, t_ref.dtype).at[-1].set(1.0))
+        return jnp.where(jnp.sum(w * v * t_ref) < 0, -v, v)
+
+    def sigma_min(self, J, w):
+        return jnp.array(jnp.nan, J.A0.dtype)
+
+    def left_null_vector(self, J, normal):
+        r"""The left null vector of `F_u` at a fold, unit: the first `N` components of `y`
+        with `[[J], [normal^T]]^T y = e_{N+1}`, `normal = W t`. At a fold `t = (v, 0)`
+        with `F_u v = 0`, so the last equation's coefficient of `normal` vanishes on `v`:
+        `F_u^T y_N = -y_{N+1} W_u v` dotted with `v` gives `y_{N+1} = 0`, i.e.
+        `F_u^T y_N = 0` (and `F_p^T y_N = 1`). One transposed structured solve."""
+        n1 = normal.shape[0]
+        fac = TransposedFactorisation(factorise(self.bordered(J, normal)))
+        y = fac.solve(jnp.zeros(n1, normal.dtype).at[-1].set(1.0))[:-1]
+        return y / jnp.linalg.norm(y)
+
+
+#: the routes a `ContinuationProblem` accepts
+JACOBIAN_ROUTES = (DenseJacobian, BlockJacobian)

@@ -1,0 +1,153 @@
+"""The continuation on the structured route (`continuation.BlockJacobian`): the same
+branch, tangents, folds and null vectors as the dense route, and branches of rings too
+stiff for a dense Jacobian."""
+
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+from bistrip_jax import analysis
+from bistrip_jax.base_state import RingParameters
+from bistrip_jax.model import state as st
+from bistrip_jax.continuation import BlockJacobian, DenseJacobian, continue_branch, switch_branch
+from bistrip_jax.scenes import _ring as ring
+from bistrip_jax.scenes._ring_diagram import DIAGRAM_SOLVERS
+from bistrip_jax.solvers import Shooting
+from bistrip_jax.solvers._block_linear import shooting_null_space
+from bistrip_jax.solvers.shooting import circle_nodes, default_num_segments, family_code, shooting_jacobian
+
+SCENE = dict(Kr_bar=155.0, beta0=0.535)
+SH = Shooting(num_segments=16)
+
+
+def _ridge_bp(sh=SH, linear_solver="dense"):
+    p = RingParameters(beta_n=0.3, **SCENE)
+    bp = next(b for b in ring.circle_bifurcations(p, sh, (0.1, 0.3), linear_solver=linear_solver)
+              if b.family == "ridge")
+    return p, bp
+
+
+def _through_the_fold(linear_solver):
+    """The ridge branch of the default scene on 16 Tsit5 segments through its fold: the
+    generic driver on the ring's problem with a `mu` stop out of the way (this coarse
+    discretisation has `|mu|` ~1e-4 at the fold; the fold of the discrete problem is
+    still a fold)."""
+    p, bp = _ridge_bp()
+    problem = ring.ring_problem(p, SH, "ridge", mu_stop=1.0, linear_solver=linear_solver)
+    alg = ring.default_algorithm(SH, max_points=14, steps=dict(ds_max=0.1), detection=dict(branch_points=False))
+    v, _ = ring.augmented_null_vector(bp, p, SH, "ridge", "dense")
+    amp = ring.switch_amplitude(v, bp, p, SH, 0.05)
+    return problem, switch_branch(problem, bp.u, bp.beta_n, v, alg, amp, tangent_old=bp.tangent)
+
+
+@pytest.mark.slow  # two routes compiled and continued, 12 points each: ~2 min on 2 cores
+def test_block_route_continuation_equals_the_dense_route_through_a_fold():
+    """Same corrector iterations, same points (to 1e-12: round-off of two backward-stable
+    solves, amplified by the bordered Jacobian's condition ~1e7 near the fold, gives
+    ~1e-13 measured), same fold (located by the same probes) on both routes; the fold's
+    null vectors from the tangent and the transposed structured solve are those of the
+    dense SVD."""
+    (pd, dense), (pb, block) = _through_the_fold("dense"), _through_the_fold("block")
+    assert isinstance(pd.linear_algebra, DenseJacobian) and isinstance(pb.linear_algebra, BlockJacobian)
+    assert dense.num_points == block.num_points >= 8
+    np.testing.assert_array_equal(dense.newton_steps, block.newton_steps)
+    assert np.max(np.abs(dense.p - block.p)) <= 1e-12
+    assert np.max(np.abs(dense.u - block.u)) <= 1e-10
+    fd, fb = dense.folds(), block.folds()
+    assert len(fd) == len(fb) == 1 and fd[0].located and fb[0].located
+    assert abs(fd[0].p - fb[0].p) <= 1e-12
+    assert fb[0].null_dim == 1 and fb[0].singular_values.size == 0
+    # the dense SVD's vectors of the smallest singular value (signs arbitrary; its null_dim
+    # counts more below null_rtol = 1e-4 of the scale on this coarse mesh): the block route's
+    # equal them to 1e-6
+    # (the fold is located in arclength to locate_atol = 1e-6, so F_u there is singular to
+    # ~1e-6 relative, and its null vectors are defined to that)
+    for k in ("right_null_vectors", "left_null_vectors"):
+        a, b = getattr(fd[0], k)[:, 0], getattr(fb[0], k)[:, 0]
+        assert min(np.max(np.abs(a - b)), np.max(np.abs(a + b))) <= 1e-6, k
+
+
+def test_block_null_space_equals_the_svd():
+    """At the closed-form n = 2 ridge threshold (Kr_bar = 155, M = 16) the plain BVP's
+    Jacobian has a two-dimensional null space (O(2)) and the ridge family's a one-dimensional
+    one. Inverse subspace iteration with the structured QR gives the same null spaces as the
+    SVD of the dense Jacobian, and the smallest non-null singular value within 10% (the
+    power-iteration estimate of the largest one sets the scale; measured 0.3%). Tolerances:
+    the null singular values are ~1e-13 of the largest at the closed-form threshold (the
+    discrete problem's threshold is that close to it), against 2.4e-5 for the next one (1e-9
+    allowed); the null subspaces agree to 1e-7 (another subspace would differ by O(1))."""
+    p = RingParameters(beta_n=float(analysis.ridge_threshold(155.0, 0.535, 2)), **SCENE)
+    z = SH.pack(circle_nodes(p, SH), p)
+    for family, k in (("none", 2), ("ridge", 1)):
+        J = np.asarray(shooting_jacobian(z, p, SH, family_code(family)))
+        _, S, Vt = np.linalg.svd(J)
+        Sb, Vb = (np.asarray(a) for a in shooting_null_space(z, p, SH, family_code(family), k))
+        assert Sb.shape == (k + 1,) and Vb.shape == (z.shape[0], k)
+        assert np.all(Sb[1:] <= 1e-9) and np.all(S[-k:] / S[0] <= 1e-9)
+        assert abs(Sb[0] / (S[-k - 1] / S[0]) - 1.0) <= 0.1, (Sb, S[-k - 1:] / S[0])
+        null = Vt[-k:].T
+        # the same subspace: each block vector is in the span of the SVD's null vectors
+        assert np.max(np.abs(null @ (null.T @ Vb) - Vb)) <= 1e-7
+
+
+def test_circle_branch_points_on_both_routes_are_the_same():
+    """`circle_bifurcations` and the switching direction on the block route (no SVD) equal
+    the dense route's: the same points and null-space dimensions, the same null vectors
+    (to 1e-7: measured 1.5e-8, as in `test_block_null_space_equals_the_svd`)."""
+    p = RingParameters(beta_n=0.3, **SCENE)
+    dense = ring.circle_bifurcations(p, SH, (0.1, 0.6), linear_solver="dense")
+    block = ring.circle_bifurcations(p, SH, (0.1, 0.6), linear_solver="block")
+    assert [(b.beta_n, b.family, b.null_dim) for b in dense] == [(b.beta_n, b.family, b.null_dim) for b in block]
+    assert [b.null_dim for b in dense] == [2, 2]
+    for d, b in zip(dense, block):
+        span = d.null_vectors @ np.linalg.lstsq(d.null_vectors, b.null_vectors, rcond=None)[0]
+        assert np.max(np.abs(span - b.null_vectors)) <= 1e-7
+        vd, _ = ring.augmented_null_vector(d, p, SH, d.family, "dense")
+        vb, _ = ring.augmented_null_vector(b, p, SH, b.family, "block")
+        assert min(np.max(np.abs(vd - vb)), np.max(np.abs(vd + vb))) <= 1e-7
+
+
+def test_branch_points_are_refused_on_the_block_route():
+    """Branch points are detected from singular values of a matrix the block route never
+    forms: asking for them fails before any compilation, with the way out."""
+    p, bp = _ridge_bp()
+    problem = ring.ring_problem(p, SH, "ridge", linear_solver="block")
+    alg = ring.default_algorithm(SH, max_points=3)
+    with pytest.raises(ValueError, match="Detection\\(branch_points=False\\)"):
+        continue_branch(problem, jnp.asarray(bp.u), bp.beta_n, alg)
+    assert isinstance(ring.ring_problem(p, Shooting(num_segments=128), "ridge").linear_algebra, BlockJacobian)
+    assert isinstance(ring.ring_problem(p, SH, "ridge").linear_algebra, DenseJacobian)
+    with pytest.raises(ValueError, match="linear_solver must be one of"):
+        ring.ring_problem(p, SH, "ridge", linear_solver="qr")
+
+
+@pytest.mark.slow  # 256 Dopri8 segments (4344 unknowns), 6 points: ~2 min on 2 cores
+def test_stiff_ridge_branch_on_the_block_route_leaves_the_circle_at_the_closed_form_threshold():
+    """Kr_bar = 1e4 on its default 256 segments, where `"auto"` takes the block route (a
+    dense step would factorise 4344 x 4345 matrices): the circle's branch point from the
+    block null space, the ridge branch switched and followed in short steps (amplitude
+    0.001: the Newton basin of the switch shrinks as the ridge stiffens; 0.01 diverges,
+    measured), then the pitchfork `beta_n - beta_c = a A^2 + b A^4` in the mode's amplitude
+    `A` (the cosine coefficient of `beta`'s mode 2 over the nodes, odd in the branch's
+    amplitude) fitted to the points (`A` 6e-4 .. 1.2e-3: the stiff ridge's series in `A^2`
+    has large coefficients) and extrapolated to `A = 0` approaches the closed-form
+    threshold as the fit's degree grows, to 5e-7 at degree 3; `mu ~ 0` and `I_c = 0` (the
+    ridge branch stays planar)."""
+    Kr_bar = 1e4
+    sh = Shooting(num_segments=default_num_segments(Kr_bar), steps_per_segment=8, solver=DIAGRAM_SOLVERS["dopri8"]())
+    p = RingParameters(Kr_bar, 0.535, 0.2)
+    bp = next(b for b in ring.circle_bifurcations(p, sh, (0.1, 0.3), families=("ridge",)) if b.n == 2)
+    thr = float(analysis.ridge_threshold(Kr_bar, 0.535, 2))
+    assert abs(bp.beta_n - thr) <= 1e-12
+    alg = ring.default_algorithm(sh, max_points=6, steps=dict(ds=5e-4, ds_max=5e-4), detection=dict(branch_points=False))
+    br = ring.follow_branch(bp, p, sh, alg, amplitude=0.001)
+    assert len(br.beta_n) == 6, br.end_reason
+    M = sh.num_segments
+    beta = np.stack([np.asarray(sh.unpack(jnp.asarray(u), p.replace(beta_n=b)).nodes[:, st.BETA])
+                     for u, b in zip(br.u, br.beta_n)])
+    A = 2.0 / M * beta @ np.cos(2 * 2 * np.pi * np.arange(M) / M)
+    print(br.beta_n, A, br.mu)
+    errors = [abs(float(np.polyfit(A**2, br.beta_n, d)[-1]) - thr) for d in (1, 2, 3)]
+    # measured 6.9e-6, 7.6e-7, 1.4e-7: each further term of the series in A^2 gains
+    assert errors[0] > errors[1] > errors[2] and errors[2] < 5e-7, (errors, br.beta_n, A)
+    assert np.all(np.abs(br.mu) < 1e-7) and np.all(br.I_c < 1e-10) and np.all(np.abs(A) > 1e-5)
