@@ -121,33 +121,59 @@ def test_branch_points_are_refused_on_the_block_route():
         ring.ring_problem(p, SH, "ridge", linear_solver="qr")
 
 
-@pytest.mark.slow  # 256 Dopri8 segments (4344 unknowns), 6 points: ~2 min on 2 cores
-def test_stiff_ridge_branch_on_the_block_route_leaves_the_circle_at_the_closed_form_threshold():
-    """Kr_bar = 1e4 on its default 256 segments, where `"auto"` takes the block route (a
-    dense step would factorise 4344 x 4345 matrices): the circle's branch point from the
-    block null space, the ridge branch switched and followed in short steps (amplitude
-    0.001: the Newton basin of the switch shrinks as the ridge stiffens; 0.01 diverges,
-    measured), then the pitchfork `beta_n - beta_c = a A^2 + b A^4` in the mode's amplitude
-    `A` (the cosine coefficient of `beta`'s mode 2 over the nodes, odd in the branch's
-    amplitude) fitted to the points (`A` 6e-4 .. 1.2e-3: the stiff ridge's series in `A^2`
-    has large coefficients) and extrapolated to `A = 0` approaches the closed-form
-    threshold as the fit's degree grows, to 5e-7 at degree 3; `mu ~ 0` and `I_c = 0` (the
-    ridge branch stays planar)."""
-    Kr_bar = 1e4
+def _stiff_ridge_branch(Kr_bar, amplitude, ds, points):
+    """The ridge branch of a stiff ring on its default segments (the `"auto"` route: block),
+    switched at the circle's branch point and followed `points` points in steps `ds`; with
+    the mode amplitude `A` of each point (the cosine coefficient of `beta`'s mode 2 over
+    the nodes, odd in the branch's amplitude) and the closed-form threshold."""
     sh = Shooting(num_segments=default_num_segments(Kr_bar), steps_per_segment=8, solver=DIAGRAM_SOLVERS["dopri8"]())
     p = RingParameters(Kr_bar, 0.535, 0.2)
     bp = next(b for b in ring.circle_bifurcations(p, sh, (0.1, 0.3), families=("ridge",)) if b.n == 2)
     thr = float(analysis.ridge_threshold(Kr_bar, 0.535, 2))
+    assert isinstance(ring.ring_problem(p, sh, "ridge").linear_algebra, BlockJacobian)
     assert abs(bp.beta_n - thr) <= 1e-12
-    alg = ring.default_algorithm(sh, max_points=6, steps=dict(ds=5e-4, ds_max=5e-4), detection=dict(branch_points=False))
-    br = ring.follow_branch(bp, p, sh, alg, amplitude=0.001)
-    assert len(br.beta_n) == 6, br.end_reason
+    alg = ring.default_algorithm(sh, max_points=points, steps=dict(ds=ds, ds_max=ds, ds_min=ds / 1e4),
+                                 detection=dict(branch_points=False))
+    br = ring.follow_branch(bp, p, sh, alg, amplitude=amplitude)
+    assert len(br.beta_n) == points, br.end_reason
     M = sh.num_segments
     beta = np.stack([np.asarray(sh.unpack(jnp.asarray(u), p.replace(beta_n=b)).nodes[:, st.BETA])
                      for u, b in zip(br.u, br.beta_n)])
     A = 2.0 / M * beta @ np.cos(2 * 2 * np.pi * np.arange(M) / M)
-    print(br.beta_n, A, br.mu)
+    print(Kr_bar, repr(br.beta_n), repr(A), br.mu, br.newton_steps)
+    assert np.all(np.abs(br.mu) < 1e-8) and np.all(br.I_c < 1e-10) and np.all(np.abs(A) > 0)
+    return br, A, thr
+
+
+@pytest.mark.slow  # 256 Dopri8 segments (4344 unknowns), 6 points: ~1 min on 2 cores
+def test_stiff_ridge_branch_on_the_block_route_leaves_the_circle_at_the_closed_form_threshold():
+    """Kr_bar = 1e4 on its default 256 segments, where `"auto"` takes the block route (a
+    dense step would factorise 4344 x 4345 matrices): the circle's branch point from the
+    block null space, the ridge branch switched and followed in short steps (amplitude
+    0.001: the Newton basin of the switch shrinks as the ridge stiffens, about like
+    `1 / Kr_bar`; 0.01 diverges, measured), then the pitchfork `beta_n - beta_c = a A^2 +
+    b A^4 + ...` fitted to the points (`A` 6e-4 .. 1.2e-3: the stiff ridge's series in
+    `A^2` has large coefficients) and extrapolated to `A = 0` approaches the closed-form
+    threshold as the fit's degree grows, to 5e-7 at degree 3; `mu ~ 0` and `I_c = 0` (the
+    ridge branch stays planar)."""
+    br, A, thr = _stiff_ridge_branch(1e4, amplitude=0.001, ds=5e-4, points=6)
     errors = [abs(float(np.polyfit(A**2, br.beta_n, d)[-1]) - thr) for d in (1, 2, 3)]
     # measured 6.9e-6, 7.6e-7, 1.4e-7: each further term of the series in A^2 gains
     assert errors[0] > errors[1] > errors[2] and errors[2] < 5e-7, (errors, br.beta_n, A)
-    assert np.all(np.abs(br.mu) < 1e-7) and np.all(br.I_c < 1e-10) and np.all(np.abs(A) > 1e-5)
+
+
+@pytest.mark.slow  # 4096 Dopri8 segments (69,624 unknowns), 4 points: ~4 min on 2 cores, 2 GB
+def test_ridge_branch_of_kr_1e6_on_the_block_route():
+    """Kr_bar = 1e6 (4096 segments; a dense Jacobian would take 39 GB, and the dense route
+    refuses it): the ridge branch switched and continued four points on the block route
+    (amplitude 1e-5, steps 1e-5: the `1 / Kr_bar` scaling of the switch's basin; 1e-4 ..
+    2e-3 diverge, measured), every point a true solution (`|mu| < 1e-8`, `I_c = 0`), the
+    branch leaving the circle on the side the closed forms predict (`beta_n` above the
+    threshold and growing with `A^2`), and its linear extrapolation in `A^2` to `A = 0`
+    at least 5 times closer to the closed-form threshold than the nearest point (measured:
+    5.8e-8 against 7.7e-7, with `A` 5.8e-6 .. 1.2e-5; the series in `A^2` has a coefficient
+    ~2e4 here, 100 times the one at `Kr_bar = 1e4`)."""
+    br, A, thr = _stiff_ridge_branch(1e6, amplitude=1e-5, ds=1e-5, points=4)
+    assert np.all(br.beta_n > thr) and np.all(np.diff(br.beta_n) > 0) and np.all(np.diff(A**2) > 0)
+    beta_c = float(np.polyfit(A**2, br.beta_n, 1)[-1])
+    assert abs(beta_c - thr) <= 0.2 * (br.beta_n[0] - thr), (beta_c, thr, br.beta_n, A)

@@ -140,8 +140,12 @@ def _step(problem, alg, x, t, ds, bounds, start, normal0, J):
         normal = jnp.where(is_arc, w * t, jnp.where(mode == StepMode.landing, e_p, normal0))
         xn, steps, converged = alg.corrector.correct(problem, alg.newton, x_pred, normal, x_pred, J,
                                                      use_jacobian)
-        # the residual at xn comes with the tangent's Jacobian (one forward pass)
-        tn, Jn, Fn = tangent(problem, xn, t, w)
+        # the residual at xn comes with the tangent's Jacobian (one forward pass); a corrector
+        # that did not converge is rejected whatever its residual, so it pays for the residual
+        # only, not for a Jacobian (the step's costliest piece)
+        tn, Jn, Fn = jax.lax.cond(
+            converged, lambda xn: tangent(problem, xn, t, w),
+            lambda xn: (t, problem.linear_algebra.zeros(n1, x.dtype), problem.F(xn)), xn)
         res, ok = accepted(alg.newton, xn, Fn, normal, x_pred, converged)
         ok = ok & all_finite(tn)
         arc_ok = (jnp.sum(w * tn * t) >= sc.min_tangent_cos) & (
@@ -195,7 +199,8 @@ def _step(problem, alg, x, t, ds, bounds, start, normal0, J):
     sig, sgn = branch_test_functions(problem, a.J, tn, w, alg.detection.branch_points)
 
     outside = (xn[-1] < p_lo) | (xn[-1] > p_hi)
-    finite0 = all_finite(problem.F(x))
+    # a start point's own residual (only a start solve reports `nonfinite` for it)
+    finite0 = jax.lax.cond(start, lambda x: all_finite(problem.F(x)), lambda x: jnp.array(True), x)
     stop_start = RESULTS.where(ok, RESULTS.successful, RESULTS.initial_point_failed)
     stop_start = RESULTS.where(~finite0, RESULTS.nonfinite, stop_start)
     stop_start = RESULTS.where(ok & outside, RESULTS.p_bound, stop_start)
