@@ -12,6 +12,7 @@ import pytest
 from scipy.optimize import minimize_scalar
 
 from bistrip_jax import analysis, model
+from bistrip_jax.continuation import BlockJacobian
 from bistrip_jax.base_state import RingParameters, circular_state
 from bistrip_jax.model import state as st
 from bistrip_jax.scenes import _ring as ring
@@ -117,14 +118,17 @@ def test_seed_through_beta_zero_is_flagged():
 def test_stiff_ridge_beyond_the_dense_jacobian_is_refused_before_compiling():
     """Kr_bar = 1e6 needs 4096 segments (segments of 2.5/sqrt(Kr_bar)): 69,624 unknowns, a
     39 GB dense Jacobian.  The dense route refuses it with the routes that do hold there
-    (the structured solve, the thresholds above), before any compilation; the continuation
-    layer refuses it too. (The structured route solves it: tests/test_block_linear.py.)"""
+    (the structured solve, the thresholds above), before any compilation; so does the
+    continuation's dense route, while its `"auto"` route is the structured one. (The
+    structured route solves it: tests/test_block_linear.py, tests/test_block_continuation.py.)"""
     p = RingParameters(1e6, 0.535, 0.3)
     assert default_num_segments(1e6) == 4096
     with pytest.raises(ValueError, match=r"4096 shooting segments give 69624 unknowns.*block.*numeric_thresholds"):
         solve_ring(p, seed="ridge", newton=NewtonOptions(linear_solver="dense"))
     with pytest.raises(ValueError, match="dense Newton Jacobian"):
-        ring.ring_problem(p, Shooting(num_segments=4096), "ridge")
+        ring.ring_problem(p, Shooting(num_segments=4096), "ridge", linear_solver="dense")
+    problem = ring.ring_problem(p, Shooting(num_segments=4096), "ridge")
+    assert isinstance(problem.linear_algebra, BlockJacobian) and problem.linear_algebra.num_segments == 4096
 
 
 def test_sigma_to_zero_is_an_error_in_phi_not_a_nan():
