@@ -164,6 +164,19 @@ def test_ridge_fold_converges_as_the_discretisation_tightens(capsys):
     assert abs(folds[-1] - 0.196) < 5e-4  # the paper's value, to its 3 digits
 
 
+def test_a_switch_that_does_not_start_says_how_to_start_it():
+    """A switching amplitude far outside the switch's basin (2.0: the guess integrates to
+    non-finite values) gives an empty branch whose end reason names the amplitude, the
+    stiffness and the measured scaling of the basin, rather than the solver's message
+    alone."""
+    p, bps = _bps(DEFAULT_SCENE, ns=(2,))
+    bp = next(b for b in bps if b.family == "ridge")
+    br = ring.follow_branch(bp, p, SH, ALG, amplitude=2.0)
+    assert len(br.beta_n) == 0
+    assert "switching amplitude 2 at Kr_bar = 155" in br.end_reason and "pass a smaller amplitude" in br.end_reason
+    assert br.end_reason.startswith("Non-finite values"), br.end_reason
+
+
 def test_switch_puts_a_maximum_of_beta_at_s0():
     """Whatever the sign of the null vector from the SVD, the ridge branch is entered with
     beta(0) growing (s = 0 at a maximum of beta: the well-conditioned phase, see

@@ -561,7 +561,7 @@ def follow_branch(bp: BranchPointInfo, params: RingParameters, shooting: Shootin
     br = switch_branch(problem, bp.u, bp.beta_n, v, algorithm, amplitude,
                        tangent_old=bp.tangent, p_bounds=beta_n_bounds, callback=callback)
     if br.num_points == 0:
-        return _empty_branch(bp, br.message)
+        return _empty_branch(bp, _switch_failure(br, amplitude, params))
     pieces = [(problem, br)]
     mu_last = float(ShootingUnknowns.mu_of(br.u[-1]))
     room = algorithm.max_points - br.num_points + 1  # the hand-over point is computed again
@@ -574,6 +574,17 @@ def follow_branch(bp: BranchPointInfo, params: RingParameters, shooting: Shootin
         if br_fine.num_points:
             pieces = [(problem, _drop_last(br)), (fine, br_fine)]
     return _ring_branch(bp, [(prob, b, i > 0) for i, (prob, b) in enumerate(pieces)])
+
+
+def _switch_failure(br: Branch, amplitude: float, params: RingParameters) -> str:
+    """The end reason of a branch that did not start; where the switch's first solve did not
+    converge or its guess was not finite, with the measured scaling of its basin
+    (``docs/numerics.md``, *The continuation on the structured route*)."""
+    if not (br.result == RESULTS.initial_point_failed or br.result == RESULTS.nonfinite):
+        return br.message
+    return (f"{br.message} (switching amplitude {abs(amplitude):g} at Kr_bar = {float(params.Kr_bar):g}: the "
+            "switch's basin shrinks like 1 / Kr_bar; measured to converge: 0.05 at Kr_bar = 155, 0.001 at 1e4, "
+            "1e-5 at 1e6 with steps of that size; pass a smaller amplitude)")
 
 
 def _empty_branch(bp: BranchPointInfo, reason: str) -> RingBranch:
@@ -609,7 +620,7 @@ def _follow_adaptive(bp, params, shooting, refine, algorithm, v, amplitude, beta
     br = switch_branch(problem, bp.u, bp.beta_n, v, algorithm, amplitude, tangent_old=bp.tangent,
                        p_bounds=beta_n_bounds, callback=tick(), max_points=min(chunk, algorithm.max_points))
     if br.num_points == 0:
-        return _empty_branch(bp, br.message)
+        return _empty_branch(bp, _switch_failure(br, amplitude, params))
     while True:
         room = algorithm.max_points - done - br.num_points + 1  # the stretch's last point is computed again
         mu_last = float(ShootingUnknowns.mu_of(br.u[-1]))
