@@ -90,6 +90,7 @@ def test_block_null_space_equals_the_svd():
         assert np.max(np.abs(null @ (null.T @ Vb) - Vb)) <= 1e-7
 
 
+@pytest.mark.slow
 def test_circle_branch_points_on_both_routes_are_the_same():
     """`circle_bifurcations` and the switching direction on the block route (no SVD) equal
     the dense route's: the same points and null-space dimensions, the same null vectors

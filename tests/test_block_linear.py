@@ -51,7 +51,7 @@ def _point(Kr_bar, beta0, M, family):
 # (Kr_bar, beta0, M, family): the default scene (M = 16 and its default 32), a second scene,
 # and a stiff one (Kr_bar = 2500 on its default 128 segments: e^2.45 a segment, e^314 a turn)
 CASES = [(155.0, 0.535, 16, "ridge"), pytest.param(155.0, 0.535, 32, "centerline", marks=pytest.mark.slow),
-         (40.0, 0.9, 16, "centerline"), (2500.0, 0.535, 128, "ridge")]
+         (40.0, 0.9, 16, "centerline"), pytest.param(2500.0, 0.535, 128, "ridge", marks=pytest.mark.slow)]
 
 
 @pytest.mark.parametrize("Kr_bar, beta0, M, family", CASES)
@@ -101,6 +101,7 @@ def test_transposed_structured_solve_equals_the_dense_transposed_solve(Kr_bar, b
     np.testing.assert_array_equal(np.asarray(back), np.asarray(solver.compute(state, rhs, {})[0]))
 
 
+@pytest.mark.slow
 def test_reverse_mode_through_a_block_route_newton_equals_the_dense_route():
     """`jax.grad` of a functional of a ring solution (the sum of squares of `beta` at the
     nodes) in `beta_n`, through `optimistix.Newton` with the structured solver
@@ -131,6 +132,7 @@ def test_reverse_mode_through_a_block_route_newton_equals_the_dense_route():
     assert abs(g_block - g_dense) <= 1e-9 * abs(g_dense)
 
 
+@pytest.mark.slow
 def test_condensation_by_transition_products_fails_on_the_stiff_ring():
     """Single-shooting condensation (forward products of the transition matrices) is exact
     on a mild ring (Kr_bar = 1, 4 segments: equal to the dense solve to 1e-10) and loses
@@ -221,6 +223,7 @@ def _threshold_check(Kr_bar, beta0=0.535):
         assert abs(found - t2) <= 1e-9 * abs(t2)
 
 
+@pytest.mark.slow
 def test_stiff_ring_thresholds_by_the_structured_route_kr_1e4():
     """Kr_bar = 1e4: 256 segments (4344 unknowns), the n = 2 thresholds to 1e-9."""
     _threshold_check(1e4)

@@ -119,7 +119,7 @@ def test_kvaerno5_fixed_steps_match_dopri8_on_a_segment():
     assert float(jnp.max(jnp.abs(X - ref))) < 1e-10
 
 
-@pytest.mark.parametrize("solver, steps", [(diffrax.Tsit5, 8), (diffrax.Dopri8, 2)])
+@pytest.mark.parametrize("solver, steps", [(diffrax.Tsit5, 8), pytest.param(diffrax.Dopri8, 2, marks=pytest.mark.slow)])
 def test_variational_jacobians_equal_forward_mode_through_the_solve(solver, steps):
     """The segment Jacobians the shooting uses (the variational equations on the same
     explicit Runge-Kutta steps) against `jax.jacfwd` through `diffrax.diffeqsolve`, at the
@@ -147,7 +147,7 @@ def test_variational_jacobians_equal_forward_mode_through_the_solve(solver, step
     assert float(jnp.max(jnp.abs(ends - jax.vmap(lambda X: sh.integrate(X, args))(nodes)))) < 1e-12
 
 
-@pytest.mark.parametrize("solver", [diffrax.Dopri8, diffrax.Tsit5])
+@pytest.mark.parametrize("solver", [pytest.param(diffrax.Dopri8, marks=pytest.mark.slow), diffrax.Tsit5])
 def test_pieces_equal_the_same_steps_in_one_solve_and_share_one_program(solver):
     """`Shooting(pieces=k)`: each segment as k pieces of `steps_per_segment` steps, in a
     rescaled time.  The ends and the variational Jacobians equal those of one solve on
