@@ -2,14 +2,20 @@
 branch, tangents, folds and null vectors as the dense route, and branches of rings too
 stiff for a dense Jacobian."""
 
+import math
+
+import diffrax
+import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
+from scipy.special import ellipk
 
 from bistrip_jax import analysis
 from bistrip_jax.base_state import RingParameters
 from bistrip_jax.model import state as st
-from bistrip_jax.continuation import BlockJacobian, DenseJacobian, continue_branch, switch_branch
+from bistrip_jax.continuation import (RESULTS, BlockJacobian, ContinuationProblem, DenseJacobian, NewtonSettings,
+                                      PseudoArclength, StepControl, continue_branch, switch_branch)
 from bistrip_jax.scenes import _ring as ring
 from bistrip_jax.scenes._ring_diagram import DIAGRAM_SOLVERS
 from bistrip_jax.solvers import Shooting
@@ -108,18 +114,108 @@ def test_circle_branch_points_on_both_routes_are_the_same():
         assert min(np.max(np.abs(vd - vb)), np.max(np.abs(vd + vb))) <= 1e-7
 
 
-def test_branch_points_are_refused_on_the_block_route():
-    """Branch points are detected from singular values of a matrix the block route never
-    forms: asking for them fails before any compilation, with the way out."""
-    p, bp = _ridge_bp()
-    problem = ring.ring_problem(p, SH, "ridge", linear_solver="block")
-    alg = ring.default_algorithm(SH, max_points=3)
-    with pytest.raises(ValueError, match="Detection\\(branch_points=False\\)"):
-        continue_branch(problem, jnp.asarray(bp.u), bp.beta_n, alg)
+def test_the_ring_problem_picks_its_route():
+    """`ring_problem`'s `auto` route: dense on 16 segments, blocks on 128; an unknown
+    route is refused with the choices."""
+    p, _ = _ridge_bp()
     assert isinstance(ring.ring_problem(p, Shooting(num_segments=128), "ridge").linear_algebra, BlockJacobian)
     assert isinstance(ring.ring_problem(p, SH, "ridge").linear_algebra, DenseJacobian)
     with pytest.raises(ValueError, match="linear_solver must be one of"):
         ring.ring_problem(p, SH, "ridge", linear_solver="qr")
+
+
+# --- branch points on the structured route: the Euler elastica by multiple shooting ---
+
+#: segments, Tsit5 steps a segment: h = 1/64, the discrete buckling load within ~1e-9 of pi^2
+ELASTICA_M, ELASTICA_STEPS = 8, 8
+
+
+def _elastica_flow(Y, p):
+    """One segment (length 1/M) of `theta'' + p sin(theta) = 0`, `Y = (theta, theta')`."""
+    term = diffrax.ODETerm(lambda s, y, p: jnp.stack([y[1], -p * jnp.sin(y[0])]))
+    h = 1.0 / ELASTICA_M
+    sol = diffrax.diffeqsolve(term, diffrax.Tsit5(), 0.0, h, h / ELASTICA_STEPS, Y, args=p,
+                              stepsize_controller=diffrax.ConstantStepSize(), adjoint=diffrax.ForwardMode(),
+                              max_steps=ELASTICA_STEPS + 2)
+    return sol.ys[-1]
+
+
+@jax.custom_jvp
+def _elastica_segment(Y, p):
+    return _elastica_flow(Y, p)
+
+
+@_elastica_segment.defjvp
+def _elastica_segment_jvp(primals, tangents):
+    """The segment's derivative as a matrix (`jax.jacfwd` through the solve), so its
+    linearisation is a matrix product, which the block route's `jax.linear_transpose`
+    can transpose (a linearised `while_loop` cannot be; the ring's flow does the same with
+    its variational equations, `solvers.shooting.flow`)."""
+    (Y, p), (dY, dp) = primals, tangents
+    J = jax.jacfwd(lambda v: _elastica_flow(v[:2], v[2]))(jnp.concatenate([Y, p[None]]))
+    return _elastica_flow(Y, p), J @ jnp.concatenate([dY, jnp.asarray(dp)[None]])
+
+
+def elastica(u, p, args):
+    """Multiple shooting of the elastica with `theta'(0) = theta'(1) = 0`, in the block
+    layout (`head = 1`: `theta(0)`; `block = 2`: the other nodes; no tail but `p`): the
+    continuity blocks, then `theta'(1)`. Trivial branch `theta = 0`; simple (pitchfork)
+    branch points at `p = (k pi)^2`, mode `cos(k pi s)`; on the first buckled branch
+    `p = 4 K(sin(theta(0) / 2))^2` (half a period of the pendulum on the unit length)."""
+    nodes = jnp.concatenate([jnp.stack([u[0], 0.0]), u[1:]]).reshape(ELASTICA_M, 2)
+    ends = jax.vmap(lambda Y: _elastica_segment(Y, p))(nodes)
+    return jnp.concatenate([(ends[:-1] - nodes[1:]).ravel(), ends[-1, 1:]])
+
+
+def _elastica_trivial_branch(linear_algebra):
+    problem = ContinuationProblem(elastica, linear_algebra=linear_algebra)
+    alg = PseudoArclength(newton=NewtonSettings(rtol=1e-12, atol=1e-12), steps=StepControl(ds=0.5, ds_max=1.0),
+                          max_points=40)
+    n = 1 + 2 * (ELASTICA_M - 1)
+    return problem, alg, continue_branch(problem, jnp.zeros(n), 5.0, alg, p_bounds=(5.0, 15.0))
+
+
+def test_block_route_locates_a_simple_branch_point_as_the_dense_route_does():
+    """The elastica's trivial branch from p = 5 to 15 on both routes: one branch point,
+    located at the same load (bisection of the determinant's sign on the block route, the
+    golden search of sigma_min on the dense one), within the discretisation of pi^2, the
+    null vector of `F_u` the sampled mode
+    `(cos(pi s), -pi sin(pi s))` on both routes and the left null vector the dense SVD's
+    (the block route's inverse iteration converges at once on a null space); the switch on
+    the block route follows the buckled branch of the closed form."""
+    runs = {name: _elastica_trivial_branch(la) for name, la in
+            (("dense", DenseJacobian()), ("block", BlockJacobian(ELASTICA_M, head=1, block=2)))}
+    bps = {}
+    for name, (_, _, br) in runs.items():
+        assert br.result == RESULTS.p_bound
+        (bps[name],) = br.branch_points()
+    d, b = bps["dense"], bps["block"]
+    assert "det_sign" in b.detected_by and b.null_dim == 1 and d.null_dim == 1
+    # pi^2 to the discretisation (Tsit5, h = 1/64: 6.7e-11 measured); the two routes' searches
+    # (both to 1e-14 in arclength) 2e-14 apart measured
+    assert abs(b.p - math.pi**2) <= 1e-9 and abs(b.p - d.p) <= 1e-10
+    s = np.arange(ELASTICA_M) / ELASTICA_M
+    mode = np.concatenate([[1.0], np.stack([np.cos(np.pi * s), -np.pi * np.sin(np.pi * s)], axis=1)[1:].ravel()])
+    mode /= np.linalg.norm(mode)
+    for v in (b.right_null_vectors[:, 0], d.right_null_vectors[:, 0]):
+        # the discretisation (measured 3.5e-12 on both routes)
+        assert min(np.max(np.abs(v - mode)), np.max(np.abs(v + mode))) <= 1e-9
+    lb, ld = b.left_null_vectors[:, 0], d.left_null_vectors[:, 0]
+    assert min(np.max(np.abs(lb - ld)), np.max(np.abs(lb + ld))) <= 1e-10  # measured 4.7e-16
+    # the smallest singular value at the located point, over the largest: a null space
+    # (measured 1.6e-16, the next 0.11)
+    assert b.singular_values[-1] <= 1e-12 and b.singular_values[0] > 1e-2
+
+    problem, alg, _ = runs["block"]
+    v = b.right_null_vectors[:, 0] * np.sign(b.right_null_vectors[0, 0])
+    new = switch_branch(problem, b.u, b.p, v, alg, 0.2, tangent_old=b.tangent, p_bounds=(5.0, 15.0),
+                        max_points=8)
+    assert new.num_points >= 5
+    theta0, p = new.u[:, 0], new.p
+    assert np.all(theta0 > 0.03)  # off the trivial branch (the first point at 0.037)
+    # closed form p = 4 K(k)^2, k = sin(theta(0)/2); scipy's ellipk takes m = k^2 (measured
+    # 1.3e-11 relative up to theta(0) = 0.96: the discretisation)
+    np.testing.assert_allclose(p, 4.0 * ellipk(np.sin(theta0 / 2.0) ** 2) ** 2, rtol=1e-9)
 
 
 def _stiff_ridge_branch(Kr_bar, amplitude, ds, points):

@@ -98,8 +98,9 @@ class Detection(eqx.Module):
     **Arguments:**
 
     - `folds`: look for folds (sign changes of `dp/ds`); `branch_points`: compute
-      `sigma_min` and `det_sign` at each point (one SVD and one LU per point) and look for
-      branch points (both static).
+      `sigma_min` and `det_sign` at each point (one SVD and one LU per point; on the block
+      route `det_sign` only, from one structured factorisation) and look for branch points
+      (both static).
     - `null_rtol`: relative tolerance for a singular value to count as zero (branch point
       acceptance, null-space dimension).
     - `dip_ratio`: a sampled local minimum of `sigma_min` is a branch-point candidate when

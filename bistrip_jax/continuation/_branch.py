@@ -53,9 +53,10 @@ class SpecialPoint(eqx.Module):
       point: `(t_p[index], t_p[index+1], 0)` for folds, `(sigma, sigma, sigma_located)`
       for branch points.
     - `singular_values`: singular values of `F_u` at the located point, descending,
-      shape `(N,)` (empty on the block route, `BlockJacobian`, which forms no dense
-      matrix: there a fold's `null_dim` is 1 and its null vectors come from the tangent
-      and one transposed structured solve).
+      shape `(N,)`. On the block route (`BlockJacobian`, which forms no dense matrix) a
+      fold's are empty (its `null_dim` is 1 and its null vectors come from the tangent and
+      one transposed structured solve) and a branch point's are the two smallest singular
+      values of `[[J], [(W t)^T]] W^{-1/2}` over its largest (inverse iteration).
     - `null_dim`: number of singular values of `F_u` below
       `algorithm.null_rtol * scale`, where `scale` is the largest singular value of
       `F_u` at the two bracketing points and the located point: 1 at a fold or a simple

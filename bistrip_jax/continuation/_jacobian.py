@@ -15,9 +15,13 @@ branch-point test `det [[J], [(W t)^T]]`. A route holds `J` in the form it solve
   and its transpose, solved by the structured QR (`solvers.block_linear`: stable
   compactification, AUTO-07p's condensation analogue). `O(M)` time and memory in the
   segments `M`. The residual must have the shooting layout (`head` free components of
-  the first node, `block` per interior node, trailing unknowns, `p` last); branch points
-  are not detected on it (no SVD of a matrix that is never formed: `Detection(
-  branch_points=False)`, checked when the continuation starts).
+  the first node, `block` per interior node, trailing unknowns, `p` last). Branch points
+  are detected by the sign of the bordered determinant (the structured QR's, one per
+  point) and located by bisection of that sign: simple branch points only (at a double
+  one two eigenvalues cross and the sign does not change; the dense route's `sigma_min`
+  dip is an SVD of the matrix this route never forms). Their null vectors and singular
+  values come from inverse iteration with the same factorisation
+  (:func:`solvers.block_linear.smallest_singular`).
 """
 
 import equinox as eqx
@@ -26,14 +30,15 @@ import jax.numpy as jnp
 import lineax as lx
 
 from ..solvers._block_linear import (BlockLayout, BlockShooting, BlockSystem, TransposedFactorisation,
-                                     blocks_from_linear_map, factorise)
+                                     blocks_from_linear_map, factorise, smallest_singular)
 
 
 class DenseJacobian(eqx.Module):
     """`J` as a dense `(N, N + 1)` array (`jax.jacfwd`), bordered solves by LU (module
     docstring)."""
 
-    supports_branch_points = True
+    #: the matrix is formed: the host-side SVDs of special points apply
+    forms_matrix = True
 
     def linearise(self, F, x):
         """`(J, F(x))` from one forward-mode pass."""
@@ -84,7 +89,7 @@ class BlockJacobian(eqx.Module):
     head: int = eqx.field(static=True, default=8)
     block: int = eqx.field(static=True, default=17)
 
-    supports_branch_points = False
+    forms_matrix = False
 
     def layout(self, n1: int) -> BlockLayout:
         """The bordered system's layout, `n1 = N + 1` unknowns (and rows)."""
@@ -140,7 +145,41 @@ class BlockJacobian(eqx.Module):
         return jnp.where(jnp.sum(w * v * t_ref) < 0, -v, v)
 
     def sigma_min(self, J, w):
+        """NaN: no singular value of `J` on this route (branch points by the sign of the
+        bordered determinant, :meth:`bordered_sign`)."""
         return jnp.array(jnp.nan, J.A0.dtype)
+
+    def branch_point_vectors(self, J, t, w):
+        r"""Singular values and null vectors at a (located) branch point, from the bordered
+        `B = [[J], [(W t)^T]]` scaled to `\hat B = B W^{-1/2}` (:func:`smallest_singular`
+        with its structured QR): `\hat B^T \hat B = \hat J^T \hat J + \hat t \hat t^T`
+        (`\hat J = J W^{-1/2}`, `\hat t = W^{1/2} t` its unit null vector), so `\hat B` has
+        the singular values of `\hat J` with its zero replaced by 1, and a branch point
+        (`J` of rank `N - 1`) makes it singular.
+
+        **Returns:** `(S, right, left)`: `S` `(2,)` the two smallest singular values of
+        `\hat B` over its largest, descending; `right` `(N, 1)` the unit null vector of
+        `F_u` (the combination of `t` and the second null vector `v` of `J` with no `p`
+        component); `left` `(N, 1)` the unit left null vector of `J` (`B^T (y, eta) = 0`
+        gives `eta t^T W t = -t^T J^T y = 0`, so `J^T y = 0`).
+        """
+        B = self.bordered(J, w * t)
+        fac = factorise(B)
+        back = TransposedFactorisation(fac)
+        sq = jnp.sqrt(w)
+        transpose = jax.linear_transpose(B.mv, t)
+        mv = lambda x: B.mv(x / sq)
+        rmv = lambda y: transpose(y)[0] / sq
+        solve = lambda r: sq * fac.solve(r)
+        solve_t = lambda r: back.solve(sq * r)
+        n1 = t.shape[0]
+        S, V = smallest_singular(mv, rmv, solve, solve_t, n1, 1, t.dtype)
+        _, Y = smallest_singular(rmv, mv, solve_t, solve, n1, 1, t.dtype)
+        v = V[:, -1] / sq
+        r = v[-1] * t - t[-1] * v  # no p component
+        r = jnp.where(jnp.linalg.norm(r[:-1]) > 0, r, v)[:-1]
+        y = Y[:-1, -1]
+        return S, (r / jnp.linalg.norm(r))[:, None], (y / jnp.linalg.norm(y))[:, None]
 
     def left_null_vector(self, J, normal):
         r"""The left null vector of `F_u` at a fold, unit: the first `N` components of `y`

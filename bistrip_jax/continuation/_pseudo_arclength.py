@@ -43,13 +43,6 @@ def _prepare(problem, u0, p0, alg, direction, p_bounds, tangent0):
             f"got {getattr(out, 'shape', out)}. Continuation needs a square system: add "
             "a phase condition / unfolding unknown or remove a redundant equation."
         )
-    if alg.detection.branch_points and not problem.linear_algebra.supports_branch_points:
-        raise ValueError(
-            f"branch points are detected from singular values of the dense Jacobian; the problem's "
-            f"{type(problem.linear_algebra).__name__} never forms it: pass "
-            "Detection(branch_points=False) (folds are detected and located on every route) or "
-            "ContinuationProblem(linear_algebra=DenseJacobian())."
-        )
     if direction not in (1, -1):
         raise ValueError(f"direction must be +1 or -1, got {direction!r}.")
     if alg.weights is not None and jnp.shape(alg.weights) != (n + 1,):

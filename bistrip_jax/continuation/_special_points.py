@@ -45,6 +45,14 @@ location is limited by `locate_atol` in `s`, not by `sqrt(eps)`.
 
 At the located point the SVD of `F_u` gives the singular values, the null-space dimension
 (number below `null_rtol` times the local scale) and the left/right null vectors.
+
+On the structured route (:class:`BlockJacobian`, no matrix formed, so no SVD) only the
+determinant's sign changes are candidates (simple branch points), each located by
+bisection of that sign along the same probes (`scipy.optimize.bisect` to `locate_atol` in
+arclength), and kept when the smallest singular value of the bordered, scaled Jacobian at
+the located point is below `null_rtol` times its largest
+(:meth:`BlockJacobian.branch_point_vectors`, inverse iteration with its factorisation,
+which also gives the null vectors).
 """
 
 import math
@@ -54,7 +62,7 @@ import equinox as eqx
 import jax.numpy as jnp
 import numpy as np
 import optimistix as optx
-from scipy.optimize import brentq
+from scipy.optimize import bisect, brentq
 from jaxtyping import Array, Bool, Float, Int
 
 from .._export_cache import export_jit
@@ -220,6 +228,69 @@ def _locate_branch_point(problem, alg, xa, ta, xb, w):
     return np.asarray(pt.x), bool(pt.record), float(pt.sigma_min)
 
 
+def _locate_branch_point_by_sign(problem, alg, xa, ta, xb, w):
+    """The sign change of `det [[J], [(W t)^T]]` along the branch from `xa` (towards
+    `xb`), by bisection over the probes of :func:`_locate_branch_point` (the structured
+    route, where `sigma_min` is not computed).
+
+    **Returns:** `(x, ok)` at the located point.
+    """
+    S_len = float(np.sum(w * ta * (xb - xa)))
+    wt, tj = jnp.asarray(w * ta), jnp.asarray(ta)
+    found = {}
+
+    def sign(s):
+        pt = hyperplane_solve(problem, alg, jnp.asarray(xa + s * ta), tj, wt)
+        if not bool(pt.record):
+            raise _ProbeFailed
+        found[s] = pt
+        return float(pt.det_sign)
+
+    d = alg.detection
+    try:
+        s = bisect(sign, min(0.0, S_len), max(0.0, S_len), xtol=d.locate_atol,
+                   rtol=max(d.locate_rtol, 4 * np.finfo(float).eps), maxiter=d.locate_max_steps)
+        sign(s)
+    except (_ProbeFailed, RuntimeError, ValueError):
+        return np.asarray(xb), False
+    return np.asarray(found[s].x), True
+
+
+@export_jit
+def _branch_point_vectors(problem, x, t_ref, w):
+    """The tangent at a located branch point and the route's
+    `branch_point_vectors` (the structured route: singular values and null vectors
+    without an SVD)."""
+    t, J, _ = tangent(problem, x, t_ref, w)
+    return (t, *problem.linear_algebra.branch_point_vectors(J, t, w))
+
+
+def _branch_point_at(problem, alg, X, T, sig, sgn, i0, i1, w):
+    """A candidate between points `i0, i1` located and checked on the problem's route.
+
+    **Returns:** `None` (not a branch point) or `(x, t, S, null_dim, right, left,
+    test_values)`.
+    """
+    det = alg.detection
+    if problem.linear_algebra.forms_matrix:
+        x, ok, s_loc = _locate_branch_point(problem, alg, X[i0], T[i0], X[i1], w)
+        if not ok:
+            return None
+        t, U, S, Vt, fu_scale, _, s_scale = _host_info(problem, x, T[i0], w, (X[i0], X[i1]))
+        if not s_loc <= det.null_rtol * s_scale:
+            return None
+        null_dim, right, left = _null_info(U, S, Vt, fu_scale, det.null_rtol)
+        return x, t, S, null_dim, right, left, np.array([sig[i0], sig[i1], float(s_loc)])
+    x, ok = _locate_branch_point_by_sign(problem, alg, X[i0], T[i0], X[i1], w)
+    if not ok:
+        return None
+    t, S, right, left = (np.asarray(a) for a in _branch_point_vectors(
+        problem, jnp.asarray(x), jnp.asarray(T[i0]), jnp.asarray(w)))
+    if not S[-1] <= det.null_rtol:
+        return None
+    return x, t, S, int(np.sum(S <= det.null_rtol)), right, left, np.array([sgn[i0], sgn[i1], float(S[-1])])
+
+
 def _locate_fold_along_branch(problem, alg, xa, ta, xb, w, tb=None):
     """The fold between `xa` and `xb` as the zero of `dp/ds` along the branch.
 
@@ -344,7 +415,7 @@ def find_special_points(
         tp = T[:, -1]
         for i in np.nonzero(fold_mask(tp, np.ones(m, dtype=bool)))[0]:
             x, ok, J = _locate_fold_along_branch(problem, algorithm, X[i], T[i], X[i + 1], w, T[i + 1])
-            if problem.linear_algebra.supports_branch_points:
+            if problem.linear_algebra.forms_matrix:
                 # the located probe's own Jacobian (no program of its own to compile, no
                 # Jacobians of the neighbours: the scale of F_u then comes from J at the fold)
                 neighbours = () if J is not None else (X[i], X[i + 1])
@@ -380,12 +451,10 @@ def find_special_points(
                 cands.append((i - 1, i + 1, "sigma_min"))
         found, bps = [], []
         for i0, i1, how in sorted(cands):
-            x, ok, s_loc = _locate_branch_point(problem, algorithm, X[i0], T[i0], X[i1], w)
-            if not ok:
+            found_here = _branch_point_at(problem, algorithm, X, T, sig, sgn, i0, i1, w)
+            if found_here is None:
                 continue
-            t, U, S, Vt, fu_scale, _, s_scale = _host_info(problem, x, T[i0], w, (X[i0], X[i1]))
-            if not s_loc <= det.null_rtol * s_scale:
-                continue
+            x, t, S, null_dim, right, left, test_values = found_here
             dup = [k for k, y in enumerate(found) if np.sqrt(np.sum(w * (x - y) ** 2)) <= 1e-6]
             if dup:
                 k = dup[0]
@@ -393,7 +462,6 @@ def find_special_points(
                     bps[k] = eqx.tree_at(lambda q: q.detected_by, bps[k], bps[k].detected_by + "+" + how)
                 continue
             found.append(x)
-            null_dim, right, left = _null_info(U, S, Vt, fu_scale, det.null_rtol)
             bps.append(
                 SpecialPoint(
                     kind="branch_point",
@@ -402,7 +470,7 @@ def find_special_points(
                     p=float(x[-1]),
                     located=True,
                     detected_by=how,
-                    test_values=np.array([sig[i0], sig[i1], float(s_loc)]),
+                    test_values=test_values,
                     singular_values=np.asarray(S),
                     null_dim=null_dim,
                     right_null_vectors=right,

@@ -386,49 +386,59 @@ def _shooting_factorisation(z, params: RingParameters, shooting: Shooting, w):
     return op, factorise(blocks_from_linear_map(op.mv, op.transpose().mv, layout, z.dtype))
 
 
-#: inverse (subspace) iterations of :func:`shooting_null_space` and power iterations of its
+#: inverse (subspace) iterations of :func:`smallest_singular` and power iterations of its
 #: estimate of the largest singular value
 NULL_ITERATIONS, NORM_ITERATIONS = 4, 30
+
+
+def smallest_singular(mv, rmv, solve, solve_t, n: int, k: int = 1, dtype=float):
+    r"""The `k + 1` smallest singular values (over the largest) and the right singular
+    vectors of the `k` smallest of a square matrix given by its products `mv`, `rmv`
+    (transpose) and its solves `solve`, `solve_t` (transpose), none of it formed (traced).
+
+    Inverse subspace iteration on `A^T A` (:data:`NULL_ITERATIONS` times `A^{-1} A^{-T}` on
+    `k + 1` vectors from a fixed start, then Rayleigh-Ritz: the SVD of `A Q`, `n x (k + 1)`),
+    which converges like `(sigma_i / sigma_{k+2})^{2 iterations}`: at once for a null space
+    (`sigma_i ~ 1e-11` of the largest against `sigma_{k+2}` of order 1e-4 at the ring's
+    branch points), and the `(k + 1)`-th value to ~1e-8 where it is 10 times below the next.
+    The values are divided by an estimate of the largest (power iteration on `A^T A`,
+    :data:`NORM_ITERATIONS` steps, a few percent low at most), as an SVD route divides by
+    its first. The left singular vectors are those of the transpose (swap `mv`/`rmv` and
+    `solve`/`solve_t`).
+
+    **Returns:** `(S, V)`: `S` `(k + 1,)` descending; `V` `(n, k)`, unit columns in the same
+    order (the last is the smallest's).
+    """
+    Q, _ = jnp.linalg.qr(jax.random.normal(jax.random.PRNGKey(0), (n, k + 1), dtype))
+    # (A^T A)^{-1} = A^{-1} A^{-T}: its eigenvectors are A's right singular vectors; one
+    # column after the other (`lax.map`: no batched LAPACK)
+    inverse = lambda X: jax.lax.map(lambda q: solve(solve_t(q)), X.T).T
+    Q = jax.lax.fori_loop(0, NULL_ITERATIONS, lambda _, Q: jnp.linalg.qr(inverse(Q))[0], Q)
+    _, S, Vt = jnp.linalg.svd(jax.lax.map(mv, Q.T).T, full_matrices=False)
+    V = Q @ Vt.T  # columns: descending singular values
+
+    def power(_, v):
+        v = rmv(mv(v))
+        return v / jnp.linalg.norm(v)
+
+    v0 = jax.random.normal(jax.random.PRNGKey(1), (n,), dtype)
+    v = jax.lax.fori_loop(0, NORM_ITERATIONS, power, v0 / jnp.linalg.norm(v0))
+    return S / jnp.linalg.norm(mv(v)), V[:, 1:]
 
 
 def shooting_null_space(z, params: RingParameters, shooting: Shooting, family, k: int = 1):
     r"""The `k` smallest singular values and right singular vectors of the shooting
     Jacobian at `z` without forming it (the block route's counterpart of the SVD of
-    :func:`solvers.shooting.null_vector`; traced).
-
-    Inverse subspace iteration on `J^T J` with the structured QR and its transpose
-    (:data:`NULL_ITERATIONS` times `J^{-1} J^{-T}` on `k + 1` vectors from a fixed start,
-    then Rayleigh-Ritz: the SVD of `J Q`, `N x (k + 1)`), which converges like
-    `(sigma_i / sigma_{k+2})^{2 iterations}`: at once for a null space (a branch point,
-    `sigma_i ~ 1e-11` of the largest against `sigma_{k+2}` of order 1e-4), and the
-    `(k + 1)`-th value to ~1e-8 where it is 10 times below the next. The singular values are divided by an estimate of the largest (power iteration
-    on `J^T J`, :data:`NORM_ITERATIONS` steps, a few percent low at most), as the SVD route
-    divides by its first.
+    :func:`solvers.shooting.null_vector`; traced): :func:`smallest_singular` with the
+    structured QR and its transpose.
 
     **Returns:** `(S, V)`: `S` `(k + 1,)` the `k + 1` smallest singular values over the
     largest, descending; `V` `(N, k)` the right singular vectors of the `k` smallest, in
     the same order (the last is the smallest's), unit.
     """
     op, fac = _shooting_factorisation(z, params, shooting, family_code(family))
-    n = z.shape[0]
-    Q, _ = jnp.linalg.qr(jax.random.normal(jax.random.PRNGKey(0), (n, k + 1), z.dtype))
     back = TransposedFactorisation(fac)
-    # (J^T J)^{-1} = J^{-1} J^{-T}: its eigenvectors are J's right singular vectors; one
-    # column after the other (`lax.map`: no batched LAPACK)
-    solve = lambda X: jax.lax.map(lambda q: fac.solve(back.solve(q)), X.T).T
-    Q = jax.lax.fori_loop(0, NULL_ITERATIONS, lambda _, Q: jnp.linalg.qr(solve(Q))[0], Q)
-    _, S, Vt = jnp.linalg.svd(jax.lax.map(op.mv, Q.T).T, full_matrices=False)
-    V = Q @ Vt.T  # columns: descending singular values
-
-    rmv = op.transpose().mv
-
-    def power(_, v):
-        v = rmv(op.mv(v))
-        return v / jnp.linalg.norm(v)
-
-    v0 = jax.random.normal(jax.random.PRNGKey(1), (n,), z.dtype)
-    v = jax.lax.fori_loop(0, NORM_ITERATIONS, power, v0 / jnp.linalg.norm(v0))
-    return S / jnp.linalg.norm(op.mv(v)), V[:, 1:]
+    return smallest_singular(op.mv, op.transpose().mv, fac.solve, back.solve, z.shape[0], k, z.dtype)
 
 
 def circle_singular_point(Kr_bar, beta0, lower, upper, *, shooting: Shooting, family="ridge",
