@@ -158,7 +158,7 @@ def ring_problem(params: RingParameters, shooting: Shooting, family: str, parame
     """
     if parameter not in CONTINUATION_PARAMETERS:
         raise ValueError(f"parameter must be one of {CONTINUATION_PARAMETERS}, got {parameter!r}.")
-    block = linear_route(linear_solver, shooting.num_segments) == "block"
+    block = _on_blocks(linear_solver, shooting)
     if not block:
         check_dense_size(shooting)
     args = RingArgs(params=params, family=family_code(family), shooting=shooting, parameter=parameter,
@@ -243,10 +243,16 @@ def identify_mode(null_vectors, shooting: Shooting, params: RingParameters):
     return family, int(np.argmax(spectrum))
 
 
+def _on_blocks(linear_solver: str, shooting: Shooting) -> bool:
+    """Whether `linear_solver` (`"dense"`, `"block"`, `"auto"`) puts this discretisation on
+    the structured route (:func:`solvers._solve.linear_route`)."""
+    return linear_route(linear_solver, shooting.num_segments) == "block"
+
+
 def _circle_null_space(beta_n, params, shooting, k=2, linear_solver="auto"):
     p = params.replace(beta_n=beta_n)
     z, _ = _circle_unknowns(p, shooting)
-    if linear_route(linear_solver, shooting.num_segments) == "block":
+    if _on_blocks(linear_solver, shooting):
         S, V = _block_null_space(z, p, shooting, family_code("none"), k)
         return np.asarray(z), np.asarray(S), np.asarray(V)
     J = np.asarray(_jacobian(z, p, shooting, family_code("none")))
@@ -300,7 +306,7 @@ def augmented_null_vector(bp: BranchPointInfo, params: RingParameters, shooting:
     (dense route: all, descending; block route: the two smallest over the largest,
     :func:`solvers.block_linear.shooting_null_space`)."""
     u, p = jnp.asarray(bp.u), params.replace(beta_n=bp.beta_n)
-    if linear_route(linear_solver, shooting.num_segments) == "block":
+    if _on_blocks(linear_solver, shooting):
         S, V = _block_null_space(u, p, shooting, family_code(family), 1)
         return np.asarray(V[:, -1]), np.asarray(S)
     v, S = _null_vector(u, p, shooting, family_code(family))
