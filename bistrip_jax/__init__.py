@@ -247,6 +247,7 @@ from .scenes import (  # noqa: E402
     branch_observables as branch_observables,
     circle_bifurcations as circle_bifurcations,
     circle_criticality as circle_criticality,
+    basin_amplitude as basin_amplitude,
     circle_tangent as circle_tangent,
     covered_circle_multiplicity as covered_circle_multiplicity,
     diagram_shootings as diagram_shootings,

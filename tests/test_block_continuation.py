@@ -218,6 +218,26 @@ def test_block_route_locates_a_simple_branch_point_as_the_dense_route_does():
     np.testing.assert_allclose(p, 4.0 * ellipk(np.sin(theta0 / 2.0) ** 2) ** 2, rtol=1e-9)
 
 
+def test_a_stiff_switch_starts_at_the_basin_amplitude():
+    """Kr_bar = 2500 on its default 128 segments (the block route): `follow_branch`'s
+    default amplitude 0.05 lies outside the switch's basin (its first solve diverges,
+    measured), and the retry at `basin_amplitude` = 0.05 x 155 / 2500 = 0.0031 starts the
+    ridge branch: its first point lies that far from the branch point (weighted norm of
+    the continuation) and the branch leaves the circle upwards with `|mu|` at round-off."""
+    p = RingParameters(2500.0, 0.535, 0.3)
+    sh = Shooting(num_segments=default_num_segments(2500.0))
+    (bp,) = ring.circle_bifurcations(p, sh, (0.0, 1.0), ns=(2,), families=("ridge",))
+    alg = ring.default_algorithm(sh, max_points=3, detection=dict(branch_points=False))
+    br = ring.follow_branch(bp, p, sh, alg)
+    assert len(br.beta_n) == 3, br.end_reason
+    w = np.asarray(alg.weights_for(len(bp.u) + 1, jnp.float64))
+    dx = np.concatenate([br.u[0] - bp.u, [br.beta_n[0] - bp.beta_n]])
+    distance = float(np.sqrt(np.sum(w * dx**2)))
+    assert 0.5 * ring.basin_amplitude(2500.0) <= distance <= 2.0 * ring.basin_amplitude(2500.0), distance
+    assert np.all(np.diff(br.beta_n) > 0) and br.beta_n[0] > bp.beta_n
+    assert np.max(np.abs(br.mu)) <= 1e-9  # measured 3.6e-13
+
+
 def _stiff_ridge_branch(Kr_bar, amplitude, ds, points):
     """The ridge branch of a stiff ring on its default segments (the `"auto"` route: block),
     switched at the circle's branch point and followed `points` points in steps `ds`; with

@@ -5,7 +5,7 @@ import pytest
 
 from bistrip_jax import analysis
 from bistrip_jax.base_state import RingParameters
-from bistrip_jax.continuation import ChordCorrector
+from bistrip_jax.continuation import ChordCorrector, switch_branch
 from bistrip_jax.model import state as st
 from bistrip_jax.scenes import _ring as ring
 from bistrip_jax.solvers import Shooting
@@ -164,17 +164,27 @@ def test_ridge_fold_converges_as_the_discretisation_tightens(capsys):
     assert abs(folds[-1] - 0.196) < 5e-4  # the paper's value, to its 3 digits
 
 
-def test_a_switch_that_does_not_start_says_how_to_start_it():
+def test_a_switch_outside_its_basin_is_retried_at_the_basin_amplitude():
     """A switching amplitude far outside the switch's basin (2.0: the guess integrates to
-    non-finite values) gives an empty branch whose end reason names the amplitude, the
-    stiffness and the measured scaling of the basin, rather than the solver's message
-    alone."""
+    non-finite values) is tried once more at `basin_amplitude` (0.05 at Kr_bar = 155): the
+    branch is the one switched at 0.05 itself, bit for bit. Where the switch does not start
+    (its first solve alone, `continuation.switch_branch`, at 2.0), the end reason names the
+    amplitudes tried, the stiffness and the measured scaling of the basin, rather than the
+    solver's message alone."""
     p, bps = _bps(DEFAULT_SCENE, ns=(2,))
     bp = next(b for b in bps if b.family == "ridge")
-    br = ring.follow_branch(bp, p, SH, ALG, amplitude=2.0)
-    assert len(br.beta_n) == 0
-    assert "switching amplitude 2 at Kr_bar = 155" in br.end_reason and "pass a smaller amplitude" in br.end_reason
-    assert br.end_reason.startswith("Non-finite values"), br.end_reason
+    assert ring.basin_amplitude(p.Kr_bar) == 0.05 and ring.basin_amplitude(1550.0) == pytest.approx(0.005)
+    retried = ring.follow_branch(bp, p, SH, ALG, amplitude=2.0)
+    direct = ring.follow_branch(bp, p, SH, ALG, amplitude=0.05)
+    assert len(retried.beta_n) == len(direct.beta_n) > 0
+    np.testing.assert_array_equal(retried.u, direct.u)
+
+    v, _ = ring.augmented_null_vector(bp, p, SH, bp.family)
+    failed = switch_branch(ring.ring_problem(p, SH, bp.family), bp.u, bp.beta_n, v, ALG, 2.0, tangent_old=bp.tangent)
+    assert failed.num_points == 0
+    reason = ring._switch_failure(failed, [2.0, 0.05], p)
+    assert "switching amplitude 2, then 0.05 at Kr_bar = 155" in reason and "pass a smaller amplitude" in reason
+    assert reason.startswith("Non-finite values"), reason
 
 
 def test_switch_puts_a_maximum_of_beta_at_s0():

@@ -60,6 +60,7 @@ from ._ring import (
     CoveredCircle,
     RingArgs,
     RingBranch,
+    basin_amplitude,
     branch_observables,
     circle_bifurcations,
     circle_tangent,

@@ -105,6 +105,12 @@ def ring_residual(u, p, args: RingArgs):
 #: solutions, so mu measures the shooting's error); the branch stops with that reason
 MU_STOP = 1e-4
 
+#: the switch's basin, measured on the ridge branch n = 2 (beta0 = 0.535): amplitude 0.05
+#: converges at the default scene's Kr_bar = 155, and the basin shrinks like 1 / Kr_bar
+#: (0.001 converges at 1e4 and 0.01 does not; 1e-5 at 1e6 and 1e-4 .. 2e-3 do not; 0.0031
+#: at 2500, where 0.05 does not): :func:`basin_amplitude`
+BASIN_AMPLITUDE, BASIN_KR_BAR = 0.05, 155.0
+
 #: |mu| above this on a coarse discretisation hands the branch to the finer one
 #: (`follow_branch(refine=...)`): the largest |mu| along the default scene's ridge branch
 #: with Tsit5 32 x 64, down to beta -> 0, was 1.2e-6 (measured)
@@ -522,6 +528,31 @@ def switch_amplitude(null_vector, bp: BranchPointInfo, params: RingParameters, s
     return abs(float(amplitude)) * (1.0 if lead >= 0 else -1.0)
 
 
+def basin_amplitude(Kr_bar) -> float:
+    """The switching amplitude measured to converge at `Kr_bar`:
+    `BASIN_AMPLITUDE * min(1, BASIN_KR_BAR / Kr_bar)` (:data:`BASIN_AMPLITUDE`)."""
+    return BASIN_AMPLITUDE * min(1.0, BASIN_KR_BAR / float(Kr_bar))
+
+
+def _switch(problem, bp: BranchPointInfo, v, algorithm, amplitude: float, params: RingParameters, **kwargs):
+    """`switch_branch` at `amplitude`, and again at :func:`basin_amplitude` (same sign)
+    where the first solve did not start the branch (no convergence, or a non-finite
+    guess) and that amplitude is smaller.
+
+    **Returns:** `(branch, amplitudes tried)`."""
+    br = switch_branch(problem, bp.u, bp.beta_n, v, algorithm, amplitude, tangent_old=bp.tangent, **kwargs)
+    tried = [amplitude]
+    smaller = basin_amplitude(params.Kr_bar)
+    if br.num_points == 0 and _did_not_start(br) and smaller < abs(amplitude):
+        tried.append(math.copysign(smaller, amplitude))
+        br = switch_branch(problem, bp.u, bp.beta_n, v, algorithm, tried[-1], tangent_old=bp.tangent, **kwargs)
+    return br, tried
+
+
+def _did_not_start(br: Branch) -> bool:
+    return bool(br.result == RESULTS.initial_point_failed or br.result == RESULTS.nonfinite)
+
+
 def follow_branch(bp: BranchPointInfo, params: RingParameters, shooting: Shooting, algorithm=None,
                   amplitude=0.05, beta_n_bounds=(-math.pi / 2, math.pi / 2), callback=None,
                   refine: Shooting | None = None, mesh: MeshAdaptation | None = None,
@@ -529,7 +560,11 @@ def follow_branch(bp: BranchPointInfo, params: RingParameters, shooting: Shootin
     """Switch onto the buckled family at `bp` and continue it (stops: parameter bound,
     beta -> 0, |mu| growing past :data:`MU_STOP`, step too small, max points); folds are
     located by the bordered solve of `continuation/`.  The sign of `amplitude` is chosen
-    by :func:`switch_amplitude` (only its size is used).
+    by :func:`switch_amplitude` (only its size is used).  A switch that does not start at
+    `amplitude` (its first solve diverges: the basin shrinks like `1 / Kr_bar`) is tried
+    once more at :func:`basin_amplitude` where that is smaller (the stiff rings: 0.0031 at
+    `Kr_bar = 2500`); if that fails too, the branch is empty and its end reason names both
+    amplitudes and the scaling.
 
     `refine`: a finer discretisation with the same segments (so the same unknowns).  The
     branch is then followed with `shooting` while `|mu| <=` :data:`MU_REFINE`, and from the
@@ -564,10 +599,9 @@ def follow_branch(bp: BranchPointInfo, params: RingParameters, shooting: Shootin
                                 linear_solver)
     problem = ring_problem(params, shooting, bp.family, mu_stop=MU_STOP if refine is None else MU_REFINE,
                            linear_solver=linear_solver)
-    br = switch_branch(problem, bp.u, bp.beta_n, v, algorithm, amplitude,
-                       tangent_old=bp.tangent, p_bounds=beta_n_bounds, callback=callback)
+    br, tried = _switch(problem, bp, v, algorithm, amplitude, params, p_bounds=beta_n_bounds, callback=callback)
     if br.num_points == 0:
-        return _empty_branch(bp, _switch_failure(br, amplitude, params))
+        return _empty_branch(bp, _switch_failure(br, tried, params))
     pieces = [(problem, br)]
     mu_last = float(ShootingUnknowns.mu_of(br.u[-1]))
     room = algorithm.max_points - br.num_points + 1  # the hand-over point is computed again
@@ -582,13 +616,14 @@ def follow_branch(bp: BranchPointInfo, params: RingParameters, shooting: Shootin
     return _ring_branch(bp, [(prob, b, i > 0) for i, (prob, b) in enumerate(pieces)])
 
 
-def _switch_failure(br: Branch, amplitude: float, params: RingParameters) -> str:
+def _switch_failure(br: Branch, amplitudes, params: RingParameters) -> str:
     """The end reason of a branch that did not start; where the switch's first solve did not
-    converge or its guess was not finite, with the measured scaling of its basin
-    (``docs/numerics.md``, *The continuation on the structured route*)."""
-    if not (br.result == RESULTS.initial_point_failed or br.result == RESULTS.nonfinite):
+    converge or its guess was not finite, with the amplitudes tried and the measured
+    scaling of the switch's basin (:data:`BASIN_AMPLITUDE`)."""
+    if not _did_not_start(br):
         return br.message
-    return (f"{br.message} (switching amplitude {abs(amplitude):g} at Kr_bar = {float(params.Kr_bar):g}: the "
+    tried = ", then ".join(f"{abs(a):g}" for a in amplitudes)
+    return (f"{br.message} (switching amplitude {tried} at Kr_bar = {float(params.Kr_bar):g}: the "
             "switch's basin shrinks like 1 / Kr_bar; measured to converge: 0.05 at Kr_bar = 155, 0.001 at 1e4, "
             "1e-5 at 1e6 with steps of that size; pass a smaller amplitude)")
 
@@ -623,10 +658,10 @@ def _follow_adaptive(bp, params, shooting, refine, algorithm, v, amplitude, beta
         return None if callback is None else (lambda i, u, p: callback(offset + i, u, p))
 
     problem = problem_for()
-    br = switch_branch(problem, bp.u, bp.beta_n, v, algorithm, amplitude, tangent_old=bp.tangent,
-                       p_bounds=beta_n_bounds, callback=tick(), max_points=min(chunk, algorithm.max_points))
+    br, tried = _switch(problem, bp, v, algorithm, amplitude, params, p_bounds=beta_n_bounds, callback=tick(),
+                        max_points=min(chunk, algorithm.max_points))
     if br.num_points == 0:
-        return _empty_branch(bp, _switch_failure(br, amplitude, params))
+        return _empty_branch(bp, _switch_failure(br, tried, params))
     while True:
         room = algorithm.max_points - done - br.num_points + 1  # the stretch's last point is computed again
         mu_last = float(ShootingUnknowns.mu_of(br.u[-1]))
