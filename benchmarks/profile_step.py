@@ -62,8 +62,8 @@ def pieces():
         problem = ring.ring_problem(SCENE, sh, "ridge")
         x = jnp.concatenate([sol.z, jnp.array([SCENE.beta_n])])
         out[name] = dict(unknowns=int(x.shape[0]), steps_per_segment=sh.steps_total,
-                         residual_ms=best_ms(jax.jit(problem.F), x),
-                         jacobian_ms=best_ms(jax.jit(problem.residual_and_jacobian), x))
+                         residual_ms=best_ms(jax.jit(lambda y: problem.F(y)), x),
+                         jacobian_ms=best_ms(jax.jit(lambda y: problem.residual_and_jacobian(y)), x))
     return out
 
 
@@ -127,7 +127,7 @@ def centerline_steps():
 
 
 def main():
-    rec = dict(benchmark="profile_step", scene=dict(Kr_bar=155.0, beta0=0.535, beta_n=SCENE.beta_n), pieces=pieces())
+    rec = dict(benchmark="profile_step", scene=dict(Kr_bar=155.0, beta0=0.535, beta_n=float(SCENE.beta_n)), pieces=pieces())
     print("| discretisation | unknowns | residual | residual and Jacobian |\n|---|---|---|---|")
     for name, p in rec["pieces"].items():
         print(f"| {name} (Dopri8 32 x {p['steps_per_segment']}) | {p['unknowns']} | {p['residual_ms']:.2f} ms "
