@@ -72,7 +72,9 @@ def add_parser(subparsers):
     p.add_argument("--beta-n-min", type=float, default=-0.2, help="lower bound of beta_n (default -0.2)")
     p.add_argument("--beta-n-max", type=float, default=math.pi / 2,
                    help="upper bound of beta_n (default pi/2: the flaps interpenetrate beyond)")
-    p.add_argument("--amplitude", type=float, default=0.05, help="branch-switching distance (default 0.05)")
+    p.add_argument("--amplitude", type=float, default=0.05,
+                   help="branch-switching distance (default 0.05); a switch that does not start is tried once more "
+                        "at 0.05 min(1, 155 / Kr_bar), the measured basin")
     p.add_argument("--stability-grid", type=int, default=128,
                    help="cells of the discrete energy for the stability of every point (default 128, "
                         "~0.03 s a point; 0: skip)")
