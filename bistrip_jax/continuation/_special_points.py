@@ -201,6 +201,29 @@ def _golden(f, a, b, rtol, atol, max_steps):
     return c if fc < fd else d
 
 
+def _line_probes(problem, alg, xa, ta, xb, w):
+    """The probes of the host searches between branch points `xa` and `xb` (folds and
+    branch points): at arclength `s` the continuation's own jitted step in hyperplane mode,
+    the corrector on `t_a^T W (x - x_a - s t_a) = 0` from `x_a + s t_a`.
+
+    **Returns:** `(probe, (lo, hi), S)`: `probe(s)` a `Point`; the bracket of `s`, from 0
+    to `S = t_a^T W (x_b - x_a)`, where `x_b` lies.
+    """
+    S_len = float(np.sum(w * ta * (xb - xa)))
+    wt, tj = jnp.asarray(w * ta), jnp.asarray(ta)
+
+    def probe(s):
+        return hyperplane_solve(problem, alg, jnp.asarray(xa + s * ta), tj, wt)
+
+    return probe, (min(0.0, S_len), max(0.0, S_len)), S_len
+
+
+def _host_rtol(detection) -> float:
+    """The relative tolerance in `s` of the host root searches (`scipy.optimize`'s floor
+    of 4 eps)."""
+    return max(detection.locate_rtol, 4 * np.finfo(float).eps)
+
+
 def _locate_branch_point(problem, alg, xa, ta, xb, w):
     """Minimum of `sigma_min(J W^{-1/2})` along the branch from `xa` (towards `xb`).
 
@@ -209,19 +232,13 @@ def _locate_branch_point(problem, alg, xa, ta, xb, w):
 
     **Returns:** `(x, ok, sigma_min)` at the minimiser.
     """
-    S_len = float(np.sum(w * ta * (xb - xa)))
-    wt = jnp.asarray(w * ta)
-    tj = jnp.asarray(ta)
-
-    def probe(s):
-        return hyperplane_solve(problem, alg, jnp.asarray(xa + s * ta), tj, wt)
+    probe, (lo, hi), _ = _line_probes(problem, alg, xa, ta, xb, w)
 
     def f(s):
         pt = probe(s)
         sig = float(pt.sigma_min)
         return sig if (bool(pt.record) and math.isfinite(sig)) else math.inf
 
-    lo, hi = min(0.0, S_len), max(0.0, S_len)
     d = alg.detection
     s = _golden(f, lo, hi, d.locate_rtol, d.locate_atol, d.locate_max_steps)
     pt = probe(s)
@@ -235,25 +252,20 @@ def _locate_branch_point_by_sign(problem, alg, xa, ta, xb, w):
 
     **Returns:** `(x, ok)` at the located point.
     """
-    S_len = float(np.sum(w * ta * (xb - xa)))
-    wt, tj = jnp.asarray(w * ta), jnp.asarray(ta)
-    found = {}
+    probe, (lo, hi), _ = _line_probes(problem, alg, xa, ta, xb, w)
 
     def sign(s):
-        pt = hyperplane_solve(problem, alg, jnp.asarray(xa + s * ta), tj, wt)
+        pt = probe(s)
         if not bool(pt.record):
             raise _ProbeFailed
-        found[s] = pt
         return float(pt.det_sign)
 
     d = alg.detection
     try:
-        s = bisect(sign, min(0.0, S_len), max(0.0, S_len), xtol=d.locate_atol,
-                   rtol=max(d.locate_rtol, 4 * np.finfo(float).eps), maxiter=d.locate_max_steps)
-        sign(s)
+        pt = probe(bisect(sign, lo, hi, xtol=d.locate_atol, rtol=_host_rtol(d), maxiter=d.locate_max_steps))
     except (_ProbeFailed, RuntimeError, ValueError):
         return np.asarray(xb), False
-    return np.asarray(found[s].x), True
+    return (np.asarray(pt.x), True) if bool(pt.record) else (np.asarray(xb), False)
 
 
 @export_jit
@@ -309,9 +321,7 @@ def _locate_fold_along_branch(problem, alg, xa, ta, xb, w, tb=None):
     **Returns:** `(x, ok, J)`: `J` the Jacobian `[F_u F_p]` at `x` that the step computed
     there, or `None` where `x` is not a probe's (the fallback of :func:`_best_probe`).
     """
-    S_len = float(np.sum(w * ta * (xb - xa)))
-    wt = jnp.asarray(w * ta)
-    tj = jnp.asarray(ta)
+    line, (a, b), S_len = _line_probes(problem, alg, xa, ta, xb, w)
     cache = {0.0: _Known(np.asarray(xa), np.asarray(ta))}
     if tb is not None:
         cache[S_len] = _Known(np.asarray(xb), np.asarray(tb))
@@ -322,7 +332,7 @@ def _locate_fold_along_branch(problem, alg, xa, ta, xb, w, tb=None):
     # point at beta_n = 1.269431, past the branch's own largest beta_n 1.269180
     def probe(s):
         if s not in cache:
-            cache[s] = hyperplane_solve(problem, alg, jnp.asarray(xa + s * ta), tj, wt)
+            cache[s] = line(s)
         return cache[s]
 
     def tp(s):
@@ -331,14 +341,12 @@ def _locate_fold_along_branch(problem, alg, xa, ta, xb, w, tb=None):
             raise _ProbeFailed
         return float(pt.t[-1])
 
-    a, b = min(0.0, S_len), max(0.0, S_len)
     try:
         fa, fb = tp(a), tp(b)
         if fa * fb > 0:
             return np.asarray(xb), False, None
         d = alg.detection
-        root = brentq(tp, a, b, xtol=d.locate_atol, rtol=max(d.locate_rtol, 4 * np.finfo(float).eps),
-                      maxiter=d.locate_max_steps)
+        root = brentq(tp, a, b, xtol=d.locate_atol, rtol=_host_rtol(d), maxiter=d.locate_max_steps)
         pt = probe(root)
         return np.asarray(pt.x), True, getattr(pt, "J", None)
     except (_ProbeFailed, RuntimeError, ValueError):
