@@ -26,10 +26,10 @@ writes ``benchmarks/results/linear_scaling.json``.
 
 import argparse
 import math
-import time
 from pathlib import Path
 
 from _provenance import write_record  # noqa: E402  (benchmarks/ is on sys.path)
+from _timing import best_time  # noqa: E402
 
 import jax  # noqa: E402
 import jax.numpy as jnp  # noqa: E402
@@ -48,16 +48,6 @@ from bistrip_jax.solvers.shooting import family_code, shooting_residual  # noqa:
 from bistrip_jax.solvers._solve import mode_guess  # noqa: E402
 
 HERE = Path(__file__).resolve().parent
-
-
-def _best(f, args, repeats):
-    jax.block_until_ready(f(*args))
-    ts = []
-    for _ in range(repeats):
-        t0 = time.perf_counter()
-        jax.block_until_ready(f(*args))
-        ts.append(time.perf_counter() - t0)
-    return min(ts)
 
 
 def _peak(f, args):
@@ -82,7 +72,7 @@ def case(M, dense_max, repeats):
         return jax.linearize(lambda y: shooting_residual(y, p, sh, w), z)[1]
 
     lin = linearise(z)
-    t_int = _best(linearise, (z,), repeats)
+    t_int = best_time(linearise, (z,), repeats)
     rmv_of = lambda lin: lx.FunctionLinearOperator(lin, jax.eval_shape(lambda: z)).transpose().mv
 
     @jax.jit
@@ -98,7 +88,7 @@ def case(M, dense_max, repeats):
     x = block(lin, rhs)
     row = {"M": M, "Kr_bar": Kr, "unknowns": N,
            "integration_s": t_int,
-           "block_s": _best(block, (lin, rhs), repeats),
+           "block_s": best_time(block, (lin, rhs), repeats),
            "block_peak_bytes": _peak(block, (lin, rhs)),
            "block_factorisation_bytes": fac.nbytes,
            "block_residual": float(jnp.max(jnp.abs(lin(x) - rhs)))}
@@ -112,7 +102,7 @@ def case(M, dense_max, repeats):
             return jnp.linalg.solve(J, rhs)
 
         xd = dense(lin, rhs)
-        row.update(dense_s=_best(dense, (lin, rhs), repeats), dense_peak_bytes=_peak(dense, (lin, rhs)),
+        row.update(dense_s=best_time(dense, (lin, rhs), repeats), dense_peak_bytes=_peak(dense, (lin, rhs)),
                    dense_factorisation_bytes=2 * N * N * 8,
                    block_vs_dense=float(jnp.max(jnp.abs(x - xd)) / jnp.max(jnp.abs(xd))),
                    dense_residual=float(jnp.max(jnp.abs(lin(xd) - rhs))))

@@ -27,6 +27,7 @@ import time  # noqa: E402
 from pathlib import Path  # noqa: E402
 
 from _provenance import write_record  # noqa: E402  (benchmarks/ is on sys.path)
+from _timing import best_time  # noqa: E402
 
 import equinox as eqx  # noqa: E402
 import jax  # noqa: E402
@@ -45,14 +46,8 @@ HERE = Path(__file__).resolve().parent
 SCENE = RingParameters(155.0, 0.535, 0.18)
 
 
-def best_ms(f, *args, n=10):
-    jax.block_until_ready(f(*args))
-    times = []
-    for _ in range(n):
-        t = time.perf_counter()
-        jax.block_until_ready(f(*args))
-        times.append(time.perf_counter() - t)
-    return 1e3 * min(times)
+def best_ms(f, *args):
+    return 1e3 * best_time(f, args, 10)
 
 
 def pieces():
