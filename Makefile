@@ -22,12 +22,17 @@ install: $(STAMP)
 run: $(STAMP)
 	$(BIN)/bistrip diagram --out out/default
 
-# one OpenBLAS thread: its threads only compete with XLA's on these matrix sizes (bistrip_jax/__init__.py)
+# one OpenBLAS thread: its threads only compete with XLA's on these matrix sizes (bistrip_jax/__init__.py).
+# TEST_WORKERS pytest processes (pytest-xdist), each test file in one of them: the suite is
+# mostly XLA compilation, one core per program, and a file's tests share their programs
+TEST_WORKERS ?= 2
+PYTEST := OPENBLAS_NUM_THREADS=1 $(BIN)/python -m pytest -q -n $(TEST_WORKERS) --dist loadfile
+
 test: $(STAMP)
-	OPENBLAS_NUM_THREADS=1 $(BIN)/python -m pytest -m "not slow" -q
+	$(PYTEST) -m "not slow"
 
 test-slow: $(STAMP)
-	OPENBLAS_NUM_THREADS=1 $(BIN)/python -m pytest -m slow -q
+	$(PYTEST) -m slow
 
 BENCHMARKS := threshold_map solve first_solve diagram maps speed_accuracy
 

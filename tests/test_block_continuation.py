@@ -73,7 +73,10 @@ def test_block_route_continuation_equals_the_dense_route_through_a_fold():
         assert min(np.max(np.abs(a - b)), np.max(np.abs(a + b))) <= 1e-6, k
 
 
-def test_block_null_space_equals_the_svd():
+# the one-dimensional case compiles a second program (k is static) for the same algorithm:
+# in the slow suite (the fast suite's elastica branch point checks one null vector too)
+@pytest.mark.parametrize("family, k", [("none", 2), pytest.param("ridge", 1, marks=pytest.mark.slow)])
+def test_block_null_space_equals_the_svd(family, k):
     """At the closed-form n = 2 ridge threshold (Kr_bar = 155, M = 16) the plain BVP's
     Jacobian has a two-dimensional null space (O(2)) and the ridge family's a one-dimensional
     one. Inverse subspace iteration with the structured QR gives the same null spaces as the
@@ -84,16 +87,15 @@ def test_block_null_space_equals_the_svd():
     allowed); the null subspaces agree to 1e-7 (another subspace would differ by O(1))."""
     p = RingParameters(beta_n=float(analysis.ridge_threshold(155.0, 0.535, 2)), **SCENE)
     z = SH.pack(circle_nodes(p, SH), p)
-    for family, k in (("none", 2), ("ridge", 1)):
-        J = np.asarray(shooting_jacobian(z, p, SH, family_code(family)))
-        _, S, Vt = np.linalg.svd(J)
-        Sb, Vb = (np.asarray(a) for a in shooting_null_space(z, p, SH, family_code(family), k))
-        assert Sb.shape == (k + 1,) and Vb.shape == (z.shape[0], k)
-        assert np.all(Sb[1:] <= 1e-9) and np.all(S[-k:] / S[0] <= 1e-9)
-        assert abs(Sb[0] / (S[-k - 1] / S[0]) - 1.0) <= 0.1, (Sb, S[-k - 1:] / S[0])
-        null = Vt[-k:].T
-        # the same subspace: each block vector is in the span of the SVD's null vectors
-        assert np.max(np.abs(null @ (null.T @ Vb) - Vb)) <= 1e-7
+    J = np.asarray(shooting_jacobian(z, p, SH, family_code(family)))
+    _, S, Vt = np.linalg.svd(J)
+    Sb, Vb = (np.asarray(a) for a in shooting_null_space(z, p, SH, family_code(family), k))
+    assert Sb.shape == (k + 1,) and Vb.shape == (z.shape[0], k)
+    assert np.all(Sb[1:] <= 1e-9) and np.all(S[-k:] / S[0] <= 1e-9)
+    assert abs(Sb[0] / (S[-k - 1] / S[0]) - 1.0) <= 0.1, (Sb, S[-k - 1:] / S[0])
+    null = Vt[-k:].T
+    # the same subspace: each block vector is in the span of the SVD's null vectors
+    assert np.max(np.abs(null @ (null.T @ Vb) - Vb)) <= 1e-7
 
 
 @pytest.mark.slow
