@@ -15,6 +15,7 @@ whenever it is not negligible (on the circle it vanishes).
 
 from typing import NamedTuple
 
+import equinox as eqx
 import jax
 import jax.numpy as jnp
 import numpy as np
@@ -33,6 +34,7 @@ UNSTABLE_RTOL = 1e-10
 SHIFT_ATOL = 1e-9
 
 
+@eqx.filter_jit
 def multipliers(x, params: RingParameters, grid: EnergyGrid):
     r"""$\lambda$ minimising $|\nabla\mathcal{E}_h + J^T\lambda|$ (least squares), `(6,)`."""
     gE = jax.grad(discrete_energy)(x, params, grid)
