@@ -220,6 +220,62 @@ def test_block_route_locates_a_simple_branch_point_as_the_dense_route_does():
     np.testing.assert_allclose(p, 4.0 * ellipk(np.sin(theta0 / 2.0) ** 2) ** 2, rtol=1e-9)
 
 
+def double_elastica(u, p, args):
+    """Two uncoupled copies of :func:`elastica` in one block layout (`head = 2`:
+    `theta_1(0), theta_2(0)`; `block = 4`; then `theta_1'(1), theta_2'(1)`): every load
+    `(k pi)^2` is a double branch point of the trivial branch (the null space of `F_u` is
+    the mode in either copy), where the bordered determinant's sign does not change."""
+    nodes = jnp.concatenate([jnp.stack([u[0], 0.0, u[1], 0.0]), u[2:]]).reshape(ELASTICA_M, 4)
+    ends = jax.vmap(lambda Y: jnp.concatenate([_elastica_segment(Y[:2], p), _elastica_segment(Y[2:], p)]))(nodes)
+    return jnp.concatenate([(ends[:-1] - nodes[1:]).ravel(), ends[-1, 1::2]])
+
+
+def test_block_route_locates_a_double_branch_point_as_the_dense_route_does():
+    """The trivial branch of two uncoupled elasticas from p = 5 to 15 on both routes: no
+    sign change of the determinant, a dip of `sigma_min` at pi^2 on both, the block
+    route's `sigma_min` (inverse iteration with the factorisation of a bordered matrix with
+    the same singular values) equal to the dense SVD's at every point, and one double
+    branch point (`null_dim = 2`) at the same load on both routes, its null space of `F_u`
+    the sampled mode in either copy, its left null space the dense SVD's."""
+    n = 2 + 4 * (ELASTICA_M - 1)
+    runs = {}
+    for name, la in (("dense", DenseJacobian()), ("block", BlockJacobian(ELASTICA_M, head=2, block=4))):
+        problem = ContinuationProblem(double_elastica, linear_algebra=la)
+        alg = PseudoArclength(newton=NewtonSettings(rtol=1e-12, atol=1e-12), steps=StepControl(ds=0.5, ds_max=1.0),
+                              max_points=40)
+        runs[name] = continue_branch(problem, jnp.zeros(n), 5.0, alg, p_bounds=(5.0, 15.0))
+    d, b = runs["dense"], runs["block"]
+    assert d.result == b.result == RESULTS.p_bound
+    np.testing.assert_array_equal(b.p, d.p)  # the trivial branch: the same steps
+    assert np.all(b.det_sign == b.det_sign[0]) and np.all(d.det_sign == d.det_sign[0])
+    # two vectors of inverse iteration, four times, converge like (sigma_N / sigma_{N-2})^8
+    # on the pair of equal smallest values (the copies): measured 5.1e-11 relative at worst
+    np.testing.assert_allclose(b.sigma_min, d.sigma_min, rtol=1e-8)
+    (pd,), (pb,) = d.branch_points(), b.branch_points()
+    assert pd.detected_by == pb.detected_by == "sigma_min" and pd.null_dim == pb.null_dim == 2
+    # pi^2 to the discretisation (6.7e-11, as for one elastica); the golden searches of the
+    # two routes' sigma_min to locate_atol in arclength: 3.4e-14 apart measured
+    assert abs(pb.p - math.pi**2) <= 1e-9 and abs(pb.p - pd.p) <= 1e-10
+    s = np.arange(ELASTICA_M) / ELASTICA_M
+    mode = np.stack([np.cos(np.pi * s), -np.pi * np.sin(np.pi * s)], axis=1)
+    copies = np.zeros((n, 2))
+    for k in range(2):
+        nodes = np.zeros((ELASTICA_M, 4))
+        nodes[:, 2 * k:2 * k + 2] = mode
+        copies[:, k] = np.concatenate([nodes[0, ::2], nodes[1:].ravel()])
+    copies, _ = np.linalg.qr(copies)
+    for v in (pb.right_null_vectors, pd.right_null_vectors):
+        assert v.shape == (n, 2)
+        # the plane of the two copies of the mode, to the discretisation (3.4e-12 measured)
+        assert np.max(np.abs(copies @ (copies.T @ v) - v)) <= 1e-9
+    lb, ld = pb.left_null_vectors, pd.left_null_vectors
+    assert lb.shape == ld.shape == (n, 2)
+    assert np.max(np.abs(ld @ (ld.T @ lb) - lb)) <= 1e-10  # the same plane: 8.3e-16 measured
+    # the located point's smallest singular values over the largest: two at round-off
+    # (measured 2.2e-16, 1.3e-16; the next 0.11)
+    assert np.all(pb.singular_values[1:] <= 1e-12) and pb.singular_values[0] > 1e-2
+
+
 def test_a_stiff_switch_starts_at_the_basin_amplitude():
     """Kr_bar = 2500 on its default 128 segments (the block route): `follow_branch`'s
     default amplitude 0.05 lies outside the switch's basin (its first solve diverges,

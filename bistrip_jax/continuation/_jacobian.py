@@ -16,12 +16,12 @@ branch-point test `det [[J], [(W t)^T]]`. A route holds `J` in the form it solve
   compactification, AUTO-07p's condensation analogue). `O(M)` time and memory in the
   segments `M`. The residual must have the shooting layout (`head` free components of
   the first node, `block` per interior node, trailing unknowns, `p` last). Branch points
-  are detected by the sign of the bordered determinant (the structured QR's, one per
-  point) and located by bisection of that sign: simple branch points only (at a double
-  one two eigenvalues cross and the sign does not change; the dense route's `sigma_min`
-  dip is an SVD of the matrix this route never forms). Their null vectors and singular
-  values come from inverse iteration with the same factorisation
-  (:func:`solvers.block_linear.smallest_singular`).
+  are detected as on the dense route, by the sign of the bordered determinant (the
+  structured QR's) and by dips of `sigma_min`, here the smallest singular value of a
+  bordered matrix with the same values, from inverse iteration with its factorisation
+  (:meth:`BlockJacobian.sigma_min`, :func:`solvers.block_linear.smallest_singular`; no
+  SVD of a matrix this route never forms): simple and double points.  Their null
+  vectors and singular values come from the same inverse iteration.
 """
 
 import equinox as eqx
@@ -30,7 +30,7 @@ import jax.numpy as jnp
 import lineax as lx
 
 from ..solvers._block_linear import (BlockLayout, BlockShooting, BlockSystem, TransposedFactorisation,
-                                     blocks_from_linear_map, factorise, smallest_singular)
+                                     blocks_from_linear_map, factorise, largest_singular, smallest_singular)
 
 
 class DenseJacobian(eqx.Module):
@@ -71,8 +71,9 @@ class DenseJacobian(eqx.Module):
         v = vt[-1]
         return jnp.where(jnp.sum(w * v * t_ref) < 0, -v, v)
 
-    def sigma_min(self, J, w):
-        """The smallest singular value of `J W^{-1/2}` (the branch-point test function)."""
+    def sigma_min(self, J, w, t):
+        """The smallest singular value of `J W^{-1/2}` (the branch-point test function;
+        `t` unused)."""
         return jnp.linalg.svd(J / jnp.sqrt(w)[None, :], compute_uv=False)[-1]
 
 
@@ -144,42 +145,55 @@ class BlockJacobian(eqx.Module):
         v = self.bordered_solve(J, w, jnp.zeros(n1, t_ref.dtype).at[-1].set(1.0))
         return jnp.where(jnp.sum(w * v * t_ref) < 0, -v, v)
 
-    def sigma_min(self, J, w):
-        """NaN: no singular value of `J` on this route (branch points by the sign of the
-        bordered determinant, :meth:`bordered_sign`)."""
-        return jnp.array(jnp.nan, J.A0.dtype)
-
-    def branch_point_vectors(self, J, t, w):
-        r"""Singular values and null vectors at a (located) branch point, from the bordered
-        `B = [[J], [(W t)^T]]` scaled to `\hat B = B W^{-1/2}` (:func:`smallest_singular`
-        with its structured QR): `\hat B^T \hat B = \hat J^T \hat J + \hat t \hat t^T`
-        (`\hat J = J W^{-1/2}`, `\hat t = W^{1/2} t` its unit null vector), so `\hat B` has
-        the singular values of `\hat J` with its zero replaced by 1, and a branch point
-        (`J` of rank `N - 1`) makes it singular.
-
-        **Returns:** `(S, right, left)`: `S` `(2,)` the two smallest singular values of
-        `\hat B` over its largest, descending; `right` `(N, 1)` the unit null vector of
-        `F_u` (the combination of `t` and the second null vector `v` of `J` with no `p`
-        component); `left` `(N, 1)` the unit left null vector of `J` (`B^T (y, eta) = 0`
-        gives `eta t^T W t = -t^T J^T y = 0`, so `J^T y = 0`).
-        """
-        B = self.bordered(J, w * t)
+    def _scaled_bordered(self, J, normal, w):
+        r"""The products and solves of `\hat B = [[J], [normal^T]] W^{-1/2}` (one structured
+        factorisation) for :func:`solvers.block_linear.smallest_singular`."""
+        B = self.bordered(J, normal)
         fac = factorise(B)
         back = TransposedFactorisation(fac)
         sq = jnp.sqrt(w)
-        transpose = jax.linear_transpose(B.mv, t)
-        mv = lambda x: B.mv(x / sq)
-        rmv = lambda y: transpose(y)[0] / sq
-        solve = lambda r: sq * fac.solve(r)
-        solve_t = lambda r: back.solve(sq * r)
+        transpose = jax.linear_transpose(B.mv, normal)
+        return (lambda x: B.mv(x / sq), lambda y: transpose(y)[0] / sq,
+                lambda r: sq * fac.solve(r), lambda r: back.solve(sq * r))
+
+    def sigma_min(self, J, w, t):
+        r"""The smallest singular value of `\hat J = J W^{-1/2}`, the dense route's test
+        function, without an SVD: that of the bordered
+        `\hat B = [[J], [\alpha (W t)^T]] W^{-1/2}`, whose singular values are those of
+        `\hat J` with the zero of its unit null vector `W^{1/2} t` replaced by `\alpha`
+        (`\hat B^T \hat B = \hat J^T \hat J + \alpha^2 \hat t \hat t^T`), here twice the
+        power iteration's estimate of the largest of `\hat J`
+        (:func:`solvers.block_linear.largest_singular`), so that the smallest is `\hat J`'s.
+        By inverse iteration on two vectors with the bordered factorisation
+        (:func:`solvers.block_linear.smallest_singular`): at a double branch point two
+        values vanish at once."""
+        sq = jnp.sqrt(w)
+        transpose = jax.linear_transpose(J.mv, t)
+        alpha = 2.0 * largest_singular(lambda x: J.mv(x / sq), lambda y: transpose(y)[0] / sq, t.shape[0], t.dtype)
+        S, _ = smallest_singular(*self._scaled_bordered(J, alpha * w * t, w), t.shape[0], 1, t.dtype, scale=1.0)
+        return S[-1]
+
+    def branch_point_vectors(self, J, t, w, k: int = 2):
+        r"""Singular values and singular vectors at a (located) branch point, from the
+        bordered `B = [[J], [(W t)^T]]` scaled to `\hat B = B W^{-1/2}` (:func:`smallest_singular`
+        with its structured QR): `\hat B^T \hat B = \hat J^T \hat J + \hat t \hat t^T`
+        (`\hat J = J W^{-1/2}`, `\hat t = W^{1/2} t` its unit null vector), so `\hat B` has
+        the singular values of `\hat J` with its zero replaced by 1, and a branch point
+        (`J` of rank `N - 1`, or `N - 2` at a double one) makes it singular.
+
+        **Returns:** `(S, V, Y)`: `S` `(k + 1,)` the `k + 1` smallest singular values of
+        `\hat B` over its largest, descending; `V`, `Y` `(N + 1, k)` the right singular
+        vectors of the `k` smallest in the unknowns `x` (`W^{-1/2}` times those of
+        `\hat B`) and the left ones: with `t`, the `V` of the vanishing values span the null
+        space of `J`, and the `Y` of the vanishing values have `J^T y = 0`
+        (`B^T (y, eta) = 0` gives `eta t^T W t = -t^T J^T y = 0`)
+        (:func:`continuation.special_points` turns them into the null vectors of `F_u`).
+        """
+        mv, rmv, solve, solve_t = self._scaled_bordered(J, w * t, w)
         n1 = t.shape[0]
-        S, V = smallest_singular(mv, rmv, solve, solve_t, n1, 1, t.dtype)
-        _, Y = smallest_singular(rmv, mv, solve_t, solve, n1, 1, t.dtype)
-        v = V[:, -1] / sq
-        r = v[-1] * t - t[-1] * v  # no p component
-        r = jnp.where(jnp.linalg.norm(r[:-1]) > 0, r, v)[:-1]
-        y = Y[:-1, -1]
-        return S, (r / jnp.linalg.norm(r))[:, None], (y / jnp.linalg.norm(y))[:, None]
+        S, V = smallest_singular(mv, rmv, solve, solve_t, n1, k, t.dtype)
+        _, Y = smallest_singular(rmv, mv, solve_t, solve, n1, k, t.dtype, scale=1.0)
+        return S, V / jnp.sqrt(w)[:, None], Y
 
     def left_null_vector(self, J, normal):
         r"""The left null vector of `F_u` at a fold, unit: the first `N` components of `y`

@@ -142,4 +142,4 @@ def branch_test_functions(problem, J, t, w, enabled: bool):
         nan = jnp.array(jnp.nan, dtype=t.dtype)
         return nan, nan
     la = problem.linear_algebra
-    return la.sigma_min(J, w), la.bordered_sign(J, w * t)
+    return la.sigma_min(J, w, t), la.bordered_sign(J, w * t)

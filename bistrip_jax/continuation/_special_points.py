@@ -46,13 +46,15 @@ location is limited by `locate_atol` in `s`, not by `sqrt(eps)`.
 At the located point the SVD of `F_u` gives the singular values, the null-space dimension
 (number below `null_rtol` times the local scale) and the left/right null vectors.
 
-On the structured route (:class:`BlockJacobian`, no matrix formed, so no SVD) only the
-determinant's sign changes are candidates (simple branch points), each located by
-bisection of that sign along the same probes (`scipy.optimize.bisect` to `locate_atol` in
-arclength), and kept when the smallest singular value of the bordered, scaled Jacobian at
-the located point is below `null_rtol` times its largest
-(:meth:`BlockJacobian.branch_point_vectors`, inverse iteration with its factorisation,
-which also gives the null vectors).
+On the structured route (:class:`BlockJacobian`, no matrix formed, so no SVD)
+`sigma_min` comes from inverse iteration with the factorisation of a bordered matrix with
+the same singular values (:meth:`BlockJacobian.sigma_min`), so both detectors apply: a
+dip is located by the same golden search, a sign change by bisection of the sign along the
+same probes (`scipy.optimize.bisect` to `locate_atol` in arclength); either is kept when
+the smallest singular value of the bordered, scaled Jacobian at the located point is below
+`null_rtol` times its largest (:meth:`BlockJacobian.branch_point_vectors`, inverse
+iteration on three vectors, which also gives the null space's dimension, up to 2, and its
+vectors).
 """
 
 import math
@@ -248,7 +250,7 @@ def _locate_branch_point(problem, alg, xa, ta, xb, w):
 def _locate_branch_point_by_sign(problem, alg, xa, ta, xb, w):
     """The sign change of `det [[J], [(W t)^T]]` along the branch from `xa` (towards
     `xb`), by bisection over the probes of :func:`_locate_branch_point` (the structured
-    route, where `sigma_min` is not computed).
+    route's sign changes: a sign needs no convergence of an iteration).
 
     **Returns:** `(x, ok)` at the located point.
     """
@@ -271,14 +273,15 @@ def _locate_branch_point_by_sign(problem, alg, xa, ta, xb, w):
 @export_jit
 def _branch_point_vectors(problem, x, t_ref, w):
     """The tangent at a located branch point and the route's
-    `branch_point_vectors` (the structured route: singular values and null vectors
-    without an SVD)."""
+    `branch_point_vectors` (the structured route: singular values and vectors without
+    an SVD)."""
     t, J, _ = tangent(problem, x, t_ref, w)
     return (t, *problem.linear_algebra.branch_point_vectors(J, t, w))
 
 
-def _branch_point_at(problem, alg, X, T, sig, sgn, i0, i1, w):
-    """A candidate between points `i0, i1` located and checked on the problem's route.
+def _branch_point_at(problem, alg, X, T, sig, sgn, i0, i1, w, how):
+    """A candidate between points `i0, i1`, found by `how` (`"det_sign"` or
+    `"sigma_min"`), located and checked on the problem's route.
 
     **Returns:** `None` (not a branch point) or `(x, t, S, null_dim, right, left,
     test_values)`.
@@ -293,14 +296,43 @@ def _branch_point_at(problem, alg, X, T, sig, sgn, i0, i1, w):
             return None
         null_dim, right, left = _null_info(U, S, Vt, fu_scale, det.null_rtol)
         return x, t, S, null_dim, right, left, np.array([sig[i0], sig[i1], float(s_loc)])
-    x, ok = _locate_branch_point_by_sign(problem, alg, X[i0], T[i0], X[i1], w)
+    if how == "sigma_min":  # a dip (a double point too): the minimum, as on the dense route
+        x, ok, s_loc = _locate_branch_point(problem, alg, X[i0], T[i0], X[i1], w)
+        test_values = np.array([sig[i0], sig[i1], s_loc])
+    else:  # the sign change, by bisection
+        x, ok = _locate_branch_point_by_sign(problem, alg, X[i0], T[i0], X[i1], w)
+        test_values = np.array([sgn[i0], sgn[i1], np.nan])
     if not ok:
         return None
-    t, S, right, left = (np.asarray(a) for a in _branch_point_vectors(
+    t, S, V, Y = (np.asarray(a) for a in _branch_point_vectors(
         problem, jnp.asarray(x), jnp.asarray(T[i0]), jnp.asarray(w)))
     if not S[-1] <= det.null_rtol:
         return None
-    return x, t, S, int(np.sum(S <= det.null_rtol)), right, left, np.array([sgn[i0], sgn[i1], float(S[-1])])
+    null_dim, right, left = _bordered_null_vectors(S, V, Y, t, det.null_rtol)
+    if how != "sigma_min":
+        test_values[-1] = S[-1]
+    return x, t, S, null_dim, right, left, test_values
+
+
+def _bordered_null_vectors(S, V, Y, t, null_rtol):
+    """The null-space dimension and the unit null vectors of `F_u` (right, `(N, d)`) and
+    of `J^T` (left) from the structured route's singular data at a branch point
+    (:meth:`BlockJacobian.branch_point_vectors`): the `d` values below `null_rtol`, their
+    vectors `V` with the tangent `t` span the null space of `J`, whose vectors with no `p`
+    component are those of `F_u`; their left vectors `Y` without the border's row are
+    those of `J^T`."""
+    null_dim = int(np.sum(S <= null_rtol))
+    d = max(null_dim, 1)
+    basis = np.column_stack([t, V[:, ::-1][:, :d]])  # t, then the smallest values' vectors
+    c = basis[-1]  # their p components
+    if np.linalg.norm(c) > 0:
+        coeffs = np.linalg.svd(c[None, :])[2][1:].T  # (d + 1, d): the combinations with no p
+        right = (basis @ coeffs)[:-1]
+    else:  # every vector lies at fixed p
+        right = basis[:-1, 1:]
+    right = np.linalg.qr(right)[0]
+    left = np.linalg.qr(Y[:-1, ::-1][:, :d])[0]
+    return null_dim, right, left
 
 
 def _locate_fold_along_branch(problem, alg, xa, ta, xb, w, tb=None):
@@ -459,7 +491,7 @@ def find_special_points(
                 cands.append((i - 1, i + 1, "sigma_min"))
         found, bps = [], []
         for i0, i1, how in sorted(cands):
-            found_here = _branch_point_at(problem, algorithm, X, T, sig, sgn, i0, i1, w)
+            found_here = _branch_point_at(problem, algorithm, X, T, sig, sgn, i0, i1, w, how)
             if found_here is None:
                 continue
             x, t, S, null_dim, right, left, test_values = found_here

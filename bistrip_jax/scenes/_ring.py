@@ -155,7 +155,7 @@ def ring_problem(params: RingParameters, shooting: Shooting, family: str, parame
 
     `linear_solver`: `"dense"` (`continuation.DenseJacobian`: LU, SVDs), `"block"`
     (`continuation.BlockJacobian`: the structured QR of the shooting Jacobian, `O(M)`,
-    no size limit; folds, not branch points, are detected on it) or `"auto"` (block above
+    no size limit; folds and branch points are detected on it too) or `"auto"` (block above
     :data:`solvers.BLOCK_FROM_SEGMENTS` segments, as the Newton solve of `solve_ring`).
 
     **Raises:** `ValueError` for an unknown parameter, family or `linear_solver`, or a

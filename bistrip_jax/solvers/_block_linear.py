@@ -391,7 +391,21 @@ def _shooting_factorisation(z, params: RingParameters, shooting: Shooting, w):
 NULL_ITERATIONS, NORM_ITERATIONS = 4, 30
 
 
-def smallest_singular(mv, rmv, solve, solve_t, n: int, k: int = 1, dtype=float):
+def largest_singular(mv, rmv, n: int, dtype=float):
+    """An estimate of the largest singular value of the matrix with products `mv`, `rmv`
+    (transpose): :data:`NORM_ITERATIONS` steps of the power iteration on `A^T A` from a
+    fixed start (a few percent low at most; traced)."""
+
+    def power(_, v):
+        v = rmv(mv(v))
+        return v / jnp.linalg.norm(v)
+
+    v0 = jax.random.normal(jax.random.PRNGKey(1), (n,), dtype)
+    v = jax.lax.fori_loop(0, NORM_ITERATIONS, power, v0 / jnp.linalg.norm(v0))
+    return jnp.linalg.norm(mv(v))
+
+
+def smallest_singular(mv, rmv, solve, solve_t, n: int, k: int = 1, dtype=float, scale=None):
     r"""The `k + 1` smallest singular values (over the largest) and the right singular
     vectors of the `k` smallest of a square matrix given by its products `mv`, `rmv`
     (transpose) and its solves `solve`, `solve_t` (transpose), none of it formed (traced).
@@ -401,10 +415,9 @@ def smallest_singular(mv, rmv, solve, solve_t, n: int, k: int = 1, dtype=float):
     which converges like `(sigma_i / sigma_{k+2})^{2 iterations}`: at once for a null space
     (`sigma_i ~ 1e-11` of the largest against `sigma_{k+2}` of order 1e-4 at the ring's
     branch points), and the `(k + 1)`-th value to ~1e-8 where it is 10 times below the next.
-    The values are divided by an estimate of the largest (power iteration on `A^T A`,
-    :data:`NORM_ITERATIONS` steps, a few percent low at most), as an SVD route divides by
-    its first. The left singular vectors are those of the transpose (swap `mv`/`rmv` and
-    `solve`/`solve_t`).
+    The values are divided by `scale`, by default an estimate of the largest
+    (:func:`largest_singular`), as an SVD route divides by its first. The left singular
+    vectors are those of the transpose (swap `mv`/`rmv` and `solve`/`solve_t`).
 
     **Returns:** `(S, V)`: `S` `(k + 1,)` descending; `V` `(n, k)`, unit columns in the same
     order (the last is the smallest's).
@@ -416,14 +429,8 @@ def smallest_singular(mv, rmv, solve, solve_t, n: int, k: int = 1, dtype=float):
     Q = jax.lax.fori_loop(0, NULL_ITERATIONS, lambda _, Q: jnp.linalg.qr(inverse(Q))[0], Q)
     _, S, Vt = jnp.linalg.svd(jax.lax.map(mv, Q.T).T, full_matrices=False)
     V = Q @ Vt.T  # columns: descending singular values
-
-    def power(_, v):
-        v = rmv(mv(v))
-        return v / jnp.linalg.norm(v)
-
-    v0 = jax.random.normal(jax.random.PRNGKey(1), (n,), dtype)
-    v = jax.lax.fori_loop(0, NORM_ITERATIONS, power, v0 / jnp.linalg.norm(v0))
-    return S / jnp.linalg.norm(mv(v)), V[:, 1:]
+    scale = largest_singular(mv, rmv, n, dtype) if scale is None else scale
+    return S / scale, V[:, 1:]
 
 
 def shooting_null_space(z, params: RingParameters, shooting: Shooting, family, k: int = 1):
