@@ -99,8 +99,8 @@ class Detection(eqx.Module):
 
     - `folds`: look for folds (sign changes of `dp/ds`); `branch_points`: compute
       `sigma_min` and `det_sign` at each point (one SVD and one LU per point; on the block
-      route two structured factorisations and four steps of inverse iteration,
-      `BlockJacobian.sigma_min`) and look for branch points (both static).
+      route one structured factorisation and four steps of inverse iteration,
+      `BlockJacobian.test_functions`) and look for branch points (both static).
     - `null_rtol`: relative tolerance for a singular value to count as zero (branch point
       acceptance, null-space dimension).
     - `dip_ratio`: a sampled local minimum of `sigma_min` is a branch-point candidate when

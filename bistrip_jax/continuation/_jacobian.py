@@ -19,7 +19,7 @@ branch-point test `det [[J], [(W t)^T]]`. A route holds `J` in the form it solve
   are detected as on the dense route, by the sign of the bordered determinant (the
   structured QR's) and by dips of `sigma_min`, here the smallest singular value of a
   bordered matrix with the same values, from inverse iteration with its factorisation
-  (:meth:`BlockJacobian.sigma_min`, :func:`solvers.block_linear.smallest_singular`; no
+  (:meth:`BlockJacobian.test_functions`, :func:`solvers.block_linear.smallest_singular`; no
   SVD of a matrix this route never forms): simple and double points.  Their null
   vectors and singular values come from the same inverse iteration.
 """
@@ -71,10 +71,14 @@ class DenseJacobian(eqx.Module):
         v = vt[-1]
         return jnp.where(jnp.sum(w * v * t_ref) < 0, -v, v)
 
-    def sigma_min(self, J, w, t):
-        """The smallest singular value of `J W^{-1/2}` (the branch-point test function;
-        `t` unused)."""
+    def sigma_min(self, J, w):
+        """The smallest singular value of `J W^{-1/2}` (the branch-point test function)."""
         return jnp.linalg.svd(J / jnp.sqrt(w)[None, :], compute_uv=False)[-1]
+
+    def test_functions(self, J, w, t):
+        """The branch-point test functions `(sigma_min, det_sign)` at a point with tangent
+        `t`: :meth:`sigma_min` and :meth:`bordered_sign` with the border `W t`."""
+        return self.sigma_min(J, w), self.bordered_sign(J, w * t)
 
 
 class BlockJacobian(eqx.Module):
@@ -132,12 +136,6 @@ class BlockJacobian(eqx.Module):
     def bordered_solve(self, J, normal, rhs):
         return factorise(self.bordered(J, normal)).solve(rhs)
 
-    def bordered_sign(self, J, normal):
-        """The sign of the bordered determinant up to a factor fixed by the layout
-        (:meth:`BlockFactorisation.slogdet`): its changes along a branch are the
-        determinant's."""
-        return factorise(self.bordered(J, normal)).slogdet()[0]
-
     def null_direction(self, J, t_ref, w):
         """The bordered solve again with the border `w` (all unknowns at once) where the one
         with `W t_ref` failed, signed along `W t_ref` (no SVD: the matrix is never formed)."""
@@ -146,32 +144,41 @@ class BlockJacobian(eqx.Module):
         return jnp.where(jnp.sum(w * v * t_ref) < 0, -v, v)
 
     def _scaled_bordered(self, J, normal, w):
-        r"""The products and solves of `\hat B = [[J], [normal^T]] W^{-1/2}` (one structured
-        factorisation) for :func:`solvers.block_linear.smallest_singular`."""
+        r"""The products and solves of `\hat B = [[J], [normal^T]] W^{-1/2}` for
+        :func:`solvers.block_linear.smallest_singular`, and the structured factorisation of
+        `[[J], [normal^T]]` they use."""
         B = self.bordered(J, normal)
         fac = factorise(B)
         back = TransposedFactorisation(fac)
         sq = jnp.sqrt(w)
         transpose = jax.linear_transpose(B.mv, normal)
         return (lambda x: B.mv(x / sq), lambda y: transpose(y)[0] / sq,
-                lambda r: sq * fac.solve(r), lambda r: back.solve(sq * r))
+                lambda r: sq * fac.solve(r), lambda r: back.solve(sq * r)), fac
 
-    def sigma_min(self, J, w, t):
-        r"""The smallest singular value of `\hat J = J W^{-1/2}`, the dense route's test
-        function, without an SVD: that of the bordered
-        `\hat B = [[J], [\alpha (W t)^T]] W^{-1/2}`, whose singular values are those of
+    def test_functions(self, J, w, t):
+        r"""The branch-point test functions `(sigma_min, det_sign)` at a point with tangent
+        `t`, from one structured factorisation of the bordered
+        `B = [[J], [\alpha (W t)^T]]`, without an SVD.
+
+        `sigma_min`: the smallest singular value of `\hat J = J W^{-1/2}`, the dense route's
+        test function: that of `\hat B = B W^{-1/2}`, whose singular values are those of
         `\hat J` with the zero of its unit null vector `W^{1/2} t` replaced by `\alpha`
         (`\hat B^T \hat B = \hat J^T \hat J + \alpha^2 \hat t \hat t^T`), here twice the
         power iteration's estimate of the largest of `\hat J`
-        (:func:`solvers.block_linear.largest_singular`), so that the smallest is `\hat J`'s.
-        By inverse iteration on two vectors with the bordered factorisation
+        (:func:`solvers.block_linear.largest_singular`), so that the smallest is `\hat J`'s;
+        by inverse iteration on two vectors with the factorisation
         (:func:`solvers.block_linear.smallest_singular`): at a double branch point two
-        values vanish at once."""
+        values vanish at once.
+
+        `det_sign`: the sign of `det [[J], [(W t)^T]]` (that of `det B`: `\alpha > 0` scales
+        one row) up to a factor fixed by the layout (:meth:`BlockFactorisation.slogdet`): its
+        changes along a branch are the determinant's."""
         sq = jnp.sqrt(w)
         transpose = jax.linear_transpose(J.mv, t)
         alpha = 2.0 * largest_singular(lambda x: J.mv(x / sq), lambda y: transpose(y)[0] / sq, t.shape[0], t.dtype)
-        S, _ = smallest_singular(*self._scaled_bordered(J, alpha * w * t, w), t.shape[0], 1, t.dtype, scale=1.0)
-        return S[-1]
+        ops, fac = self._scaled_bordered(J, alpha * w * t, w)
+        S, _ = smallest_singular(*ops, t.shape[0], 1, t.dtype, scale=1.0)
+        return S[-1], fac.slogdet()[0]
 
     def branch_point_vectors(self, J, t, w, k: int = 2):
         r"""Singular values and singular vectors at a (located) branch point, from the
@@ -189,7 +196,7 @@ class BlockJacobian(eqx.Module):
         (`B^T (y, eta) = 0` gives `eta t^T W t = -t^T J^T y = 0`)
         (:func:`continuation.special_points` turns them into the null vectors of `F_u`).
         """
-        mv, rmv, solve, solve_t = self._scaled_bordered(J, w * t, w)
+        (mv, rmv, solve, solve_t), _ = self._scaled_bordered(J, w * t, w)
         n1 = t.shape[0]
         S, V = smallest_singular(mv, rmv, solve, solve_t, n1, k, t.dtype)
         _, Y = smallest_singular(rmv, mv, solve_t, solve, n1, k, t.dtype, scale=1.0)

@@ -141,5 +141,4 @@ def branch_test_functions(problem, J, t, w, enabled: bool):
     if not enabled:
         nan = jnp.array(jnp.nan, dtype=t.dtype)
         return nan, nan
-    la = problem.linear_algebra
-    return la.sigma_min(J, w, t), la.bordered_sign(J, w * t)
+    return problem.linear_algebra.test_functions(J, w, t)

@@ -48,7 +48,7 @@ At the located point the SVD of `F_u` gives the singular values, the null-space 
 
 On the structured route (:class:`BlockJacobian`, no matrix formed, so no SVD)
 `sigma_min` comes from inverse iteration with the factorisation of a bordered matrix with
-the same singular values (:meth:`BlockJacobian.sigma_min`), so both detectors apply: a
+the same singular values (:meth:`BlockJacobian.test_functions`), so both detectors apply: a
 dip is located by the same golden search, a sign change by bisection of the sign along the
 same probes (`scipy.optimize.bisect` to `locate_atol` in arclength); either is kept when
 the smallest singular value of the bordered, scaled Jacobian at the located point is below
@@ -296,12 +296,11 @@ def _branch_point_at(problem, alg, X, T, sig, sgn, i0, i1, w, how):
             return None
         null_dim, right, left = _null_info(U, S, Vt, fu_scale, det.null_rtol)
         return x, t, S, null_dim, right, left, np.array([sig[i0], sig[i1], float(s_loc)])
-    if how == "sigma_min":  # a dip (a double point too): the minimum, as on the dense route
+    dip = how == "sigma_min"
+    if dip:  # a dip (a double point too): the minimum, as on the dense route
         x, ok, s_loc = _locate_branch_point(problem, alg, X[i0], T[i0], X[i1], w)
-        test_values = np.array([sig[i0], sig[i1], s_loc])
     else:  # the sign change, by bisection
         x, ok = _locate_branch_point_by_sign(problem, alg, X[i0], T[i0], X[i1], w)
-        test_values = np.array([sgn[i0], sgn[i1], np.nan])
     if not ok:
         return None
     t, S, V, Y = (np.asarray(a) for a in _branch_point_vectors(
@@ -309,8 +308,7 @@ def _branch_point_at(problem, alg, X, T, sig, sgn, i0, i1, w, how):
     if not S[-1] <= det.null_rtol:
         return None
     null_dim, right, left = _bordered_null_vectors(S, V, Y, t, det.null_rtol)
-    if how != "sigma_min":
-        test_values[-1] = S[-1]
+    test_values = np.array([sig[i0], sig[i1], s_loc] if dip else [sgn[i0], sgn[i1], S[-1]])
     return x, t, S, null_dim, right, left, test_values
 
 
