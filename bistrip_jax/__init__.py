@@ -161,6 +161,8 @@ from .continuation import (  # noqa: E402
     AbstractCorrector as AbstractCorrector,
     BlockJacobian as BlockJacobian,
     Branch as Branch,
+    Broyden as Broyden,
+    BroydenCorrector as BroydenCorrector,
     ChordCorrector as ChordCorrector,
     ContinuationProblem as ContinuationProblem,
     DenseJacobian as DenseJacobian,

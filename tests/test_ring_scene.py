@@ -5,7 +5,7 @@ import pytest
 
 from bistrip_jax import analysis
 from bistrip_jax.base_state import RingParameters
-from bistrip_jax.continuation import ChordCorrector, switch_branch
+from bistrip_jax.continuation import BroydenCorrector, switch_branch
 from bistrip_jax.model import state as st
 from bistrip_jax.scenes import _ring as ring
 from bistrip_jax.solvers import Shooting
@@ -29,7 +29,8 @@ def test_default_algorithm_overrides_fields_of_the_ring_settings():
                                  detection=dict(branch_points=False))
     assert alg.max_points == 12 and alg.steps.ds_max == 0.1 and alg.steps.ds == 0.02
     assert not alg.detection.branch_points and alg.detection.null_rtol == 1e-4
-    assert isinstance(alg.corrector, ChordCorrector) and alg.corrector.max_steps == 15
+    assert isinstance(alg.corrector, BroydenCorrector) and alg.corrector.max_steps == 15
+    assert alg.steps.predictor == "quadratic"
     assert alg.newton.residual_tol == 1e-8 and alg.weights.shape == (SH.num_unknowns + 1,)
     with pytest.raises(ValueError, match="StepControl: need ds_min <= ds <= ds_max"):
         ring.default_algorithm(SH, steps=dict(ds=1.0))

@@ -2,20 +2,22 @@
 
 `continuation/` sees a residual, not strips, and is tested on `x**3 - p*x`.
 Pseudo-arclength with a weighted norm on top of `optimistix.Newton` / `optimistix.Chord`
-(correctors as objects), adaptive steps, clean stops (`RESULTS`), fold and branch-point
+and Broyden's method as an optimistix root finder (correctors as objects), a tangent or
+quadratic predictor, adaptive steps, clean stops (`RESULTS`), fold and branch-point
 detection and location (singular values, null vectors, null-space dimension), branch
 switching, and a fixed-shape `lax.scan` variant for `jax.vmap`. Forward-mode autodiff only.
 
 Modules, each importing only those before it: `jacobian` (how `[F_u F_p]` is held and
 solved with: dense, or the blocks of a multiple-shooting layout, `O(M)`), `problem` (the
-residual and the algebra on `x = (u, p)`), `correctors`, `algorithm` (`PseudoArclength` and its settings), `branch`
+residual and the algebra on `x = (u, p)`), `broyden`, `correctors`, `algorithm` (`PseudoArclength` and its settings), `branch`
 (results), `step` (the jitted step), `special_points`, `pseudo_arclength` (the drivers),
 `switching`.
 """
 
 from ._algorithm import Detection, NewtonSettings, PseudoArclength, StepControl
 from ._branch import RESULTS, Branch, SpecialPoint, count_sign_changes, fold_mask
-from ._correctors import AbstractCorrector, ChordCorrector, NewtonCorrector
+from ._broyden import Broyden
+from ._correctors import AbstractCorrector, BroydenCorrector, ChordCorrector, NewtonCorrector
 from ._jacobian import BlockJacobian, DenseJacobian
 from ._problem import ContinuationProblem
 from ._pseudo_arclength import continue_branch, continue_branch_fixed
@@ -27,6 +29,8 @@ __all__ = [
     "AbstractCorrector",
     "BlockJacobian",
     "Branch",
+    "Broyden",
+    "BroydenCorrector",
     "ChordCorrector",
     "ContinuationProblem",
     "DenseJacobian",

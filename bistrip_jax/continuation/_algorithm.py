@@ -53,6 +53,10 @@ class NewtonSettings(eqx.Module):
         return self.atol if self.residual_tol is None else self.residual_tol
 
 
+#: the first guesses of a pseudo-arclength corrector (`StepControl.predictor`)
+PREDICTORS = ("tangent", "quadratic")
+
+
 class StepControl(eqx.Module):
     """Arclength steps: their size, growth and acceptance.
 
@@ -66,9 +70,15 @@ class StepControl(eqx.Module):
     - `min_tangent_cos`: reject a step whose tangent turns by more than `arccos` of it.
     - `max_corrector_distance`: reject a step whose corrector moved farther than this
       times `ds` from the predictor.
+    - `predictor` (static): the corrector's first guess.
+      `"tangent"`: `x + ds t` (Keller's). `"quadratic"`: `x + ds t + ds^2 kappa / 2`, with
+      `kappa = (t - t_prev) / ds_prev` the curvature of the branch from the last two
+      tangents (zero at a start point): an error `O(ds^3)` instead of `O(ds^2)`, so fewer
+      corrector steps. The hyperplane `t^T W (y - x - ds t) = 0` is the same for both, so
+      at a given `ds` both correct onto the same point.
 
     **Raises:** `ValueError` for non-positive steps, `ds` outside `[ds_min, ds_max]`,
-    `step_growth < 1`, `min_tangent_cos` outside `[-1, 1)`.
+    `step_growth < 1`, `min_tangent_cos` outside `[-1, 1)`, an unknown `predictor`.
     """
 
     ds: float = 1e-2
@@ -78,6 +88,7 @@ class StepControl(eqx.Module):
     easy_newton_steps: int = 4
     min_tangent_cos: float = 0.8
     max_corrector_distance: float = 1.0
+    predictor: str = eqx.field(default="tangent", static=True)
 
     def __check_init__(self):
         _check_positive("StepControl", self, ("ds", "ds_min", "ds_max", "max_corrector_distance"))
@@ -90,6 +101,8 @@ class StepControl(eqx.Module):
             raise ValueError(f"StepControl: step_growth must be >= 1, got {self.step_growth!r}.")
         if not (-1 <= self.min_tangent_cos < 1):
             raise ValueError(f"StepControl: min_tangent_cos must lie in [-1, 1), got {self.min_tangent_cos!r}.")
+        if self.predictor not in PREDICTORS:
+            raise ValueError(f"StepControl: predictor must be one of {PREDICTORS}, got {self.predictor!r}.")
 
 
 class Detection(eqx.Module):

@@ -8,6 +8,7 @@ hyperplane (a start point, a switched point, a probe of a fold or branch-point s
 """
 
 import abc
+import functools
 from typing import ClassVar
 
 import equinox as eqx
@@ -16,13 +17,15 @@ import jax.numpy as jnp
 import optimistix as optx
 from equinox import AbstractClassVar
 
+from ._broyden import Broyden
 from ._problem import all_finite
 
 
 def _root_find(fn, y0, newton, method, max_steps, linear_solver):
-    """`method` (`optimistix.Newton` or `optimistix.Chord`) on `fn(y) = 0` from `y0` with
-    the tolerances of `newton` (a `NewtonSettings`) and the `lineax` `linear_solver` of the
-    problem's route, without a check of its own.
+    """`method` (`optimistix.Newton`, `optimistix.Chord` or `Broyden`, called with
+    `rtol`, `atol` and `linear_solver`) on `fn(y) = 0` from `y0` with the tolerances of
+    `newton` (a `NewtonSettings`) and the `lineax` `linear_solver` of the problem's route,
+    without a check of its own.
 
     **Returns:** `(y, num_steps, converged)`: `converged` is optimistix's verdict (a small
     step and a small residual at the *previous* iterate) and a finite `y`.
@@ -71,16 +74,16 @@ def newton_correct(problem, newton, x0, normal, anchor):
                       problem.linear_algebra.linear_solver())
 
 
-def chord_correct(problem, newton, x0, normal, anchor, J, max_steps):
-    """`optimistix.Chord` with the fixed bordered matrix `[J; normal]` (one factorisation,
-    no new Jacobian), `J` a Jacobian `[F_u F_p]` near `x0` in the form of the problem's
-    route, at most `max_steps` steps. No final check.
+def chord_correct(problem, newton, x0, normal, anchor, J, max_steps, method=optx.Chord):
+    """`optimistix.Chord` (or `method`, e.g. `Broyden`) with the fixed bordered matrix
+    `[J; normal]` (one factorisation, no new Jacobian), `J` a Jacobian `[F_u F_p]` near
+    `x0` in the form of the problem's route, at most `max_steps` steps. No final check.
 
     **Returns:** `(x, num_steps, converged)`.
     """
     la = problem.linear_algebra
     F = with_fixed_jacobian(problem.F, J, la.mv)
-    return _root_find(_bordered(F, normal, anchor), x0, newton, optx.Chord, max_steps, la.linear_solver())
+    return _root_find(_bordered(F, normal, anchor), x0, newton, method, max_steps, la.linear_solver())
 
 
 class AbstractCorrector(eqx.Module):
@@ -135,14 +138,44 @@ class ChordCorrector(AbstractCorrector):
             raise ValueError(f"ChordCorrector: max_steps must be >= 1, got {self.max_steps!r}.")
 
     def correct(self, problem, newton, x0, normal, anchor, J, use_jacobian):
-        int_dtype = jnp.asarray(0).dtype
+        return _fixed_or_newton(problem, newton, x0, normal, anchor, J, use_jacobian, self.max_steps, optx.Chord)
 
-        def chord(J):
-            x, steps, converged = chord_correct(problem, newton, x0, normal, anchor, J, self.max_steps)
-            return x, jnp.asarray(steps, dtype=int_dtype), converged
 
-        def newton_(J):
-            x, steps, converged = newton_correct(problem, newton, x0, normal, anchor)
-            return x, jnp.asarray(steps, dtype=int_dtype), converged
+class BroydenCorrector(AbstractCorrector):
+    """Broyden's good method (`Broyden`, module `broyden`) from the previous point's
+    Jacobian: as `ChordCorrector` (one residual and one triangular solve a step, no new
+    Jacobian), plus a rank-one secant update of the matrix after every step, which makes
+    the convergence superlinear instead of linear. Where `use_jacobian` is false,
+    `optimistix.Newton` (a start solve, and the step's fallback).
 
-        return jax.lax.cond(use_jacobian, chord, newton_, J)
+    **Arguments:** `max_steps`: Broyden steps per corrector (static, >= 1).
+
+    **Raises:** `ValueError` if `max_steps < 1`.
+    """
+
+    max_steps: int = eqx.field(default=40, static=True)
+    reuses_jacobian: ClassVar[bool] = True
+
+    def __check_init__(self):
+        if not self.max_steps >= 1:
+            raise ValueError(f"BroydenCorrector: max_steps must be >= 1, got {self.max_steps!r}.")
+
+    def correct(self, problem, newton, x0, normal, anchor, J, use_jacobian):
+        method = functools.partial(Broyden, history=self.max_steps)
+        return _fixed_or_newton(problem, newton, x0, normal, anchor, J, use_jacobian, self.max_steps, method)
+
+
+def _fixed_or_newton(problem, newton, x0, normal, anchor, J, use_jacobian, max_steps, method):
+    """`method` with the fixed matrix `J` (:func:`chord_correct`) where `use_jacobian`,
+    else Newton: the two branches of a corrector that reuses the Jacobian."""
+    int_dtype = jnp.asarray(0).dtype
+
+    def fixed(J):
+        x, steps, converged = chord_correct(problem, newton, x0, normal, anchor, J, max_steps, method)
+        return x, jnp.asarray(steps, dtype=int_dtype), converged
+
+    def newton_(J):
+        x, steps, converged = newton_correct(problem, newton, x0, normal, anchor)
+        return x, jnp.asarray(steps, dtype=int_dtype), converged
+
+    return jax.lax.cond(use_jacobian, fixed, newton_, J)

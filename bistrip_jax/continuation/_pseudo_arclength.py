@@ -136,7 +136,7 @@ def continue_branch(
             stop = RESULTS.max_points
             break
         pt = step(
-            problem, algorithm, pt.x, pt.t, pt.ds_next, bounds, jnp.array(False), normal, pt.J
+            problem, algorithm, pt.x, pt.t, pt.ds_next, bounds, jnp.array(False), normal, pt.J, pt.kappa
         )
         if bool(pt.record):
             take(pt)
@@ -214,6 +214,7 @@ def continue_branch_fixed(
         det_sign=nan,
         record=jnp.array(False),
         stop=RESULTS.successful,
+        kappa=jnp.zeros_like(x0),
     )
     pt0 = jax.tree_util.tree_map(jnp.asarray, pt0)
 
@@ -223,7 +224,7 @@ def continue_branch_fixed(
         active = first | (stop == RESULTS.successful)
 
         def go(pt):
-            return _step(problem, algorithm, pt.x, pt.t, pt.ds_next, bounds, first, normal, pt.J)
+            return _step(problem, algorithm, pt.x, pt.t, pt.ds_next, bounds, first, normal, pt.J, pt.kappa)
 
         def frozen(pt):
             return eqx.tree_at(lambda q: (q.record, q.stop), pt, (jnp.array(False), stop))

@@ -3,11 +3,14 @@ r"""One step of pseudo-arclength continuation: the single jitted function of a b
 With `x = (u, p)` in `R^{N+1}` and `W = diag(weights)`:
 
 - predictor: `x_pred = x_k + ds t_k`, `t_k` the unit (`t^T W t = 1`) null vector of
-  `J = [F_u F_p]`, oriented so that `t_k^T W t_{k-1} > 0`;
+  `J = [F_u F_p]`, oriented so that `t_k^T W t_{k-1} > 0`; the corrector starts there
+  (`StepControl.predictor = "tangent"`) or at `x_pred + ds^2 kappa_k / 2`
+  (`"quadratic"`), `kappa_k = (t_k - t_{k-1}) / ds_{k-1}` (`Point.kappa`);
 - corrector: the algorithm's `AbstractCorrector` on `[F(x); t_k^T W (x - x_pred)] = 0`:
-  `NewtonCorrector`, or `ChordCorrector` with the fixed matrix `[J_k; t_k^T W]`, where
-  `J_k` is the Jacobian at `x_k` that the tangent already needed: each corrector step is
-  then one residual evaluation and one triangular solve instead of one Jacobian;
+  `NewtonCorrector`, or `ChordCorrector` / `BroydenCorrector` with the fixed first
+  matrix `[J_k; t_k^T W]`, where `J_k` is the Jacobian at `x_k` that the tangent already
+  needed: each corrector step is then one residual evaluation and one triangular solve
+  instead of one Jacobian (Broyden adds rank-one secant updates of that matrix);
 - acceptance: the corrector converged, `max|F| <= residual_tol` (checked by us),
   finite, `|x - x_pred|_W <= max_corrector_distance * ds`, and the new tangent turned by
   less than `arccos(min_tangent_cos)`; otherwise `ds` is halved and the step retried, and
@@ -86,7 +89,9 @@ class Point(eqx.Module):
 
     `x`, `t`, `J`: the point, its tangent and its Jacobian `[F_u F_p]` in the form of the
     problem's route (the chord corrector's matrix for the next step); `record`: whether
-    `x` is a new point of the branch; `stop`: a `RESULTS`.
+    `x` is a new point of the branch; `stop`: a `RESULTS`; `kappa`: `(t - t_prev) / ds`,
+    the branch's curvature estimate at `x` for the next step's quadratic predictor (zeros
+    at a start point; the input's where no point was recorded).
     """
 
     x: Float[Array, " N1"]
@@ -100,9 +105,10 @@ class Point(eqx.Module):
     det_sign: Float[Array, ""]
     record: Bool[Array, ""]
     stop: RESULTS
+    kappa: Float[Array, " N1"]
 
 
-def _step(problem, alg, x, t, ds, bounds, start, normal0, J):
+def _step(problem, alg, x, t, ds, bounds, start, normal0, J, kappa):
     """One point of a branch: the single jitted function of a continuation.
 
     - `start = False`: one accepted pseudo-arclength step from `(x, t)` with step
@@ -132,13 +138,16 @@ def _step(problem, alg, x, t, ds, bounds, start, normal0, J):
     start = jnp.asarray(start, dtype=bool)
     sc = alg.steps
     reuse = alg.corrector.reuses_jacobian
+    quadratic = sc.predictor == "quadratic"
+    kappa = jnp.where(start, 0.0, kappa)
     J_x = J
 
     def attempt(mode, ds, x_land, use_jacobian):
         is_arc = mode == StepMode.arc
         x_pred = jnp.where(is_arc, x + ds * t, jnp.where(mode == StepMode.landing, x_land, x))
         normal = jnp.where(is_arc, w * t, jnp.where(mode == StepMode.landing, e_p, normal0))
-        xn, steps, converged = alg.corrector.correct(problem, alg.newton, x_pred, normal, x_pred, J,
+        x_guess = x_pred + jnp.where(is_arc, 0.5 * ds**2, 0.0) * kappa if quadratic else x_pred
+        xn, steps, converged = alg.corrector.correct(problem, alg.newton, x_guess, normal, x_pred, J,
                                                      use_jacobian)
         # the residual at xn comes with the tangent's Jacobian (one forward pass); a corrector
         # that did not converge is rejected whatever its residual, so it pays for the residual
@@ -233,6 +242,7 @@ def _step(problem, alg, x, t, ds, bounds, start, normal0, J):
         det_sign=sgn,
         record=record,
         stop=stop,
+        kappa=jnp.where(record & ~start & ~past, (tn - t) / ds_ok, jnp.where(record, 0.0, kappa)),
     )
 
 
@@ -245,12 +255,13 @@ def no_jacobian(problem, x):
     return problem.linear_algebra.zeros(x.shape[0], x.dtype)
 
 
-def step(problem, alg, x, t, ds, bounds, start, normal0, J=None) -> Point:
+def step(problem, alg, x, t, ds, bounds, start, normal0, J=None, kappa=None) -> Point:
     """The jitted :func:`_step` (exported and cached); `J`: the Jacobian at `x` for a
     corrector that reuses it, or `None` (zeros; a start solve; same compiled code
     either way)."""
     J = no_jacobian(problem, x) if J is None else J
-    return _step_compiled(problem, alg, x, t, ds, bounds, start, normal0, J)
+    kappa = jnp.zeros_like(x) if kappa is None else kappa
+    return _step_compiled(problem, alg, x, t, ds, bounds, start, normal0, J, kappa)
 
 
 def hyperplane_solve(problem, alg, x0, t_ref, normal) -> Point:

@@ -35,7 +35,7 @@ from ..continuation import (
     AbstractCorrector,
     BlockJacobian,
     Branch,
-    ChordCorrector,
+    BroydenCorrector,
     ContinuationProblem,
     DenseJacobian,
     Detection,
@@ -184,7 +184,8 @@ def default_algorithm(shooting: Shooting, *, max_points: int = 400,
     `17 M` node values.
 
     **Arguments:** `shooting`: the discretisation (it sets the weights' shape);
-    `max_points`; `corrector`: replaces the default `ChordCorrector(max_steps=15)`;
+    `max_points`; `corrector`: replaces the default `BroydenCorrector(max_steps=15)`
+    (`ChordCorrector(max_steps=15)` is the linear method from the same matrix);
     `newton`, `steps`, `detection`: fields that replace those of the ring's
     `NewtonSettings`, `StepControl` and `Detection`, e.g.
     `default_algorithm(sh, max_points=12, detection=dict(branch_points=False))`.
@@ -198,16 +199,18 @@ def default_algorithm(shooting: Shooting, *, max_points: int = 400,
     # (~1e7 measured) puts round-off jitter of ~1e-9 on the iterates, and a 1e-10 criterion
     # then never triggers (measured: 9-12 iterations, then step collapse); the residual
     # itself is still checked at residual_tol.
-    # The chord corrector: one Jacobian (151 ms at 32 x 64 Tsit5 steps) per point instead of
-    # one per Newton step, each chord step one residual (7 ms); it converges in 10-15 steps
-    # up to ds ~ 0.1-0.15 and fails beyond (then Newton redoes the step and ds shrinks).
+    # The Broyden corrector: one Jacobian (151 ms at 32 x 64 Tsit5 steps) per point instead
+    # of one per Newton step, each step one residual (7 ms), as the chord, with rank-one
+    # secant updates that make it superlinear; with the quadratic predictor the default
+    # diagram has 56 points in 646 corrector steps against the chord's 86 in 1016 from the
+    # tangent predictor, the same folds, thresholds and covered circle (docs/numerics.md).
     # Turning points are located to 1e-6 in arclength: p(s) is quadratic there, so p is
     # then known to ~1e-12 (docs/numerics.md).
     ring_newton = NewtonSettings(rtol=1e-8, atol=1e-8, max_steps=12, residual_tol=1e-8)
-    ring_steps = StepControl(ds=0.02, ds_min=1e-5, ds_max=0.3, easy_newton_steps=12)
+    ring_steps = StepControl(ds=0.02, ds_min=1e-5, ds_max=0.3, easy_newton_steps=12, predictor="quadratic")
     ring_detection = Detection(null_rtol=1e-4, locate_atol=1e-6)
     return PseudoArclength(
-        corrector=ChordCorrector(max_steps=15) if corrector is None else corrector,
+        corrector=BroydenCorrector(max_steps=15) if corrector is None else corrector,
         newton=dataclasses.replace(ring_newton, **(newton or {})),
         steps=dataclasses.replace(ring_steps, **(steps or {})),
         detection=dataclasses.replace(ring_detection, **(detection or {})),
