@@ -14,7 +14,7 @@ from scipy.special import ellipk
 from bistrip_jax import analysis
 from bistrip_jax.base_state import RingParameters
 from bistrip_jax.model import state as st
-from bistrip_jax.continuation import (RESULTS, BlockJacobian, ContinuationProblem, DenseJacobian, NewtonSettings,
+from bistrip_jax.continuation import (RESULTS, BlockJacobian, ChordCorrector, ContinuationProblem, DenseJacobian, NewtonSettings,
                                       PseudoArclength, StepControl, continue_branch, switch_branch)
 from bistrip_jax.scenes import _ring as ring
 from bistrip_jax.scenes._ring_diagram import DIAGRAM_SOLVERS
@@ -40,7 +40,12 @@ def _through_the_fold(linear_solver):
     still a fold)."""
     p, bp = _ridge_bp()
     problem = ring.ring_problem(p, SH, "ridge", mu_stop=1.0, linear_solver=linear_solver)
-    alg = ring.default_algorithm(SH, max_points=14, steps=dict(ds_max=0.1), detection=dict(branch_points=False))
+    # the chord corrector: its linear iterations are insensitive to the routes' round-off,
+    # so both take the same steps; Broyden's (the default) next to the fold end at 1e-8 on
+    # one iteration or the next depending on it (measured at one step: 11 Broyden steps on one
+    # route, on the other a Broyden solve that failed and 4 Newton steps)
+    alg = ring.default_algorithm(SH, max_points=14, steps=dict(ds_max=0.1, predictor="tangent"),
+                                 detection=dict(branch_points=False), corrector=ChordCorrector(max_steps=15))
     v, _ = ring.augmented_null_vector(bp, p, SH, "ridge", "dense")
     amp = ring.switch_amplitude(v, bp, p, SH, 0.05)
     return problem, switch_branch(problem, bp.u, bp.beta_n, v, alg, amp, tangent_old=bp.tangent)

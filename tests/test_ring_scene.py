@@ -117,7 +117,7 @@ def test_refinement_hands_the_branch_over_where_mu_grows():
     1e-4: |mu| <= 1e-6 bounds the coarse error in I_r only loosely on 4 Tsit5 steps
     (measured: 1.4e-5 at the last coarse point, I_r = 0.225; with Dopri8 32 x 8, the
     diagram's default, 1.2e-6 at |mu| = 8e-7, docs/numerics.md)."""
-    from bistrip_jax.solvers import solve_ring
+    from bistrip_jax.solvers import NewtonOptions, solve_ring
 
     coarse = Shooting(num_segments=32, steps_per_segment=4)
     p, bps = _bps(DEFAULT_SCENE, ns=(2,))
@@ -133,7 +133,10 @@ def test_refinement_hands_the_branch_over_where_mu_grows():
     for i in (k - 1, k, len(r) - 1):
         bn = float(br.beta_n[i])
         nodes = SH.unpack(br.u[i], p.replace(beta_n=bn)).nodes
-        sol = solve_ring(p.replace(beta_n=bn), np.asarray(nodes), shooting=SH, family="ridge")
+        # the branch keeps its first point past MU_STOP = 1e-4 (the stop's point): solve_ring
+        # must accept that |mu| too (measured 3.6e-4 there), the agreement is the check
+        sol = solve_ring(p.replace(beta_n=bn), np.asarray(nodes), shooting=SH, family="ridge",
+                         newton=NewtonOptions(mu_tol=1e-2))
         tol = 1e-8 if r[i] else 1e-4
         assert abs(float(sol.I_r) - br.I_r[i]) < tol, (i, float(sol.I_r), br.I_r[i])
 
