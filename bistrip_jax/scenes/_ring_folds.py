@@ -60,7 +60,7 @@ from .._export_cache import export_jit
 from ..base_state._params import RingParameters
 from ..continuation import (
     RESULTS,
-    ChordCorrector,
+    BroydenCorrector,
     ContinuationProblem,
     Detection,
     NewtonSettings,
@@ -391,14 +391,18 @@ def fold_algorithm(shooting: Shooting, span: float, max_points: int = 200) -> Ps
     """Pseudo-arclength settings of a fold curve: the weighted norm averages the shooting
     unknowns over the segments (as `scenes.ring.default_algorithm`), weighs `beta_n` by 1
     and the varied parameter by `1 / span^2`, so that the requested span is an arclength
-    of about 1."""
+    of about 1.  The corrector and predictor of the diagram's branches (Broyden from the
+    last point's Jacobian, the quadratic predictor): `bistrip fold-curve --vary beta0
+    --to 0.3` warm in 27.5 / 27.1 s (16 points) against 34.3 / 35.5 s with the chord and
+    the tangent predictor (22 points), the fold at `beta0 = 0.3` the same to 2e-13
+    (2-core AMD EPYC, ``docs/numerics.md``)."""
     n = shooting.num_unknowns
     w = np.full(n + 2, 1.0 / shooting.num_segments)
     w[-2], w[-1] = 1.0, 1.0 / span**2
     return PseudoArclength(
-        corrector=ChordCorrector(max_steps=15),
+        corrector=BroydenCorrector(max_steps=15),
         newton=NewtonSettings(rtol=1e-9, atol=1e-9, max_steps=12, residual_tol=1e-8),
-        steps=StepControl(ds=0.02, ds_min=1e-6, ds_max=0.1, easy_newton_steps=8),
+        steps=StepControl(ds=0.02, ds_min=1e-6, ds_max=0.1, easy_newton_steps=8, predictor="quadratic"),
         detection=Detection(branch_points=False, locate_atol=1e-7),
         weights=jnp.asarray(w), max_points=max_points)
 
