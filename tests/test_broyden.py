@@ -2,9 +2,9 @@
 
 The root finder is checked against Broyden's update written out with dense matrices (an
 independent route: explicit `B_k`, `numpy.linalg.solve`), and its convergence against
-optimistix's chord and Newton on the same system; the corrector and the quadratic
-predictor against the Newton and chord correctors on the toy branches of
-`test_continuation.py`.
+optimistix's chord and Newton on the same system; the quadratic predictor against the
+tangent predictor on toy branches (closed forms). `BroydenCorrector` against the Newton
+and chord correctors, and under `vmap`: `test_continuation.py`.
 """
 
 import jax
@@ -14,17 +14,14 @@ import optimistix as optx
 import pytest
 
 from bistrip_jax.continuation import (
-    RESULTS,
     Broyden,
     BroydenCorrector,
-    ChordCorrector,
     ContinuationProblem,
     NewtonCorrector,
     NewtonSettings,
     PseudoArclength,
     StepControl,
     continue_branch,
-    continue_branch_fixed,
 )
 from bistrip_jax.continuation._step import step
 
@@ -98,11 +95,6 @@ def test_broyden_reports_divergence_instead_of_a_value():
 NEWTON = NewtonSettings(rtol=1e-12, atol=1e-12)
 
 
-def s_curve(u, p, args):
-    """`p - x + a x**3`: folds at x = +-1/sqrt(3a), p = -+2/(3 sqrt(3a))."""
-    return p - u + args * u**3
-
-
 def circle(u, p, args):
     """`x**2 + p**2 - 1`: the unit circle."""
     return u**2 + p**2 - 1.0
@@ -116,30 +108,6 @@ def circle_2d(u, p, args):
 
 def _alg(max_points, corrector, **steps):
     return PseudoArclength(corrector=corrector, newton=NEWTON, steps=StepControl(**steps), max_points=max_points)
-
-
-def test_newton_chord_and_broyden_correctors_give_the_same_branch():
-    # Constant steps (no growth): all three correctors solve the same bordered system on
-    # the same hyperplanes, so they find the same points to their tolerance (1e-12 on a
-    # system of condition O(1); 1e-10 leaves a margin) and the same folds, in increasing
-    # numbers of corrector steps Newton < Broyden < chord.
-    problem = ContinuationProblem(s_curve, args=jnp.array(1.0))
-    steps = dict(ds=0.05, ds_max=0.05, step_growth=1.0)
-    runs = {name: continue_branch(problem, jnp.array([1.5]), -1.875, _alg(60, c, **steps), p_bounds=(-2.0, 2.0))
-            for name, c in (("newton", NewtonCorrector()), ("chord", ChordCorrector()),
-                            ("broyden", BroydenCorrector()))}
-    newton = runs["newton"]
-    for name in ("chord", "broyden"):
-        b = runs[name]
-        assert b.num_points == newton.num_points == 60
-        np.testing.assert_allclose(b.u, newton.u, rtol=0, atol=1e-10)
-        np.testing.assert_allclose(b.p, newton.p, rtol=0, atol=1e-10)
-        np.testing.assert_array_equal(b.ds, newton.ds)
-        assert len(b.folds()) == len(newton.folds()) >= 1
-        for f, g in zip(b.folds(), newton.folds()):
-            assert abs(f.p - g.p) < 1e-12
-    total = {name: int(np.sum(b.newton_steps[1:])) for name, b in runs.items()}
-    assert total["broyden"] < total["chord"], total
 
 
 @pytest.mark.parametrize("corrector", [NewtonCorrector(), BroydenCorrector()], ids=["newton", "broyden"])
@@ -185,25 +153,6 @@ def test_the_quadratic_guess_is_third_order_and_kappa_is_the_curvature():
     assert 3.5 < t1 / t2 < 4.5, errors
     assert 6.0 < q1 / q2 < 10.0, errors
     assert q2 < 0.1 * t2, errors
-
-
-def test_broyden_and_the_quadratic_predictor_under_vmap_equal_the_loop():
-    # the fixed-shape driver carries the curvature from step to step as the loop does
-    a = jnp.array([0.8, 1.25])
-    x0 = 1.5 / jnp.sqrt(a)
-    p0 = x0 - a * x0**3
-    alg = _alg(200, BroydenCorrector(), ds=0.1, ds_max=0.2, predictor="quadratic")
-
-    def run(ai, xi, pi):
-        return continue_branch_fixed(ContinuationProblem(s_curve, args=ai), xi[None], pi, alg, 12,
-                                     p_bounds=(-3.0, 3.0))
-
-    batched = jax.vmap(run)(a, x0, p0)
-    for k in range(2):
-        single = continue_branch(ContinuationProblem(s_curve, args=a[k]), x0[k][None], p0[k], alg,
-                                 p_bounds=(-3.0, 3.0))
-        assert single.result in (RESULTS.p_bound, RESULTS.max_points)
-        np.testing.assert_allclose(np.asarray(batched.p[k]), single.p[:12], rtol=0, atol=1e-12)
 
 
 def test_bad_settings_are_refused():

@@ -16,6 +16,7 @@ import pytest
 
 from bistrip_jax.continuation import (
     RESULTS,
+    BroydenCorrector,
     ChordCorrector,
     ContinuationProblem,
     Detection,
@@ -233,11 +234,15 @@ def test_chord_falls_back_to_newton_where_the_chord_diverges():
     np.testing.assert_allclose(b.ds[1:3], [0.3, 0.2], rtol=1e-12)
 
 
-def test_chord_corrector_under_vmap_equals_loop():
+@pytest.mark.parametrize("corrector, predictor", [(ChordCorrector(), "tangent"), (BroydenCorrector(), "quadratic")],
+                         ids=["chord", "broyden-quadratic"])
+def test_chord_corrector_under_vmap_equals_loop(corrector, predictor):
+    # the fixed-shape driver carries the Jacobian (and the curvature of the quadratic
+    # predictor) from step to step as the loop does
     a = jnp.array([0.8, 1.25])
     x0 = 1.5 / jnp.sqrt(a)
     p0 = x0 - a * x0**3
-    alg = _alg(200, ChordCorrector(), ds=0.1, ds_max=0.2)
+    alg = _alg(200, corrector, ds=0.1, ds_max=0.2, predictor=predictor)
 
     def run(ai, xi, pi):
         return continue_branch_fixed(ContinuationProblem(s_curve, args=ai), xi[None], pi, alg, 12,
@@ -251,25 +256,29 @@ def test_chord_corrector_under_vmap_equals_loop():
         np.testing.assert_allclose(np.asarray(batched.p[k]), single.p[:12], rtol=0, atol=1e-12)
 
 
-def test_newton_and_chord_correctors_give_the_same_branch():
-    # Constant steps (no growth, and the chord's fallback to Newton then keeps ds): both
+def test_newton_chord_and_broyden_correctors_give_the_same_branch():
+    # Constant steps (no growth, and the fallback to Newton then keeps ds): the three
     # correctors solve the same bordered system on the same hyperplanes, so they must find
     # the same points, to their tolerance (1e-12 on a system of condition O(1) on this
     # piece of the s-curve: 1e-10 leaves a margin), and the same folds.
     problem = ContinuationProblem(s_curve, args=jnp.array(1.0))
     steps = dict(ds=0.05, ds_max=0.05, step_growth=1.0)
-    runs = [continue_branch(problem, jnp.array([1.5]), -1.875, _alg(60, c, **steps), p_bounds=(-2.0, 2.0))
-            for c in (NewtonCorrector(), ChordCorrector())]
-    newton, chord = runs
-    assert newton.num_points == chord.num_points == 60
-    np.testing.assert_allclose(chord.u, newton.u, rtol=0, atol=1e-10)
-    np.testing.assert_allclose(chord.p, newton.p, rtol=0, atol=1e-10)
-    np.testing.assert_array_equal(chord.ds, newton.ds)
-    assert len(newton.folds()) == len(chord.folds()) >= 1
-    for a, b in zip(newton.folds(), chord.folds()):
-        assert abs(a.p - b.p) < 1e-12
-    # and they are two methods: the chord takes more (linear) corrector steps
-    assert np.sum(chord.newton_steps) > np.sum(newton.newton_steps)
+    runs = {name: continue_branch(problem, jnp.array([1.5]), -1.875, _alg(60, c, **steps), p_bounds=(-2.0, 2.0))
+            for name, c in (("newton", NewtonCorrector()), ("chord", ChordCorrector()),
+                            ("broyden", BroydenCorrector()))}
+    newton = runs["newton"]
+    for name in ("chord", "broyden"):
+        b = runs[name]
+        assert b.num_points == newton.num_points == 60
+        np.testing.assert_allclose(b.u, newton.u, rtol=0, atol=1e-10)
+        np.testing.assert_allclose(b.p, newton.p, rtol=0, atol=1e-10)
+        np.testing.assert_array_equal(b.ds, newton.ds)
+        assert len(b.folds()) == len(newton.folds()) >= 1
+        for f, g in zip(b.folds(), newton.folds()):
+            assert abs(f.p - g.p) < 1e-12
+    # and they are three methods: linear (chord), superlinear (Broyden), quadratic (Newton)
+    total = {name: int(np.sum(b.newton_steps)) for name, b in runs.items()}
+    assert total["chord"] > total["broyden"] > total["newton"], total
 
 
 # --- scaled norm ---

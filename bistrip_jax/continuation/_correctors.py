@@ -119,7 +119,33 @@ class NewtonCorrector(AbstractCorrector):
         return newton_correct(problem, newton, x0, normal, anchor)
 
 
-class ChordCorrector(AbstractCorrector):
+class _AbstractFixedMatrixCorrector(AbstractCorrector):
+    """A corrector that iterates from the previous point's Jacobian `J` (one residual and
+    one triangular solve a step, no new Jacobian) with the root finder of `_method`, and
+    falls back on `optimistix.Newton` where `use_jacobian` is false (a start solve, and
+    the step's fallback). `max_steps` (static, >= 1) bounds its steps.
+
+    **Raises:** `ValueError` if `max_steps < 1`.
+    """
+
+    max_steps: eqx.AbstractVar[int]
+    reuses_jacobian: ClassVar[bool] = True
+
+    def __check_init__(self):
+        if not self.max_steps >= 1:
+            raise ValueError(f"{type(self).__name__}: max_steps must be >= 1, got {self.max_steps!r}.")
+
+    @abc.abstractmethod
+    def _method(self):
+        """The root finder class (or a partial of it) called with `rtol`, `atol` and
+        `linear_solver`."""
+
+    def correct(self, problem, newton, x0, normal, anchor, J, use_jacobian):
+        return _fixed_or_newton(problem, newton, x0, normal, anchor, J, use_jacobian, self.max_steps,
+                                self._method())
+
+
+class ChordCorrector(_AbstractFixedMatrixCorrector):
     """`optimistix.Chord` with the previous point's Jacobian: one residual and one
     triangular solve per step instead of one Jacobian, at the price of linear convergence
     (more, cheap, steps).  Where `use_jacobian` is false, `optimistix.Newton` (a start
@@ -131,17 +157,12 @@ class ChordCorrector(AbstractCorrector):
     """
 
     max_steps: int = eqx.field(default=40, static=True)
-    reuses_jacobian: ClassVar[bool] = True
 
-    def __check_init__(self):
-        if not self.max_steps >= 1:
-            raise ValueError(f"ChordCorrector: max_steps must be >= 1, got {self.max_steps!r}.")
-
-    def correct(self, problem, newton, x0, normal, anchor, J, use_jacobian):
-        return _fixed_or_newton(problem, newton, x0, normal, anchor, J, use_jacobian, self.max_steps, optx.Chord)
+    def _method(self):
+        return optx.Chord
 
 
-class BroydenCorrector(AbstractCorrector):
+class BroydenCorrector(_AbstractFixedMatrixCorrector):
     """Broyden's good method (`Broyden`, module `broyden`) from the previous point's
     Jacobian: as `ChordCorrector` (one residual and one triangular solve a step, no new
     Jacobian), plus a rank-one secant update of the matrix after every step, which makes
@@ -154,15 +175,9 @@ class BroydenCorrector(AbstractCorrector):
     """
 
     max_steps: int = eqx.field(default=40, static=True)
-    reuses_jacobian: ClassVar[bool] = True
 
-    def __check_init__(self):
-        if not self.max_steps >= 1:
-            raise ValueError(f"BroydenCorrector: max_steps must be >= 1, got {self.max_steps!r}.")
-
-    def correct(self, problem, newton, x0, normal, anchor, J, use_jacobian):
-        method = functools.partial(Broyden, history=self.max_steps)
-        return _fixed_or_newton(problem, newton, x0, normal, anchor, J, use_jacobian, self.max_steps, method)
+    def _method(self):
+        return functools.partial(Broyden, history=self.max_steps)
 
 
 def _fixed_or_newton(problem, newton, x0, normal, anchor, J, use_jacobian, max_steps, method):
