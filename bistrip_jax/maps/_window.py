@@ -92,11 +92,11 @@ class WindowSettings(eqx.Module):
     def algorithm(self) -> PseudoArclength:
         if self.continuation is not None:
             return self.continuation
-        # Newton and its step control (the settings the window map was measured with), not
-        # the ring's default chord corrector: under vmap the chord's fallback (a lax.cond)
-        # runs both correctors on every step
+        # Newton, the tangent predictor and their step control (the settings the window map
+        # was measured with), not the ring's default Broyden corrector: under vmap its
+        # fallback (a lax.cond) runs both correctors on every step
         return default_algorithm(self.shooting, max_points=self.num_points, corrector=NewtonCorrector(),
-                                 steps=dict(ds_max=0.1, easy_newton_steps=4),
+                                 steps=dict(ds_max=0.1, easy_newton_steps=4, predictor="tangent"),
                                  detection=dict(branch_points=False))
 
     def settings(self) -> dict:
