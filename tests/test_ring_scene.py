@@ -5,7 +5,7 @@ import pytest
 
 from bistrip_jax import analysis
 from bistrip_jax.base_state import RingParameters
-from bistrip_jax.continuation import ChordCorrector, switch_branch
+from bistrip_jax.continuation import BroydenCorrector, switch_branch
 from bistrip_jax.model import state as st
 from bistrip_jax.scenes import _ring as ring
 from bistrip_jax.solvers import Shooting
@@ -29,7 +29,8 @@ def test_default_algorithm_overrides_fields_of_the_ring_settings():
                                  detection=dict(branch_points=False))
     assert alg.max_points == 12 and alg.steps.ds_max == 0.1 and alg.steps.ds == 0.02
     assert not alg.detection.branch_points and alg.detection.null_rtol == 1e-4
-    assert isinstance(alg.corrector, ChordCorrector) and alg.corrector.max_steps == 15
+    assert isinstance(alg.corrector, BroydenCorrector) and alg.corrector.max_steps == 15
+    assert alg.steps.predictor == "quadratic"
     assert alg.newton.residual_tol == 1e-8 and alg.weights.shape == (SH.num_unknowns + 1,)
     with pytest.raises(ValueError, match="StepControl: need ds_min <= ds <= ds_max"):
         ring.default_algorithm(SH, steps=dict(ds=1.0))
@@ -116,7 +117,7 @@ def test_refinement_hands_the_branch_over_where_mu_grows():
     1e-4: |mu| <= 1e-6 bounds the coarse error in I_r only loosely on 4 Tsit5 steps
     (measured: 1.4e-5 at the last coarse point, I_r = 0.225; with Dopri8 32 x 8, the
     diagram's default, 1.2e-6 at |mu| = 8e-7, docs/numerics.md)."""
-    from bistrip_jax.solvers import solve_ring
+    from bistrip_jax.solvers import NewtonOptions, solve_ring
 
     coarse = Shooting(num_segments=32, steps_per_segment=4)
     p, bps = _bps(DEFAULT_SCENE, ns=(2,))
@@ -132,7 +133,10 @@ def test_refinement_hands_the_branch_over_where_mu_grows():
     for i in (k - 1, k, len(r) - 1):
         bn = float(br.beta_n[i])
         nodes = SH.unpack(br.u[i], p.replace(beta_n=bn)).nodes
-        sol = solve_ring(p.replace(beta_n=bn), np.asarray(nodes), shooting=SH, family="ridge")
+        # the branch keeps its first point past MU_STOP = 1e-4 (the stop's point): solve_ring
+        # must accept that |mu| too (measured 3.6e-4 there), the agreement is the check
+        sol = solve_ring(p.replace(beta_n=bn), np.asarray(nodes), shooting=SH, family="ridge",
+                         newton=NewtonOptions(mu_tol=1e-2))
         tol = 1e-8 if r[i] else 1e-4
         assert abs(float(sol.I_r) - br.I_r[i]) < tol, (i, float(sol.I_r), br.I_r[i])
 
