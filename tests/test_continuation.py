@@ -236,7 +236,7 @@ def test_chord_falls_back_to_newton_where_the_chord_diverges():
 
 @pytest.mark.parametrize("corrector, predictor", [(ChordCorrector(), "tangent"), (BroydenCorrector(), "quadratic")],
                          ids=["chord", "broyden-quadratic"])
-def test_chord_corrector_under_vmap_equals_loop(corrector, predictor):
+def test_fixed_matrix_correctors_under_vmap_equal_the_loop(corrector, predictor):
     # the fixed-shape driver carries the Jacobian (and the curvature of the quadratic
     # predictor) from step to step as the loop does
     a = jnp.array([0.8, 1.25])

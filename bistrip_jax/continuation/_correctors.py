@@ -74,8 +74,8 @@ def newton_correct(problem, newton, x0, normal, anchor):
                       problem.linear_algebra.linear_solver())
 
 
-def chord_correct(problem, newton, x0, normal, anchor, J, max_steps, method=optx.Chord):
-    """`optimistix.Chord` (or `method`, e.g. `Broyden`) with the fixed bordered matrix
+def fixed_matrix_correct(problem, newton, x0, normal, anchor, J, max_steps, method):
+    """`method` (`optimistix.Chord` or `Broyden`) with the fixed bordered matrix
     `[J; normal]` (one factorisation, no new Jacobian), `J` a Jacobian `[F_u F_p]` near
     `x0` in the form of the problem's route, at most `max_steps` steps. No final check.
 
@@ -141,8 +141,19 @@ class _AbstractFixedMatrixCorrector(AbstractCorrector):
         `linear_solver`."""
 
     def correct(self, problem, newton, x0, normal, anchor, J, use_jacobian):
-        return _fixed_or_newton(problem, newton, x0, normal, anchor, J, use_jacobian, self.max_steps,
-                                self._method())
+        int_dtype = jnp.asarray(0).dtype
+        method = self._method()
+
+        def fixed(J):
+            x, steps, converged = fixed_matrix_correct(problem, newton, x0, normal, anchor, J, self.max_steps,
+                                                       method)
+            return x, jnp.asarray(steps, dtype=int_dtype), converged
+
+        def newton_(J):
+            x, steps, converged = newton_correct(problem, newton, x0, normal, anchor)
+            return x, jnp.asarray(steps, dtype=int_dtype), converged
+
+        return jax.lax.cond(use_jacobian, fixed, newton_, J)
 
 
 class ChordCorrector(_AbstractFixedMatrixCorrector):
@@ -178,19 +189,3 @@ class BroydenCorrector(_AbstractFixedMatrixCorrector):
 
     def _method(self):
         return functools.partial(Broyden, history=self.max_steps)
-
-
-def _fixed_or_newton(problem, newton, x0, normal, anchor, J, use_jacobian, max_steps, method):
-    """`method` with the fixed matrix `J` (:func:`chord_correct`) where `use_jacobian`,
-    else Newton: the two branches of a corrector that reuses the Jacobian."""
-    int_dtype = jnp.asarray(0).dtype
-
-    def fixed(J):
-        x, steps, converged = chord_correct(problem, newton, x0, normal, anchor, J, max_steps, method)
-        return x, jnp.asarray(steps, dtype=int_dtype), converged
-
-    def newton_(J):
-        x, steps, converged = newton_correct(problem, newton, x0, normal, anchor)
-        return x, jnp.asarray(steps, dtype=int_dtype), converged
-
-    return jax.lax.cond(use_jacobian, fixed, newton_, J)
