@@ -9,6 +9,7 @@ in arclength on a V-shaped `sigma_min`, then one corrector at `1e-12`).
 
 import math
 
+import equinox as eqx
 import jax
 import jax.numpy as jnp
 import numpy as np
@@ -195,6 +196,40 @@ def test_s_curve_folds_and_bound():
     assert abs(folds[0].u[0] - x_f) < 1e-10 and abs(folds[0].p - _fold_p(1.0)) < 1e-10
     assert abs(folds[1].u[0] + x_f) < 1e-10 and abs(folds[1].p + _fold_p(1.0)) < 1e-10
     assert count_sign_changes(branch.tangents[:, -1]) == 2
+
+
+def test_a_fold_search_with_a_p_tolerance_stops_early_within_it(monkeypatch):
+    """`Detection.locate_ptol`: the host fold search stops at the first probe whose slope
+    `t_p` puts it `t_p^2 / (2 c)` within `locate_ptol` of the turn in `p`. On the s-curve
+    the located folds are within twice that tolerance of the closed form (the estimate's
+    `c` comes from the bracket's ends; measured 3.7e-12 for 1e-9), and the search takes
+    fewer probes than with the arclength tolerance alone (measured 5 against 10 for the
+    two folds)."""
+    from bistrip_jax.continuation import _special_points as sp
+
+    probes = []
+    inner = sp.hyperplane_solve
+
+    def counted(*args):
+        probes.append(1)
+        return inner(*args)
+
+    monkeypatch.setattr(sp, "hyperplane_solve", counted)
+    problem = ContinuationProblem(s_curve, args=jnp.array(1.0))
+    found = {}
+    for ptol in (0.0, 1e-9):
+        alg = eqx.tree_at(lambda a: a.detection, _alg(200, ds=0.1, ds_max=0.2),
+                          Detection(branch_points=False, locate_ptol=ptol))
+        probes.clear()
+        b = continue_branch(problem, jnp.array([1.5]), -1.875, alg, p_bounds=(-2.0, 2.0))
+        folds = b.folds()
+        assert len(folds) == 2 and all(f.located for f in folds)
+        errors = [abs(folds[0].p - _fold_p(1.0)), abs(folds[1].p + _fold_p(1.0))]
+        found[ptol] = (len(probes), max(errors))
+    (n_tight, err_tight), (n_early, err_early) = found[0.0], found[1e-9]
+    assert err_tight < 1e-12  # Brent to locate_atol = 1e-14 in s: p to round-off
+    assert err_early <= 2 * 1e-9 + 1e-12
+    assert n_early < n_tight
 
 
 def test_chord_corrector_follows_the_same_curve_with_one_jacobian_per_point():
@@ -385,6 +420,7 @@ def test_bad_input_raises():
         (lambda: StepControl(min_tangent_cos=1.0), r"StepControl: min_tangent_cos must lie in \[-1, 1\)"),
         (lambda: Detection(null_rtol=0.0), "Detection: null_rtol must be a finite number > 0"),
         (lambda: Detection(locate_atol=-1e-9), "Detection: locate_atol must be a finite number > 0"),
+        (lambda: Detection(locate_ptol=-1e-12), "Detection: locate_ptol must be a finite number >= 0"),
         (lambda: ChordCorrector(max_steps=0), "ChordCorrector: max_steps must be >= 1, got 0"),
         (lambda: PseudoArclength(max_points=0), "PseudoArclength: max_points must be >= 1, got 0"),
         (lambda: PseudoArclength(corrector="chord"), "PseudoArclength: corrector must be a AbstractCorrector"),

@@ -366,9 +366,9 @@ def test_cli_non_converged_fit_is_an_error(tmp_path, monkeypatch):
     real_fit = fit_pinch(th, ph, beta_n=0.5)
     failed = eqx.tree_at(lambda f: (f.converged, f.result), real_fit,
                          (jnp.asarray(False), optx.RESULTS.nonlinear_max_steps_reached))
-    import bistrip_jax.fitting._pinch_fit as pinch_fit_module
+    import bistrip_jax.cli.fit as fit_cli  # the name the CLI calls (imported from the package)
 
-    monkeypatch.setattr(pinch_fit_module, "fit_pinch", lambda *a, **k: failed)
+    monkeypatch.setattr(fit_cli, "fit_pinch", lambda *a, **k: failed)
     with pytest.raises(ValueError, match="did not converge .*maximum number of steps"):
         _cli(base + [str(full)] + opts)
     saved = json.loads((tmp_path / "o" / "pinch_fit.json").read_text())

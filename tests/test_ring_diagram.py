@@ -180,3 +180,40 @@ def test_shootings_of_the_options():
         diagram_shootings(refine_steps=-1)
     with pytest.raises(ValueError, match="settings must be a DiagramSettings"):
         ring_diagram(PARAMS, dict(max_points=4))
+
+
+def test_shared_tasks_run_once_each_keep_their_order_and_never_wait_on_a_busy_pool():
+    """`share_tasks` (a worker done with its branch takes part of another's stability):
+    each task runs once, in the calling thread or in a free worker; results come back in
+    the tasks' order; with every worker busy the calling thread runs them all instead of
+    waiting; a task's exception is raised in the calling thread."""
+    from concurrent.futures import ThreadPoolExecutor
+
+    from bistrip_jax.scenes._ring_diagram import share_tasks
+
+    def task(k, seconds=0.0, fail=False):
+        def run():
+            threading.Event().wait(seconds)
+            ran.append((k, threading.current_thread().name))
+            if fail:
+                raise RuntimeError(f"task {k}")
+            return k * k
+        return run
+
+    with ThreadPoolExecutor(max_workers=1, thread_name_prefix="worker") as pool:
+        ran = []
+        # the first task is the caller's and lasts: the free worker takes the second
+        assert share_tasks(pool, [task(1, 0.5), task(2), task(3)]) == [1, 4, 9]
+        assert sorted(k for k, _ in ran) == [1, 2, 3]
+        assert dict(ran)[1] == "MainThread" and dict(ran)[2].startswith("worker")
+        ran = []
+        release = threading.Event()
+        busy = pool.submit(release.wait)  # the only worker is busy: the caller runs all three
+        assert share_tasks(pool, [task(1), task(2), task(3)]) == [1, 4, 9]
+        assert [name for _, name in ran] == ["MainThread"] * 3
+        release.set()
+        busy.result()
+        ran = []
+        with pytest.raises(RuntimeError, match="task 2"):
+            share_tasks(pool, [task(1, 0.5), task(2, fail=True)])
+    assert share_tasks(None, [task(4)]) == [16]

@@ -120,8 +120,14 @@ class Detection(eqx.Module):
       it is below `dip_ratio` times the larger of its two neighbours.
     - `locate_rtol`, `locate_atol`, `locate_max_steps`: tolerances (in arclength) and
       steps of the searches that locate folds and branch points.
+    - `locate_ptol`: the host fold search (`continue_branch`) also stops at the first probe
+      whose estimated distance in `p` to the turn is at most `locate_ptol`: near a fold
+      `p(s) = p* - c (s - s*)^2 / 2`, so a probe of slope `t_p = dp/ds` lies
+      `t_p^2 / (2 c)` below `p*` (`c` the slope of `dp/ds` across the bracket).  `0` (the
+      default): the arclength tolerances only.  The traced search (`first_fold`) ignores it.
 
-    **Raises:** `ValueError` for non-positive `null_rtol` or `locate_atol`.
+    **Raises:** `ValueError` for non-positive `null_rtol` or `locate_atol`, or a negative
+    `locate_ptol`.
     """
 
     folds: bool = eqx.field(default=True, static=True)
@@ -131,9 +137,13 @@ class Detection(eqx.Module):
     locate_rtol: float = 1e-13
     locate_atol: float = 1e-14
     locate_max_steps: int = eqx.field(default=200, static=True)
+    locate_ptol: float = 0.0
 
     def __check_init__(self):
         _check_positive("Detection", self, ("null_rtol", "locate_atol"))
+        v = self.locate_ptol
+        if not (isinstance(v, (int, float)) and math.isfinite(v) and v >= 0):
+            raise ValueError(f"Detection: locate_ptol must be a finite number >= 0, got {v!r}.")
 
 
 class PseudoArclength(eqx.Module):

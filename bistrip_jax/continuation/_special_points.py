@@ -340,9 +340,14 @@ def _locate_fold_along_branch(problem, alg, xa, ta, xb, w, tb=None):
     Each probe is the continuation's own jitted step in hyperplane mode (the bordered
     pseudo-arclength system on `t_a^T W (x - x_a - s t_a) = 0`), which returns the point
     and its tangent from the bordered solve; Brent's method finds the `s` where the
-    tangent's `p` component vanishes.  Near a fold `p(s) = p* - c (s - s*)^2`, so an
-    error `e` in `s` moves `p` by only `c e^2`.  This reuses the compiled step (no second
-    derivatives, no new compilation): the host driver of :func:`locate_fold`'s search.
+    tangent's `p` component vanishes.  Near a fold `p(s) = p* - c (s - s*)^2 / 2`, so an
+    error `e` in `s` moves `p` by only `c e^2 / 2`, and a probe of slope `t_p` lies
+    `t_p^2 / (2 c)` below `p*`: the search stops at `Detection.locate_atol` in `s`, or at
+    the first probe where that estimate is at most `Detection.locate_ptol` (measured on the
+    default ring's 3-covered circle: 2 probes instead of 11, where the probes' `dp/ds` is
+    round-off of ~1e-6 within 1e-6 of the turn and Brent's bracket shrinks by bisection;
+    ``docs/numerics.md``).  This reuses the compiled step (no second derivatives, no new
+    compilation): the host driver of :func:`locate_fold`'s search.
 
     The ends of the bracket are the branch points themselves: `xa` (tangent `ta`) at
     `s = 0`, and `xb`, which lies on the hyperplane of `s = t_a^T W (x_b - x_a)`, with its
@@ -372,16 +377,47 @@ def _locate_fold_along_branch(problem, alg, xa, ta, xb, w, tb=None):
             raise _ProbeFailed
         return float(pt.t[-1])
 
+    d = alg.detection
     try:
         fa, fb = tp(a), tp(b)
         if fa * fb > 0:
             return np.asarray(xb), False, None
-        d = alg.detection
-        root = brentq(tp, a, b, xtol=d.locate_atol, rtol=_host_rtol(d), maxiter=d.locate_max_steps)
+        curvature = _turn_curvature(fa, fb, a, b)
+
+        def tp_or_pinned(s):
+            slope = tp(s)
+            if d.locate_ptol > 0 and _turn_gap(slope, curvature) <= d.locate_ptol:
+                raise _Pinned(s)
+            return slope
+
+        try:
+            root = brentq(tp_or_pinned, a, b, xtol=d.locate_atol, rtol=_host_rtol(d), maxiter=d.locate_max_steps)
+        except _Pinned as pinned:
+            root = pinned.s
         pt = probe(root)
         return np.asarray(pt.x), True, getattr(pt, "J", None)
     except (_ProbeFailed, RuntimeError, ValueError):
         return (*_best_probe(cache, a, b, xb), None)
+
+
+class _Pinned(Exception):
+    """A probe of the fold search at `s` pins `p` to `Detection.locate_ptol`."""
+
+    def __init__(self, s):
+        super().__init__(s)
+        self.s = s
+
+
+def _turn_curvature(tp_a, tp_b, a, b) -> float:
+    """`c = |dt_p/ds|` across the bracket `[a, b]` of a turn, from the slopes `t_p` at its
+    ends (`p(s) = p* - c (s - s*)^2 / 2` there); `0` for an empty bracket."""
+    return abs(tp_a - tp_b) / (b - a) if b > a else 0.0
+
+
+def _turn_gap(tp, curvature) -> float:
+    """How far below the turn `p*` a probe of slope `tp` lies: `tp^2 / (2 c)` (infinite
+    without a curvature)."""
+    return tp**2 / (2.0 * curvature) if curvature > 0 else math.inf
 
 
 class _Known(NamedTuple):
@@ -409,10 +445,9 @@ def _best_probe(cache, a, b, xb):
     done = {s: pt for s, pt in cache.items() if bool(pt.record)}
     if a not in done or b not in done or b == a:
         return np.asarray(xb), False
-    c = abs(float(done[a].t[-1]) - float(done[b].t[-1])) / (b - a)
+    c = _turn_curvature(float(done[a].t[-1]), float(done[b].t[-1]), a, b)
     s_best = min(done, key=lambda s: abs(float(done[s].t[-1])))
-    gap = float(done[s_best].t[-1]) ** 2 / (2.0 * c) if c > 0 else np.inf
-    if gap <= FOLD_P_TOL:
+    if _turn_gap(float(done[s_best].t[-1]), c) <= FOLD_P_TOL:
         return np.asarray(done[s_best].x), True
     return np.asarray(xb), False
 

@@ -204,11 +204,12 @@ def default_algorithm(shooting: Shooting, *, max_points: int = 400,
     # secant updates that make it superlinear; with the quadratic predictor the default
     # diagram has 56 points in 646 corrector steps against the chord's 86 in 1016 from the
     # tangent predictor, the same folds, thresholds and covered circle (docs/numerics.md).
-    # Turning points are located to 1e-6 in arclength: p(s) is quadratic there, so p is
-    # then known to ~1e-12 (docs/numerics.md).
+    # Turning points are located to 1e-6 in arclength, or to the first probe whose dp/ds
+    # puts it within 1e-12 in beta_n of the turn (p(s) is quadratic there; the fold's
+    # discretisation error is ~2e-10 against AUTO-07p NTST = 100; docs/numerics.md).
     ring_newton = NewtonSettings(rtol=1e-8, atol=1e-8, max_steps=12, residual_tol=1e-8)
     ring_steps = StepControl(ds=0.02, ds_min=1e-5, ds_max=0.3, easy_newton_steps=12, predictor="quadratic")
-    ring_detection = Detection(null_rtol=1e-4, locate_atol=1e-6)
+    ring_detection = Detection(null_rtol=1e-4, locate_atol=1e-6, locate_ptol=1e-12)
     return PseudoArclength(
         corrector=BroydenCorrector(max_steps=15) if corrector is None else corrector,
         newton=dataclasses.replace(ring_newton, **(newton or {})),

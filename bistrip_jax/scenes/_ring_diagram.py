@@ -15,7 +15,8 @@ r"""The bifurcation diagram of the closed ring as one call (fig. `PhaseDiagram`,
 
 The branches are independent: each one, then its stability, runs on a worker thread
 (`workers`, 0: one per CPU, at most one per branch), the circle's stable interval
-meanwhile on the calling thread.  JAX runs compiled code outside the GIL, so on 2 cores
+meanwhile on the calling thread; a worker done with its own branch takes part of another
+branch's stability (its points on the other discretisation).  JAX runs compiled code outside the GIL, so on 2 cores
 two branches take about as long as the longer one, and the results are the same bit for
 bit as with one worker.  A `KeyboardInterrupt` (Ctrl-C) stops every worker at its next
 point.
@@ -38,6 +39,7 @@ point, ``beta_n`` `None` for stability points, ``handle.close()``) and log lines
 """
 
 import copy
+import functools
 import math
 import os
 import threading
@@ -284,21 +286,33 @@ class RingBranchStability(eqx.Module):
                     unpolished_points=[float(x) for x in bn[~np.asarray(self.polished, dtype=bool)]])
 
 
-def _stability_of_points(branch: RingBranch, params, settings: DiagramSettings, on_chunk) -> RingBranchStability:
+def _run_in_order(tasks):
+    return [task() for task in tasks]
+
+
+def _stability_of_points(branch: RingBranch, params, settings: DiagramSettings, on_chunk,
+                         run_all=_run_in_order) -> RingBranchStability:
     """:func:`stability.branch_stability` of every point of `branch`, each with the
-    discretisation that computed it (`branch.refined`, and its mesh `branch.lengths`)."""
+    discretisation that computed it (`branch.refined`, and its mesh `branch.lengths`): one
+    call per discretisation, the calls run by `run_all(tasks) -> results` (in order, or
+    :meth:`_Job.share`; the points are independent, so the results do not depend on it)."""
     refined = np.asarray(branch.refined, dtype=bool)
     groups = [(flag, None) for flag in (False, True)] if branch.lengths is None else sorted(
         {(bool(f), ell.tobytes()) for f, ell in zip(refined, branch.lengths)})
-    data = {}
+    pieces = []
     for flag, key in groups:
         idx = np.flatnonzero(refined == flag) if key is None else np.flatnonzero(
             [(bool(f), ell.tobytes()) == (flag, key) for f, ell in zip(refined, branch.lengths)])
-        if idx.size == 0:
-            continue
-        shooting = branch.shooting_of(int(idx[0]), settings.shooting, settings.refine)
-        r = branch_stability(branch.u[idx], branch.beta_n[idx], params, shooting, settings.grid, k=STABILITY_K,
-                             on_chunk=on_chunk)
+        if idx.size:
+            pieces.append((idx, branch.shooting_of(int(idx[0]), settings.shooting, settings.refine)))
+
+    def piece_stability(idx, shooting):
+        return idx, branch_stability(branch.u[idx], branch.beta_n[idx], params, shooting, settings.grid,
+                                     k=STABILITY_K, on_chunk=on_chunk)
+
+    pieces.sort(key=lambda piece: -piece[0].size)  # the largest first
+    data = {}
+    for idx, r in run_all([functools.partial(piece_stability, *piece) for piece in pieces]):
         for f in RingBranchStability.ARRAYS[:-2]:  # abs_mu and resolved: from the branch, below
             v = np.asarray(getattr(r, f))
             if f not in data:
@@ -465,11 +479,56 @@ class _Cancelled(Exception):
     """Raised inside a worker at its next point once the run is interrupted."""
 
 
+class _Shared:
+    """A task that whichever thread starts it first runs (the others' calls return at
+    once); `wait()` gives its result or raises its exception."""
+
+    def __init__(self, fn):
+        self.fn, self.result, self.error = fn, None, None
+        self.claimed, self.lock, self.finished = False, threading.Lock(), threading.Event()
+
+    def __call__(self):
+        with self.lock:
+            if self.claimed:
+                return
+            self.claimed = True
+        try:
+            self.result = self.fn()
+        except BaseException as e:  # handed to the thread that waits for it
+            self.error = e
+        finally:
+            self.finished.set()
+
+    def wait(self):
+        self.finished.wait()
+        if self.error is not None:
+            raise self.error
+        return self.result
+
+
+def share_tasks(pool, tasks):
+    """The results of `tasks` (callables), in order, computed by the calling thread and
+    any worker of `pool` (a `concurrent.futures` executor, or `None`) that is free: all
+    but the first are queued on the pool, the calling thread runs the first and then every
+    one that no worker has started, then waits for the others (so it never waits for a
+    task that nobody runs).  An exception of a task is raised here."""
+    shared = [_Shared(task) for task in tasks]
+    if pool is not None:
+        for task in shared[1:]:
+            pool.submit(task)
+    for task in shared:
+        task()
+    return [task.wait() for task in shared]
+
+
 class _Job:
     """One branch of the diagram, start to finish, in a worker thread: taken from the
     store or switched onto and continued, saved, then the stability of its points (taken
     or computed, saved).  Branches are independent, so the workers share nothing but the
-    compiled code (``docs/numerics.md``)."""
+    compiled code (``docs/numerics.md``), and the stability of a branch computed on two
+    discretisations (the ridge's coarse and refined points): a worker that has finished its
+    own jobs takes one of the two (:meth:`share`).
+    """
 
     def __init__(self, params, settings: DiagramSettings, algorithm, store, progress, log, timings):
         self.params, self.settings, self.algorithm = params, settings, algorithm
@@ -482,6 +541,11 @@ class _Job:
         #: same step a second time in parallel
         self.warmed = threading.Event()
         self.cancel = threading.Event()
+        self.pool = None
+
+    def share(self, tasks):
+        """:func:`share_tasks` on the pool of the running diagram."""
+        return share_tasks(self.pool, tasks)
 
     def _load(self, name, record):
         found = None if self.store is None else self.store.load(name, record)
@@ -540,16 +604,18 @@ class _Job:
             return RingBranchStability.from_record(*found)
         bar = self.progress(stem, len(branch.beta_n))
         done = 0
+        lock = threading.Lock()  # two threads may share the branch's points (share)
 
         def on_chunk(m):
             nonlocal done
-            done += m
-            bar.update(done, None)
+            with lock:
+                done += m
+                bar.update(done, None)
             self._check()
 
         t = time.time()
         try:
-            stab = _stability_of_points(branch, self.params, self.settings, on_chunk)
+            stab = _stability_of_points(branch, self.params, self.settings, on_chunk, self.share)
         finally:
             bar.close()
         self.timings[stem] = time.time() - t
@@ -602,6 +668,7 @@ class _Job:
         the circle's stable interval.  An exception here (Ctrl-C) or in a worker stops
         every worker at its next point; the pieces finished by then are in the store."""
         with ThreadPoolExecutor(max_workers=workers, thread_name_prefix="branch") as pool:
+            self.pool = pool
             futures = [pool.submit(self, i, bp) for i, bp in enumerate(bps)]
             try:
                 if bps and self.settings.grid is not None and not self.stability_stored(bps):
@@ -614,6 +681,8 @@ class _Job:
                 for f in futures:
                     f.cancel()
                 raise
+            finally:
+                self.pool = None  # a worker still running shares with nobody
 
 
 def ring_diagram(params: RingParameters, settings: DiagramSettings, *, store: DiagramStore | None = None,
