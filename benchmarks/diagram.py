@@ -13,13 +13,18 @@ AUTO-07p (``../shared/peers/auto``, run when `auto-07p` is on the PATH; the reco
 so when it is not): the whole `n = 2` diagram (circle, ridge branch, centerline branch to
 the covered circle) in a temporary copy of that folder, once to compile the equations,
 then timed at NTST = 50 and NTST = 100 (`OMP_NUM_THREADS=1`; its ``TIMING ... TOTAL``
-line, the continuation runs without AUTO's start-up, and the process's wall time).  Its
+line, the continuation runs without AUTO's start-up, and the process's wall time).
+
+After the cold run, `--repeats` rounds (default 3) of AUTO NTST = 50, `bistrip diagram`
+warm and warm `--no-plots`, one after the other, so that the load of the shared machine
+falls on both tools alike; each time is the best of its rounds (noise only adds time),
+every round's is in the record, and the ratios are those of the best times.  Its
 ridge fold is read from its branch file (``b.diag_<NTST>``, the ``LP`` row of the ridge
 branch, 10 digits).  The reference fold is AUTO's at NTST = 100 (accurate to ~4e-11,
 ``../shared/peers/auto/README.md``); the fold error of each run is its distance to it.
 AUTO computes no stability and draws nothing.
 
-    python benchmarks/diagram.py [--segments 32] [--max-points 80] [--workers 0]   (the CLI defaults)
+    python benchmarks/diagram.py [--segments 32] [--max-points 80] [--workers 0] [--repeats 3]
 
 Prints a table and writes benchmarks/results/diagram.json.
 """
@@ -79,37 +84,58 @@ def ridge_fold_of_auto(bfile: Path) -> float | None:
     return None
 
 
-def run_auto(peer: Path, tmp: Path) -> dict:
-    """AUTO-07p's whole diagram at each NTST of :data:`AUTO_NTST`, after one untimed
-    compiling run: `{"available", "runs": [{ntst, total_s, wall_s, steps, phases_s, fold}]}`
-    or `{"available": False, "why"}`."""
-    exe = shutil.which("auto-07p")
-    if exe is None:
-        return dict(available=False, why="auto-07p is not on the PATH (apt-get install auto-07p gfortran)")
-    if not (peer / "diagram.auto").is_file():
-        return dict(available=False, why=f"no AUTO peer at {peer}")
-    work = tmp / "auto"
-    shutil.copytree(peer, work)
+class Auto:
+    """AUTO-07p's whole diagram in a temporary copy of the peer's folder: :meth:`run` at one
+    NTST, timed; :meth:`record` the best run of each NTST."""
 
-    def once(ntst):
+    def __init__(self, peer: Path, tmp: Path):
+        self.exe = shutil.which("auto-07p")
+        self.why = None
+        if self.exe is None:
+            self.why = "auto-07p is not on the PATH (apt-get install auto-07p gfortran)"
+        elif not (peer / "diagram.auto").is_file():
+            self.why = f"no AUTO peer at {peer}"
+        else:
+            self.work = tmp / "auto"
+            shutil.copytree(peer, self.work)
+            self._once(AUTO_NTST[0])  # compiles bA, bAs, bT16s
+        self.runs = {}
+
+    @property
+    def available(self) -> bool:
+        return self.why is None
+
+    def _once(self, ntst):
         env = dict(os.environ, OMP_NUM_THREADS="1", NT=str(ntst))
         t0 = time.perf_counter()
-        r = subprocess.run([exe, "diagram.auto"], cwd=work, env=env, capture_output=True, text=True)
+        r = subprocess.run([self.exe, "diagram.auto"], cwd=self.work, env=env, capture_output=True, text=True)
         wall = time.perf_counter() - t0
         if r.returncode != 0:
             raise SystemExit(f"auto-07p failed (NTST = {ntst}):\n{r.stdout[-2000:]}\n{r.stderr[-2000:]}")
         return wall, r.stdout
 
-    once(AUTO_NTST[0])  # compiles bA, bAs, bT16s
-    runs = []
-    for ntst in AUTO_NTST:
-        wall, text = once(ntst)
+    def run(self, ntst):
+        """One timed run at `ntst` (nothing without AUTO)."""
+        if not self.available:
+            return
+        wall, text = self._once(ntst)
         phases = {m.group(1): float(m.group(2))
                   for m in re.finditer(rf"TIMING NTST={ntst} (\w+)\s+([\d.]+) s\s+\d+ steps", text)}
         total = re.search(rf"TIMING NTST={ntst} TOTAL ([\d.]+) s\s+(\d+) steps", text)
-        runs.append(dict(ntst=ntst, total_s=float(total.group(1)), steps=int(total.group(2)), wall_s=wall,
-                         phases_s=phases, fold=ridge_fold_of_auto(work / f"b.diag_{ntst}")))
-    return dict(available=True, executable=exe, runs=runs)
+        self.runs.setdefault(ntst, []).append(dict(
+            ntst=ntst, total_s=float(total.group(1)), steps=int(total.group(2)), wall_s=wall, phases_s=phases,
+            fold=ridge_fold_of_auto(self.work / f"b.diag_{ntst}")))
+
+    def record(self) -> dict:
+        """`{"available", "executable", "runs": [the best run of each NTST, with every run's
+        `total_runs_s`]}` or `{"available": False, "why"}`."""
+        if not self.available:
+            return dict(available=False, why=self.why)
+        best = []
+        for ntst in AUTO_NTST:
+            runs = self.runs[ntst]
+            best.append(dict(min(runs, key=lambda r: r["total_s"]), total_runs_s=[r["total_s"] for r in runs]))
+        return dict(available=True, executable=self.exe, runs=best)
 
 
 def main():
@@ -118,16 +144,29 @@ def main():
     ap.add_argument("--max-points", type=int, default=80)
     ap.add_argument("--workers", type=int, default=0, help="threads for the branches (0: one per CPU)")
     ap.add_argument("--no-auto", action="store_true", help="skip AUTO-07p even when it is installed")
+    ap.add_argument("--repeats", type=int, default=3, help="rounds of AUTO NTST = 50, warm, warm --no-plots")
     a = ap.parse_args()
+    if a.repeats < 1:
+        ap.error("--repeats must be >= 1")
     extra = ["--segments", str(a.segments), "--max-points", str(a.max_points), "--workers", str(a.workers)]
     load_before = load_average()
     with tempfile.TemporaryDirectory() as tmp:
         tmp = Path(tmp)
-        auto = (dict(available=False, why="--no-auto") if a.no_auto else run_auto(PEER, tmp))
+        runner = None if a.no_auto else Auto(PEER, tmp)
         cold, summary = run_bistrip(tmp / "cold", tmp / "cache", extra)
-        warm, summary_w = run_bistrip(tmp / "warm", tmp / "cache", extra)
-        warm_np, summary_np = run_bistrip(tmp / "warm_np", tmp / "cache", extra, plots=False)
+        warms, warms_np = [], []
+        for k in range(a.repeats):
+            if runner is not None:
+                runner.run(AUTO_NTST[0])
+            warms.append(run_bistrip(tmp / f"warm{k}", tmp / "cache", extra))
+            warms_np.append(run_bistrip(tmp / f"warm_np{k}", tmp / "cache", extra, plots=False))
+        if runner is not None:
+            for ntst in AUTO_NTST[1:]:
+                runner.run(ntst)
+        auto = dict(available=False, why="--no-auto") if runner is None else runner.record()
     load_after = load_average()
+    warm, summary_w = min(warms, key=lambda r: r[0])
+    warm_np, summary_np = min(warms_np, key=lambda r: r[0])
     points = sum(b["num_points"] for b in summary_w["branches"])
     import jax
 
@@ -144,7 +183,8 @@ def main():
             r["fold_error"] = err(r["fold"])
     record = dict(
         benchmark="diagram", settings=summary["settings"], workers=summary.get("workers"),
-        cold_s=cold, warm_s=warm, warm_no_plots_s=warm_np,
+        cold_s=cold, warm_s=warm, warm_no_plots_s=warm_np, repeats=a.repeats,
+        warm_runs_s=[t for t, _ in warms], warm_no_plots_runs_s=[t for t, _ in warms_np],
         points=points, points_per_s_warm=points / warm,
         phases_cold_s=summary.get("timings_s"), phases_warm_s=summary_w.get("timings_s"),
         phases_warm_no_plots_s=summary_np.get("timings_s"),
@@ -165,6 +205,7 @@ def main():
           f"{record['workers']} worker thread(s) ({record['device']}, float64, jax {record['jax']}, "
           f"{os.cpu_count()} CPUs; load average {load_before} before, {load_after} after)")
     fmt = (lambda x, f: "-" if x is None else f % x)
+    print(f"best of {a.repeats} rounds (AUTO NTST = 50, warm, warm --no-plots, one after the other); the cold run once")
     print(f"{'run':34s} {'wall [s]':>9s} {'/ AUTO 50':>10s} {'fold':>14s} {'fold error':>11s}")
     if auto["available"]:
         for r in auto["runs"]:
@@ -176,6 +217,10 @@ def main():
                      ("bistrip diagram warm --no-plots", warm_np)):
         print(f"{label:34s} {t:9.1f} {fmt(ratio(t), '%10.2f')} {fmt(ours_fold, '%14.10f')} "
               f"{fmt(err(ours_fold), '%11.1e')}")
+    if auto["available"]:
+        print(f"rounds: AUTO NTST = 50 {auto['runs'][0]['total_runs_s']} s")
+    print(f"rounds: warm {[round(t, 1) for t in record['warm_runs_s']]} s, "
+          f"warm --no-plots {[round(t, 1) for t in record['warm_no_plots_runs_s']]} s")
     if ref is not None:
         print(f"reference fold: {ref['source']}, {ref['fold']:.10f}")
     print(f"points computed (warm run): {points}, {points / warm:.2f} points/s")

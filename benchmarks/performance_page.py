@@ -107,11 +107,17 @@ def _auto_table(rec) -> list:
                      err(rec.get("fold_error"))))
     t = rec["targets"]
     load = rec.get("load_average") or {}
+    k = rec.get("repeats", 1)
+    rounds = "" if k == 1 else (
+        f" The warm runs and AUTO NTST = 50 are the best of {k} rounds, one after the other (AUTO "
+        f"{', '.join(sec(x) for x in auto['runs'][0].get('total_runs_s', []))}; warm "
+        f"{', '.join(sec(x) for x in rec.get('warm_runs_s', []))}; `--no-plots` "
+        f"{', '.join(sec(x) for x in rec.get('warm_no_plots_runs_s', []))}); the cold run once.")
     return [
         *table(("run", "wall", "/ AUTO NTST = 50", "ridge fold", "fold error"), rows),
         "",
         f"AUTO's times are its `TIMING ... TOTAL` line (the continuation runs, without its start-up); "
-        f"ours the whole process. Reference fold: {ref['source'] if ref else 'none'}. Targets: warm "
+        f"ours the whole process.{rounds} Reference fold: {ref['source'] if ref else 'none'}. Targets: warm "
         f"<= {t['warm_ratio']:g}x and cold <= {t['cold_ratio']:g}x AUTO NTST = 50. Load average "
         f"{load.get('before')} before, {load.get('after')} after (a shared machine).",
         "",
