@@ -235,6 +235,7 @@ def double_elastica(u, p, args):
     return jnp.concatenate([(ends[:-1] - nodes[1:]).ravel(), ends[-1, 1::2]])
 
 
+@pytest.mark.slow  # both routes of a doubled elastica compiled and continued: 75 s on 2 cores
 def test_block_route_locates_a_double_branch_point_as_the_dense_route_does():
     """The trivial branch of two uncoupled elasticas from p = 5 to 15 on both routes: no
     sign change of the determinant, a dip of `sigma_min` at pi^2 on both, the block
@@ -281,6 +282,7 @@ def test_block_route_locates_a_double_branch_point_as_the_dense_route_does():
     assert np.all(pb.singular_values[1:] <= 1e-12) and pb.singular_values[0] > 1e-2
 
 
+@pytest.mark.slow  # a Kr_bar = 2500 ring on the block route, two switches: 67 s on 2 cores
 def test_a_stiff_switch_starts_at_the_basin_amplitude():
     """Kr_bar = 2500 on its default 128 segments (the block route): `follow_branch`'s
     default amplitude 0.05 lies outside the switch's basin (its first solve diverges,
