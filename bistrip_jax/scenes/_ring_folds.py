@@ -72,7 +72,7 @@ from ..model import state as st
 from ..solvers import _postprocess as postprocess
 from ..solvers.shooting import Shooting, family_code, shooting_residual
 from ._criticality import _threshold as family_threshold
-from ._ring import BETA_STOP, MU_STOP, circle_bifurcations, follow_branch
+from ._ring import BETA_STOP, MU_STOP, circle_bifurcations, default_algorithm, follow_branch
 
 FOLD_PARAMETERS = ("Kr_bar", "beta0")
 
@@ -429,7 +429,12 @@ def start_fold(params: RingParameters, shooting: Shooting, family: str = "ridge"
     if not bps:
         raise ValueError(f"the circle at Kr_bar = {float(params.Kr_bar):g}, beta0 = {float(params.beta0):g} "
                          f"has no {family} branch point n = {n}: no fold to follow.")
-    br = follow_branch(bps[0], params, shooting)
+    # the fold along the branch to the arclength tolerance alone (Detection.locate_ptol off):
+    # the fold curves' steps depend on their start to round-off, and with the 1e-12 tolerance
+    # in beta_n (a start 1.7e-13 away) the curve in Kr_bar down from the default scene stopped
+    # before its degenerate point (the slow test of that point; docs/numerics.md)
+    algorithm = default_algorithm(shooting, detection=dict(branch_points=False, locate_ptol=0.0))
+    br = follow_branch(bps[0], params, shooting, algorithm)
     if not br.folds:
         # a branch that ran to the model's edge without a fold is supercritical; one that
         # the discretisation stopped first (|mu|) may have a fold further on
