@@ -14,11 +14,12 @@ from jaxtyping import Array, Float
 from ._correctors import AbstractCorrector, NewtonCorrector
 
 
-def _check_positive(owner, module, names):
+def _check_positive(owner, module, names, zero_ok=False):
+    """Each field of `names` a finite number `> 0` (`>= 0` with `zero_ok`), or `ValueError`."""
     for name in names:
         v = getattr(module, name)
-        if not (isinstance(v, (int, float)) and math.isfinite(v) and v > 0):
-            raise ValueError(f"{owner}: {name} must be a finite number > 0, got {v!r}.")
+        if not (isinstance(v, (int, float)) and math.isfinite(v) and (v >= 0 if zero_ok else v > 0)):
+            raise ValueError(f"{owner}: {name} must be a finite number {'>=' if zero_ok else '>'} 0, got {v!r}.")
 
 
 class NewtonSettings(eqx.Module):
@@ -141,9 +142,7 @@ class Detection(eqx.Module):
 
     def __check_init__(self):
         _check_positive("Detection", self, ("null_rtol", "locate_atol"))
-        v = self.locate_ptol
-        if not (isinstance(v, (int, float)) and math.isfinite(v) and v >= 0):
-            raise ValueError(f"Detection: locate_ptol must be a finite number >= 0, got {v!r}.")
+        _check_positive("Detection", self, ("locate_ptol",), zero_ok=True)
 
 
 class PseudoArclength(eqx.Module):
