@@ -381,6 +381,23 @@ def test_stop_nonfinite_start():
     assert b.result == RESULTS.nonfinite and b.num_points == 0
 
 
+def test_a_nonfinite_start_and_a_failed_one_are_told_apart_on_both_routes():
+    # The step reports a failed start; the residual at the start guess, evaluated only then,
+    # makes it `nonfinite` (host loop and fixed-shape scan alike, also under vmap). A start
+    # whose residual is finite but whose Newton cannot converge in 1 step stays
+    # `initial_point_failed`.
+    nan_start = (_stop_problem(nan_above=0.3), jnp.zeros(1), 0.5)
+    assert continue_branch(*nan_start, STOP_ALG).result == RESULTS.nonfinite
+    assert continue_branch_fixed(*nan_start, STOP_ALG, 5).result == RESULTS.nonfinite
+    one_step = PseudoArclength(newton=NewtonSettings(rtol=1e-12, atol=1e-12, max_steps=1), steps=STOP_ALG.steps)
+    far = (_stop_problem(), jnp.full(1, 1e6), 0.0)
+    assert continue_branch(*far, one_step).result == RESULTS.initial_point_failed
+    assert continue_branch_fixed(*far, one_step, 5).result == RESULTS.initial_point_failed
+    batch = jax.vmap(lambda p0: continue_branch_fixed(_stop_problem(nan_above=0.3), jnp.zeros(1), p0, STOP_ALG, 5).result)
+    codes = batch(jnp.array([0.0, 0.5]))
+    assert np.asarray(codes == RESULTS.nonfinite).tolist() == [False, True]
+
+
 def test_callback_receives_every_point():
     seen = []
     b = continue_branch(

@@ -15,7 +15,7 @@ from ._algorithm import PseudoArclength
 from ._branch import RESULTS, Branch, branch_from_rows
 from ._problem import ContinuationProblem
 from ._special_points import find_special_points
-from ._step import Point, _step, no_jacobian, step
+from ._step import Point, _step, no_jacobian, start_result, step
 
 
 def _prepare(problem, u0, p0, alg, direction, p_bounds, tangent0):
@@ -131,6 +131,8 @@ def continue_branch(
     if bool(pt.record):
         take(pt)
     stop = pt.stop
+    if bool(stop == RESULTS.initial_point_failed):
+        stop = _start_result(problem, x0, stop)
     while bool(stop == RESULTS.successful):
         if len(rows) >= (algorithm.max_points if max_points is None else max_points):
             stop = RESULTS.max_points
@@ -161,6 +163,9 @@ def continue_branch(
                               _status_per_point(m, stop), stop)
     specials = find_special_points(problem, branch, algorithm)
     return eqx.tree_at(lambda b: b.special_points, branch, specials)
+
+
+_start_result = eqx.filter_jit(start_result)
 
 
 def _status_per_point(m, stop):
@@ -230,7 +235,10 @@ def continue_branch_fixed(
             return eqx.tree_at(lambda q: (q.record, q.stop), pt, (jnp.array(False), stop))
 
         new = jax.lax.cond(active, go, frozen, pt)
-        new_stop = RESULTS.where(active, new.stop, stop)
+        # `first` is the scan's index, not batched: under `vmap` the start's residual stays
+        # behind a `cond` (evaluated once, at the start)
+        new_stop = jax.lax.cond(first, lambda s: start_result(problem, x0, s), lambda s: s, new.stop)
+        new_stop = RESULTS.where(active, new_stop, stop)
         row = (new.x, new.t, new.ds_used, new.newton_steps, new.residual_norm,
                new.sigma_min, new.det_sign, new.record & active, new_stop)
         return (new, new_stop), row

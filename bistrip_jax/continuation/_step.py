@@ -150,11 +150,12 @@ def _step(problem, alg, x, t, ds, bounds, start, normal0, J, kappa):
         xn, steps, converged = alg.corrector.correct(problem, alg.newton, x_guess, normal, x_pred, J,
                                                      use_jacobian)
         # the residual at xn comes with the tangent's Jacobian (one forward pass); a corrector
-        # that did not converge is rejected whatever its residual, so it pays for the residual
-        # only, not for a Jacobian (the step's costliest piece)
+        # that did not converge is rejected whatever its residual, so it pays for neither (no
+        # Jacobian, the step's costliest piece, and no residual: one copy of the residual's
+        # integration less in the step's program, docs/numerics.md)
         tn, Jn, Fn = jax.lax.cond(
             converged, lambda xn: tangent(problem, xn, t, w),
-            lambda xn: (t, problem.linear_algebra.zeros(n1, x.dtype), problem.F(xn)), xn)
+            lambda xn: (t, problem.linear_algebra.zeros(n1, x.dtype), jnp.full(n1 - 1, jnp.inf, x.dtype)), xn)
         res, ok = accepted(alg.newton, xn, Fn, normal, x_pred, converged)
         ok = ok & all_finite(tn)
         arc_ok = (jnp.sum(w * tn * t) >= sc.min_tangent_cos) & (
@@ -208,10 +209,8 @@ def _step(problem, alg, x, t, ds, bounds, start, normal0, J, kappa):
     sig, sgn = branch_test_functions(problem, a.J, tn, w, alg.detection.branch_points)
 
     outside = (xn[-1] < p_lo) | (xn[-1] > p_hi)
-    # a start point's own residual (only a start solve reports `nonfinite` for it)
-    finite0 = jax.lax.cond(start, lambda x: all_finite(problem.F(x)), lambda x: jnp.array(True), x)
+    # a failed start is `initial_point_failed`; `start_result` tells a non-finite start apart
     stop_start = RESULTS.where(ok, RESULTS.successful, RESULTS.initial_point_failed)
-    stop_start = RESULTS.where(~finite0, RESULTS.nonfinite, stop_start)
     stop_start = RESULTS.where(ok & outside, RESULTS.p_bound, stop_start)
     stop_arc = RESULTS.where(ok | past, RESULTS.successful, RESULTS.step_too_small)
     stop_arc = RESULTS.where(past, RESULTS.p_bound, stop_arc)
@@ -247,6 +246,16 @@ def _step(problem, alg, x, t, ds, bounds, start, normal0, J, kappa):
 
 
 _step_compiled = export_jit(_step)
+
+
+def start_result(problem, x0, stop):
+    """The reason a start solve from `x0` stopped: `stop` (a `RESULTS`, the step's), or
+    `nonfinite` where the start failed and the residual at `x0` itself is not finite.
+    Traced (vmappable); the step does not evaluate that residual (one copy of the
+    residual's integration less in its program), so a failed start asks for it here."""
+    failed = stop == RESULTS.initial_point_failed
+    finite = jax.lax.cond(failed, lambda x: all_finite(problem.F(x)), lambda x: jnp.array(True), x0)
+    return RESULTS.where(failed & ~finite, RESULTS.nonfinite, stop)
 
 
 def no_jacobian(problem, x):

@@ -62,8 +62,7 @@ from ..solvers.shooting import (
     check_dense_size,
     circle_unknowns,
     family_code,
-    null_vector,
-    shooting_jacobian,
+    jacobian_svd,
     shooting_residual,
 )
 from ..solvers._block_linear import shooting_null_space
@@ -265,15 +264,15 @@ def _circle_null_space(beta_n, params, shooting, k=2, linear_solver="auto"):
     if _on_blocks(linear_solver, shooting):
         S, V = _block_null_space(z, p, shooting, family_code("none"), k)
         return np.asarray(z), np.asarray(S), np.asarray(V)
-    J = np.asarray(_jacobian(z, p, shooting, family_code("none")))
-    _, S, Vt = np.linalg.svd(J)
+    S, Vt = (np.asarray(a) for a in _jacobian_svd(z, p, shooting, family_code("none")))
     return np.asarray(z), S / S[0], Vt[-k:].T
 
 
-_jacobian = export_jit(shooting_jacobian)
+#: the dense null spaces, of the plain BVP here and of each family's at the switch
+#: (`augmented_null_vector`): one program, compiled once, in the circle's phase
+_jacobian_svd = export_jit(jacobian_svd)
 #: one program (evaluated op by op, the circle's unknowns compiled ~50 small programs)
 _circle_unknowns = export_jit(circle_unknowns)
-_null_vector = export_jit(null_vector)
 _block_null_space = export_jit(shooting_null_space)
 
 
@@ -319,8 +318,8 @@ def augmented_null_vector(bp: BranchPointInfo, params: RingParameters, shooting:
     if _on_blocks(linear_solver, shooting):
         S, V = _block_null_space(u, p, shooting, family_code(family), 1)
         return np.asarray(V[:, -1]), np.asarray(S)
-    v, S = _null_vector(u, p, shooting, family_code(family))
-    return np.asarray(v), np.asarray(S)
+    S, Vt = _jacobian_svd(u, p, shooting, family_code(family))
+    return np.asarray(Vt)[-1], np.asarray(S)
 
 
 #: branch_observables works in chunks of this many points (the last one padded), so that

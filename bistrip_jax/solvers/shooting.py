@@ -500,8 +500,16 @@ def circle_unknowns(params: RingParameters, shooting: Shooting):
     return jax.jvp(z, (params.beta_n,), (jnp.ones_like(params.beta_n),))
 
 
+def jacobian_svd(z, params: RingParameters, shooting: Shooting, family):
+    """The singular values (descending) and right singular vectors of the dense shooting
+    Jacobian at `z`, `(S (N,), Vt (N, N))` (traced, vmappable): the null spaces at branch
+    points, whatever the family (`family` is traced: one program for all)."""
+    _, S, Vt = jnp.linalg.svd(shooting_jacobian(z, params, shooting, family))
+    return S, Vt
+
+
 def null_vector(z, params: RingParameters, shooting: Shooting, family):
     """The last right singular vector of the shooting Jacobian at `z` and the singular
     values, `(v (N,), S (N,))` (traced, vmappable): the null vector at a branch point."""
-    _, S, Vt = jnp.linalg.svd(shooting_jacobian(z, params, shooting, family))
+    S, Vt = jacobian_svd(z, params, shooting, family)
     return Vt[-1], S

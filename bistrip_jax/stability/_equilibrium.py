@@ -32,7 +32,6 @@ from typing import NamedTuple
 import jax
 import jax.numpy as jnp
 import numpy as np
-import optimistix as optx
 from scipy.optimize import brentq
 
 from .._config import batched_lapack_safe
@@ -40,6 +39,7 @@ from .._export_cache import export_jit
 from .._validation import check_beta0, check_Kr_bar
 from ..base_state._params import RING_LENGTH, RingParameters
 from ..model import state as st
+from ..solvers._chord_or_newton import chord_then_newton
 from ..solvers._postprocess import dense_states
 from ..solvers.shooting import Shooting
 from . import _energy as en
@@ -158,29 +158,28 @@ class PointStability(NamedTuple):
 
 def _polish_core(x0, params, grid, k, free_beta_n, a_target):
     n = 2 * grid.num_cells
-    kkt0, clo0 = kkt_residual(x0, params, grid)
+    lam0 = multipliers(x0, params, grid)
+    kkt0, clo0 = kkt_residual(x0, params, grid, lam0)
     t = shift_direction(x0, grid)
     has_shift = jnp.sqrt(grid.h * (t @ t)) > SHIFT_ATOL
     t_hat = jnp.where(has_shift, t / jnp.where(has_shift, jnp.linalg.norm(t), 1.0), 0.0)
-    lam0 = multipliers(x0, params, grid)
     y0 = jnp.concatenate([x0, lam0, jnp.zeros((1,), x0.dtype), params.beta_n[None]])
     args = (x0, t_hat, has_shift, params, grid, free_beta_n, a_target)
 
-    def polish(solver):
-        sol = optx.root_find(_kkt_system, solver, y0, args, max_steps=POLISH_MAX_STEPS, throw=False)
-        F = _kkt_system(sol.value, args)
+    def accept(y, F):
         kkt, clo = jnp.max(jnp.abs(F[:n])), jnp.max(jnp.abs(F[n:n + NUM_CLOSURE]))
-        ok = jnp.all(jnp.isfinite(F)) & (kkt < POLISH_TOL) & (clo < POLISH_TOL)
-        return sol.value, kkt, clo, ok, sol.stats["num_steps"]
+        return jnp.all(jnp.isfinite(F)) & (kkt < POLISH_TOL) & (clo < POLISH_TOL)
 
     # the chord method first (one KKT Jacobian, at the sampled state, which is within the
-    # grid's truncation error of the discrete equilibrium), Newton where it fails
-    chord = polish(optx.Chord(rtol=POLISH_STEP_TOL, atol=POLISH_STEP_TOL))
-    y, kkt, clo, ok, steps = jax.lax.cond(
-        chord[3], lambda: chord, lambda: polish(optx.Newton(rtol=POLISH_STEP_TOL, atol=POLISH_STEP_TOL)))
+    # grid's truncation error of the discrete equilibrium), Newton where it fails: one root
+    # find for both, and the KKT Jacobian at the root from the same program's one copy of
+    # it (`solvers._chord_or_newton`; ~30 % less compilation, docs/stability.md)
+    y, F, Fy, steps, _ = chord_then_newton(_kkt_system, y0, args, POLISH_STEP_TOL, POLISH_STEP_TOL,
+                                           POLISH_MAX_STEPS, accept)
+    kkt, clo = jnp.max(jnp.abs(F[:n])), jnp.max(jnp.abs(F[n:n + NUM_CLOSURE]))
+    ok = accept(y, F)
     x, lam, c, bn = _kkt_unknowns(y, n)
     # tangent of the discrete branch at fixed amplitude: d y / d a = -F_y^{-1} F_a, F_a = -e_last
-    Fy = jax.jacfwd(_kkt_system)(y, args)
     dy = jnp.linalg.solve(Fy, jnp.zeros_like(y).at[-1].set(1.0))  # e_last: the amplitude row
     dbn_da = jnp.where(free_beta_n, _kkt_unknowns(dy, n)[3], jnp.nan)
     p = RingParameters(params.Kr_bar, params.beta0, bn)
@@ -208,7 +207,7 @@ def _polish_batch(x0s, params, beta_ns, a_targets, grid, k, free_beta_n):
     as fast as a batch (``docs/stability.md``)."""
     one = lambda x0, bn, a: _polish_core(x0, RingParameters(params.Kr_bar, params.beta0, bn), grid, k,
                                          free_beta_n, a)
-    if x0s.shape[0] == 1:  # no vmap: it would turn the chord/Newton `cond` into running both
+    if x0s.shape[0] == 1:  # no vmap: it would turn the `cond` of a new or the kept Jacobian into both
         return jax.tree.map(lambda v: v[None], one(x0s[0], beta_ns[0], a_targets[0]))
     if not batched_lapack_safe():
         return jax.lax.map(lambda a: one(*a), (x0s, beta_ns, a_targets))

@@ -41,11 +41,12 @@ def multipliers(x, params: RingParameters, grid: EnergyGrid):
     return jnp.linalg.lstsq(closure_jacobian(x, params, grid).T, -gE)[0]
 
 
-def kkt_residual(x, params: RingParameters, grid: EnergyGrid):
+def kkt_residual(x, params: RingParameters, grid: EnergyGrid, lam=None):
     r"""`(stationarity, closure)`: $\max|\nabla\mathcal{E}_h + J^T\lambda| / h$ with the
     least-squares $\lambda$ (the discrete Euler-Lagrange residual per unit length, comparable
-    across grids) and $\max|g|$."""
-    lam = multipliers(x, params, grid)
+    across grids) and $\max|g|$; `lam`: those multipliers when already computed
+    (:func:`multipliers` of the same `x`)."""
+    lam = multipliers(x, params, grid) if lam is None else lam
     gL = jax.grad(lagrangian)(x, lam, params, grid)
     return jnp.max(jnp.abs(gL)) / grid.h, jnp.max(jnp.abs(closure(x, params, grid)))
 
