@@ -186,6 +186,30 @@ def test_pieces_equal_the_same_steps_in_one_solve_and_share_one_program(solver):
     assert len({pieces, Shooting(num_segments=32, steps_per_segment=2, solver=solver(), pieces=4)}) == 1
 
 
+def test_segments_integrated_as_one_system_equal_one_solve_per_segment():
+    """`Shooting.integrate_segments` (the residual's and Jacobian's route on fixed explicit
+    steps: all segments as one stacked ODE) against one `integrate` /
+    `integrate_with_jacobian` per segment under `jax.vmap`, on a non-uniform mesh in 2
+    pieces: each segment takes the same steps and stages either way, so they agree to
+    round-off (1e-13 relative; the Jacobian's entries reach ~1e3). Adaptive steps are
+    refused."""
+    p = RingParameters(beta_n=0.18, **DEFAULT_SCENE)
+    nodes = solve_ring(p, seed="ridge", amplitude=0.05, shooting=SH).nodes
+    from bistrip_jax.solvers.shooting import ode_args
+
+    args = ode_args(p)
+    ell = 1.0 + 0.5 * np.cos(np.linspace(0.0, 2.0 * np.pi, 32, endpoint=False))
+    sh = Shooting(num_segments=32, steps_per_segment=4, pieces=2, lengths=ell * 32 / ell.sum())
+    ends = sh.integrate_segments(nodes, args, sh.lengths)
+    ends_j, J = sh.integrate_segments(nodes, args, sh.lengths, jacobian=True)
+    ref = jax.vmap(lambda X, l: sh.integrate(X, args, length=l))(nodes, sh.lengths)
+    ref_e, ref_J = jax.vmap(lambda X, l: sh.integrate_with_jacobian(X, args, length=l))(nodes, sh.lengths)
+    assert float(jnp.max(jnp.abs(ends - ref))) < 1e-13 and float(jnp.max(jnp.abs(ends_j - ref_e))) < 1e-13
+    assert float(jnp.max(jnp.abs(J - ref_J)) / jnp.max(jnp.abs(ref_J))) < 1e-13
+    with pytest.raises(ValueError, match="fixed steps of an explicit solver"):
+        Shooting(rtol=1e-6, atol=1e-8).integrate_segments(nodes, args)
+
+
 @pytest.mark.parametrize("bad", [0, 1.5, [1, 2]])
 def test_pieces_must_be_a_positive_integer(bad):
     with pytest.raises(ValueError, match="pieces"):

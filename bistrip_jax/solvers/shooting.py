@@ -283,6 +283,55 @@ class Shooting(eqx.Module):
         return self._piecewise(advance, (X0, jnp.eye(n, m, dtype=X0.dtype)), length)
 
 
+    def integrate_segments(self, nodes, args, lengths=None, jacobian: bool = False):
+        r"""End states `(M, 17)` of all segments from their starts `nodes` `(M, 17)`, and
+        with `jacobian` their Jacobians `(M, 17, 17 + p)` (as :meth:`integrate_with_jacobian`);
+        `lengths` `(M,)` or `None` as for :meth:`integrate`. Fixed explicit steps only
+        (:attr:`variational`).
+
+        The segments are one ODE of the stacked state (the right-hand side mapped over
+        them), not `M` solves under `jax.vmap`: on fixed steps each segment takes the same
+        steps and stages either way (equal to round-off, tests), and the one solve runs
+        faster (one continuation step ~15 % on 8 steps a segment, ~35 % on 4 pieces of 8,
+        ``docs/numerics.md``, *Trace time*).
+
+        **Raises:** `ValueError` for adaptive steps or an implicit solver.
+        """
+        if not self.variational:
+            raise ValueError("integrate_segments needs fixed steps of an explicit solver (Shooting.variational).")
+        h, M, n = self.segment_length, nodes.shape[0], st.STATE_SIZE
+
+        def rates(rate):  # one time scale per segment, (M,): the piece and its length
+            return jnp.broadcast_to(rate, (M,))
+
+        if jacobian:
+            theta, _ = ravel_pytree(args)
+
+            def rhs(s, Y, a, rate):
+                F, dS = jax.vmap(_variational_rhs, in_axes=(None, 0, None))(s, Y, a)
+                r = rates(rate)
+                return r[:, None] * F, r[:, None, None] * dS
+
+            Y0 = (nodes, jnp.broadcast_to(jnp.eye(n, n + theta.shape[0], dtype=nodes.dtype), (M, n, n + theta.shape[0])))
+        else:
+            def rhs(s, X, a, rate):
+                return rates(rate)[:, None] * jax.vmap(_phi, in_axes=(0, None))(X, a)
+
+            Y0 = nodes
+
+        def advance(Y, rate):
+            sol = diffrax.diffeqsolve(
+                diffrax.ODETerm(lambda s, Y, a: rhs(s, Y, a, rate)), self.solver, 0.0, h, h / self.steps_per_segment,
+                Y, args=args, stepsize_controller=diffrax.ConstantStepSize(), saveat=diffrax.SaveAt(t1=True),
+                adjoint=diffrax.ForwardMode(),  # forward-mode second derivatives (scenes/_ring_folds.py)
+                max_steps=self.steps_per_segment + 2, throw=False,
+            )
+            ok = sol.result == diffrax.RESULTS.successful
+            return jax.tree.map(lambda y: jnp.where(ok, y[-1], jnp.nan), sol.ys)
+
+        return self._piecewise(advance, Y0, lengths)
+
+
 @eqx.filter_jit
 def _phi(X, args):
     """`Phi` as one jitted function: each Runge-Kutta stage calls it with the same
@@ -314,6 +363,8 @@ def ode_args(params: RingParameters):
 def _ends(shooting, nodes, args):
     """End states of all segments (jitted: one trace per signature, reused wherever a
     residual is traced, e.g. several times inside one continuation step)."""
+    if shooting.variational:
+        return shooting.integrate_segments(nodes, args, shooting.lengths)
     if shooting.lengths is None:
         return jax.vmap(lambda X: shooting.integrate(X, args))(nodes)
     return jax.vmap(lambda X, ell: shooting.integrate(X, args, length=ell))(nodes, shooting.lengths)
@@ -324,6 +375,8 @@ def _ends_and_jacobians(shooting, nodes, args):
     """End states and the `17 x (17 + p)` Jacobians of all segments with respect to their
     start state and the flattened `args` (:meth:`Shooting.integrate_with_jacobian`; jitted
     like :func:`_ends`)."""
+    if shooting.variational:
+        return shooting.integrate_segments(nodes, args, shooting.lengths, jacobian=True)
     if shooting.lengths is None:
         return jax.vmap(lambda X: shooting.integrate_with_jacobian(X, args))(nodes)
     return jax.vmap(lambda X, ell: shooting.integrate_with_jacobian(X, args, length=ell))(nodes, shooting.lengths)
