@@ -206,6 +206,10 @@ def test_segments_integrated_as_one_system_equal_one_solve_per_segment():
     ref_e, ref_J = jax.vmap(lambda X, l: sh.integrate_with_jacobian(X, args, length=l))(nodes, sh.lengths)
     assert float(jnp.max(jnp.abs(ends - ref))) < 1e-13 and float(jnp.max(jnp.abs(ends_j - ref_e))) < 1e-13
     assert float(jnp.max(jnp.abs(J - ref_J)) / jnp.max(jnp.abs(ref_J))) < 1e-13
+    # the dense output (postprocess.dense_states' route) likewise, 4 points a segment
+    dense = sh.integrate_dense_segments(nodes, args, 4, sh.lengths)
+    ref_d = jax.vmap(lambda X, l: sh.integrate_dense(X, args, 4, length=l))(nodes, sh.lengths)
+    assert dense.shape == ref_d.shape == (32, 4, 17) and float(jnp.max(jnp.abs(dense - ref_d))) < 1e-13
     with pytest.raises(ValueError, match="fixed steps of an explicit solver"):
         Shooting(rtol=1e-6, atol=1e-8).integrate_segments(nodes, args)
 

@@ -25,7 +25,10 @@ def dense_states(shooting: Shooting, nodes, params: RingParameters, points_per_s
         s = jnp.arange(shooting.num_segments * points_per_segment, dtype=float) * (h / points_per_segment)
         return s, states_at(shooting, nodes, params, s)
     ts = np.arange(points_per_segment, dtype=float) * (h / points_per_segment)
-    Xs = jax.vmap(lambda X: shooting.integrate_dense(X, ode_args(params), points_per_segment))(nodes)
+    if shooting.variational:  # the segments as one stacked ODE (Shooting.integrate_segments)
+        Xs = shooting.integrate_dense_segments(nodes, ode_args(params), points_per_segment)
+    else:
+        Xs = jax.vmap(lambda X: shooting.integrate_dense(X, ode_args(params), points_per_segment))(nodes)
     s = (jnp.arange(shooting.num_segments, dtype=float)[:, None] * h + ts[None, :]).ravel()
     return s, Xs.reshape(-1, st.STATE_SIZE)
 

@@ -191,14 +191,28 @@ class Shooting(eqx.Module):
         as :meth:`integrate` when `points` divides `steps_per_segment`).  Not diffrax's
         `SaveAt(ts=...)`: its check of traced save times is a host callback, and JAX does not
         write a program with a callback to the persistent compilation cache."""
-        piece = Shooting(num_segments=self.num_segments * points,
-                         steps_per_segment=-(-self.steps_per_segment // points), solver=self.solver,
-                         rtol=self.rtol, atol=self.atol, max_steps=self.max_steps, pieces=self.pieces)
+        piece = self._dense_piece(points)
 
         def step(X, _):
             return piece.integrate(X, args, length=length), X
 
         return jax.lax.scan(step, X0, None, length=points)[1]
+
+    def _dense_piece(self, points: int):
+        """The discretisation of one of a segment's `points` pieces (:meth:`integrate_dense`)."""
+        return Shooting(num_segments=self.num_segments * points,
+                        steps_per_segment=-(-self.steps_per_segment // points), solver=self.solver,
+                        rtol=self.rtol, atol=self.atol, max_steps=self.max_steps, pieces=self.pieces)
+
+    def integrate_dense_segments(self, nodes, args, points: int, lengths=None):
+        """:meth:`integrate_dense` of every segment from `nodes` `(M, 17)`, `(M, points, 17)`,
+        as one stacked ODE (:meth:`integrate_segments`; fixed explicit steps only)."""
+        piece = self._dense_piece(points)
+
+        def step(X, _):
+            return piece.integrate_segments(X, args, lengths), X
+
+        return jnp.swapaxes(jax.lax.scan(step, nodes, None, length=points)[1], 0, 1)
 
     def integrate(self, X0, args, ts=None, length=None):
         """Integrate one segment `[0, h]` from `X0` (its `pieces` one after the other);
