@@ -188,13 +188,14 @@ def test_pieces_equal_the_same_steps_in_one_solve_and_share_one_program(solver):
 
 def test_segments_integrated_as_one_system_equal_one_solve_per_segment():
     """`Shooting.integrate_segments` (the residual's and Jacobian's route on fixed explicit
-    steps: all segments as one stacked ODE) against one `integrate` /
-    `integrate_with_jacobian` per segment under `jax.vmap`, on a non-uniform mesh in 2
-    pieces: each segment takes the same steps and stages either way, so they agree to
-    round-off (1e-13 relative; the Jacobian's entries reach ~1e3). Adaptive steps are
-    refused."""
+    steps: all segments as one stacked ODE) against one `integrate` per segment under
+    `jax.vmap` and `jax.jacfwd` through it, on a non-uniform mesh in 2 pieces: each segment
+    takes the same steps and stages either way, so they agree to round-off (1e-13
+    relative; the Jacobian's entries reach ~1e3). Adaptive steps are refused."""
     p = RingParameters(beta_n=0.18, **DEFAULT_SCENE)
     nodes = solve_ring(p, seed="ridge", amplitude=0.05, shooting=SH).nodes
+    from jax.flatten_util import ravel_pytree
+
     from bistrip_jax.solvers.shooting import ode_args
 
     args = ode_args(p)
@@ -203,8 +204,10 @@ def test_segments_integrated_as_one_system_equal_one_solve_per_segment():
     ends = sh.integrate_segments(nodes, args, sh.lengths)
     ends_j, J = sh.integrate_segments(nodes, args, sh.lengths, jacobian=True)
     ref = jax.vmap(lambda X, l: sh.integrate(X, args, length=l))(nodes, sh.lengths)
-    ref_e, ref_J = jax.vmap(lambda X, l: sh.integrate_with_jacobian(X, args, length=l))(nodes, sh.lengths)
-    assert float(jnp.max(jnp.abs(ends - ref))) < 1e-13 and float(jnp.max(jnp.abs(ends_j - ref_e))) < 1e-13
+    theta, unravel = ravel_pytree(args)
+    ref_J = jax.vmap(lambda X, l: jax.jacfwd(lambda v: sh.integrate(v[:17], unravel(v[17:]), length=l))(
+        jnp.concatenate([X, theta])))(nodes, sh.lengths)
+    assert float(jnp.max(jnp.abs(ends - ref))) < 1e-13 and float(jnp.max(jnp.abs(ends_j - ref))) < 1e-13
     assert float(jnp.max(jnp.abs(J - ref_J)) / jnp.max(jnp.abs(ref_J))) < 1e-13
     # the dense output (postprocess.dense_states' route) likewise, 4 points a segment
     dense = sh.integrate_dense_segments(nodes, args, 4, sh.lengths)

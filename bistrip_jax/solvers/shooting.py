@@ -271,9 +271,10 @@ class Shooting(eqx.Module):
         forward-mode batching of the solver's internals).  Otherwise (adaptive steps, implicit
         stages): `jax.jacfwd` through the solve.
         """
-        theta, unravel = ravel_pytree(args)
-        n, m = st.STATE_SIZE, st.STATE_SIZE + theta.shape[0]
         if not self.variational:
+            theta, unravel = ravel_pytree(args)
+            n = st.STATE_SIZE
+
             def f(v):
                 out = self.integrate(v[:n], unravel(v[n:]), length=length)
                 return out, out
@@ -281,21 +282,9 @@ class Shooting(eqx.Module):
             J, end = jax.jacfwd(f, has_aux=True)(jnp.concatenate([X0, theta]))
             return end, J
 
-        h = self.segment_length
-
-        def advance(Y, rate):  # the pieces chain: S carries dX/d(X0, theta) from piece to piece
-            term = diffrax.ODETerm(lambda s, Y, a: jax.tree.map(lambda v: rate * v, _variational_rhs(s, Y, a)))
-            sol = diffrax.diffeqsolve(
-                term, self.solver, 0.0, h, h / self.steps_per_segment,
-                Y, args=args, stepsize_controller=diffrax.ConstantStepSize(), saveat=diffrax.SaveAt(t1=True),
-                adjoint=diffrax.ForwardMode(),  # forward-mode second derivatives (scenes/_ring_folds.py)
-                max_steps=self.steps_per_segment + 2, throw=False,
-            )
-            ok = sol.result == diffrax.RESULTS.successful
-            return jnp.where(ok, sol.ys[0][-1], jnp.nan), jnp.where(ok, sol.ys[1][-1], jnp.nan)
-
-        return self._piecewise(advance, (X0, jnp.eye(n, m, dtype=X0.dtype)), length)
-
+        ends, J = self.integrate_segments(X0[None], args, None if length is None else jnp.reshape(length, (1,)),
+                                          jacobian=True)
+        return ends[0], J[0]
 
     def integrate_segments(self, nodes, args, lengths=None, jacobian: bool = False):
         r"""End states `(M, 17)` of all segments from their starts `nodes` `(M, 17)`, and
