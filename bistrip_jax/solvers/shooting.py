@@ -191,14 +191,28 @@ class Shooting(eqx.Module):
         as :meth:`integrate` when `points` divides `steps_per_segment`).  Not diffrax's
         `SaveAt(ts=...)`: its check of traced save times is a host callback, and JAX does not
         write a program with a callback to the persistent compilation cache."""
-        piece = Shooting(num_segments=self.num_segments * points,
-                         steps_per_segment=-(-self.steps_per_segment // points), solver=self.solver,
-                         rtol=self.rtol, atol=self.atol, max_steps=self.max_steps, pieces=self.pieces)
+        piece = self._dense_piece(points)
 
         def step(X, _):
             return piece.integrate(X, args, length=length), X
 
         return jax.lax.scan(step, X0, None, length=points)[1]
+
+    def _dense_piece(self, points: int):
+        """The discretisation of one of a segment's `points` pieces (:meth:`integrate_dense`)."""
+        return Shooting(num_segments=self.num_segments * points,
+                        steps_per_segment=-(-self.steps_per_segment // points), solver=self.solver,
+                        rtol=self.rtol, atol=self.atol, max_steps=self.max_steps, pieces=self.pieces)
+
+    def integrate_dense_segments(self, nodes, args, points: int, lengths=None):
+        """:meth:`integrate_dense` of every segment from `nodes` `(M, 17)`, `(M, points, 17)`,
+        as one stacked ODE (:meth:`integrate_segments`; fixed explicit steps only)."""
+        piece = self._dense_piece(points)
+
+        def step(X, _):
+            return piece.integrate_segments(X, args, lengths), X
+
+        return jnp.swapaxes(jax.lax.scan(step, nodes, None, length=points)[1], 0, 1)
 
     def integrate(self, X0, args, ts=None, length=None):
         """Integrate one segment `[0, h]` from `X0` (its `pieces` one after the other);
@@ -257,9 +271,10 @@ class Shooting(eqx.Module):
         forward-mode batching of the solver's internals).  Otherwise (adaptive steps, implicit
         stages): `jax.jacfwd` through the solve.
         """
-        theta, unravel = ravel_pytree(args)
-        n, m = st.STATE_SIZE, st.STATE_SIZE + theta.shape[0]
         if not self.variational:
+            theta, unravel = ravel_pytree(args)
+            n = st.STATE_SIZE
+
             def f(v):
                 out = self.integrate(v[:n], unravel(v[n:]), length=length)
                 return out, out
@@ -267,20 +282,57 @@ class Shooting(eqx.Module):
             J, end = jax.jacfwd(f, has_aux=True)(jnp.concatenate([X0, theta]))
             return end, J
 
-        h = self.segment_length
+        ends, J = self.integrate_segments(X0[None], args, None if length is None else jnp.reshape(length, (1,)),
+                                          jacobian=True)
+        return ends[0], J[0]
 
-        def advance(Y, rate):  # the pieces chain: S carries dX/d(X0, theta) from piece to piece
-            term = diffrax.ODETerm(lambda s, Y, a: jax.tree.map(lambda v: rate * v, _variational_rhs(s, Y, a)))
+    def integrate_segments(self, nodes, args, lengths=None, jacobian: bool = False):
+        r"""End states `(M, 17)` of all segments from their starts `nodes` `(M, 17)`, and
+        with `jacobian` their Jacobians `(M, 17, 17 + p)` (as :meth:`integrate_with_jacobian`);
+        `lengths` `(M,)` or `None` as for :meth:`integrate`. Fixed explicit steps only
+        (:attr:`variational`).
+
+        The segments are one ODE of the stacked state (the right-hand side mapped over
+        them), not `M` solves under `jax.vmap`: on fixed steps each segment takes the same
+        steps and stages either way (equal to round-off, tests), and the one solve runs
+        faster (one continuation step ~15 % on 8 steps a segment, ~35 % on 4 pieces of 8,
+        ``docs/numerics.md``, *Trace time*).
+
+        **Raises:** `ValueError` for adaptive steps or an implicit solver.
+        """
+        if not self.variational:
+            raise ValueError("integrate_segments needs fixed steps of an explicit solver (Shooting.variational).")
+        h, M, n = self.segment_length, nodes.shape[0], st.STATE_SIZE
+
+        def rates(rate):  # one time scale per segment, (M,): the piece and its length
+            return jnp.broadcast_to(rate, (M,))
+
+        if jacobian:
+            theta, _ = ravel_pytree(args)
+
+            def rhs(s, Y, a, rate):
+                F, dS = jax.vmap(_variational_rhs, in_axes=(None, 0, None))(s, Y, a)
+                r = rates(rate)
+                return r[:, None] * F, r[:, None, None] * dS
+
+            Y0 = (nodes, jnp.broadcast_to(jnp.eye(n, n + theta.shape[0], dtype=nodes.dtype), (M, n, n + theta.shape[0])))
+        else:
+            def rhs(s, X, a, rate):
+                return rates(rate)[:, None] * jax.vmap(_phi, in_axes=(0, None))(X, a)
+
+            Y0 = nodes
+
+        def advance(Y, rate):
             sol = diffrax.diffeqsolve(
-                term, self.solver, 0.0, h, h / self.steps_per_segment,
+                diffrax.ODETerm(lambda s, Y, a: rhs(s, Y, a, rate)), self.solver, 0.0, h, h / self.steps_per_segment,
                 Y, args=args, stepsize_controller=diffrax.ConstantStepSize(), saveat=diffrax.SaveAt(t1=True),
                 adjoint=diffrax.ForwardMode(),  # forward-mode second derivatives (scenes/_ring_folds.py)
                 max_steps=self.steps_per_segment + 2, throw=False,
             )
             ok = sol.result == diffrax.RESULTS.successful
-            return jnp.where(ok, sol.ys[0][-1], jnp.nan), jnp.where(ok, sol.ys[1][-1], jnp.nan)
+            return jax.tree.map(lambda y: jnp.where(ok, y[-1], jnp.nan), sol.ys)
 
-        return self._piecewise(advance, (X0, jnp.eye(n, m, dtype=X0.dtype)), length)
+        return self._piecewise(advance, Y0, lengths)
 
 
 @eqx.filter_jit
@@ -314,6 +366,8 @@ def ode_args(params: RingParameters):
 def _ends(shooting, nodes, args):
     """End states of all segments (jitted: one trace per signature, reused wherever a
     residual is traced, e.g. several times inside one continuation step)."""
+    if shooting.variational:
+        return shooting.integrate_segments(nodes, args, shooting.lengths)
     if shooting.lengths is None:
         return jax.vmap(lambda X: shooting.integrate(X, args))(nodes)
     return jax.vmap(lambda X, ell: shooting.integrate(X, args, length=ell))(nodes, shooting.lengths)
@@ -324,6 +378,8 @@ def _ends_and_jacobians(shooting, nodes, args):
     """End states and the `17 x (17 + p)` Jacobians of all segments with respect to their
     start state and the flattened `args` (:meth:`Shooting.integrate_with_jacobian`; jitted
     like :func:`_ends`)."""
+    if shooting.variational:
+        return shooting.integrate_segments(nodes, args, shooting.lengths, jacobian=True)
     if shooting.lengths is None:
         return jax.vmap(lambda X: shooting.integrate_with_jacobian(X, args))(nodes)
     return jax.vmap(lambda X, ell: shooting.integrate_with_jacobian(X, args, length=ell))(nodes, shooting.lengths)
@@ -500,8 +556,16 @@ def circle_unknowns(params: RingParameters, shooting: Shooting):
     return jax.jvp(z, (params.beta_n,), (jnp.ones_like(params.beta_n),))
 
 
+def jacobian_svd(z, params: RingParameters, shooting: Shooting, family):
+    """The singular values (descending) and right singular vectors of the dense shooting
+    Jacobian at `z`, `(S (N,), Vt (N, N))` (traced, vmappable): the null spaces at branch
+    points, whatever the family (`family` is traced: one program for all)."""
+    _, S, Vt = jnp.linalg.svd(shooting_jacobian(z, params, shooting, family))
+    return S, Vt
+
+
 def null_vector(z, params: RingParameters, shooting: Shooting, family):
     """The last right singular vector of the shooting Jacobian at `z` and the singular
     values, `(v (N,), S (N,))` (traced, vmappable): the null vector at a branch point."""
-    _, S, Vt = jnp.linalg.svd(shooting_jacobian(z, params, shooting, family))
+    S, Vt = jacobian_svd(z, params, shooting, family)
     return Vt[-1], S
