@@ -44,8 +44,12 @@ def _through_the_fold(linear_solver):
     # so both take the same steps; Broyden's (the default) next to the fold end at 1e-8 on
     # one iteration or the next depending on it (measured at one step: 11 Broyden steps on one
     # route, on the other a Broyden solve that failed and 4 Newton steps)
+    # the fold located without the p tolerance: with it each route stops at its own first
+    # probe within 1e-12 of the turn, whose tangent is the fold's null vector only to
+    # ~sqrt(2 ptol / c) (measured 4.0e-6 between the routes, against 1e-6 asked below)
     alg = ring.default_algorithm(SH, max_points=14, steps=dict(ds_max=0.1, predictor="tangent"),
-                                 detection=dict(branch_points=False), corrector=ChordCorrector(max_steps=15))
+                                 detection=dict(branch_points=False, locate_ptol=0.0),
+                                 corrector=ChordCorrector(max_steps=15))
     v, _ = ring.augmented_null_vector(bp, p, SH, "ridge", "dense")
     amp = ring.switch_amplitude(v, bp, p, SH, 0.05)
     return problem, switch_branch(problem, bp.u, bp.beta_n, v, alg, amp, tangent_old=bp.tangent)
