@@ -1,5 +1,5 @@
 """``bistrip``: the command-line entry point (``pyproject.toml``:
-``bistrip = "bistrip_jax.cli.main:main"``; also ``python -m bistrip_jax.cli.main``).
+``bistrip = "bistrip_jax.cli.main:entry"``; also ``python -m bistrip_jax.cli.main``).
 
 Each command is a module ``bistrip_jax/cli/<name>.py`` exposing ``add_parser(subparsers)``
 and ``run(args) -> int``; :data:`COMMAND_MODULES` lists them and they are imported with
@@ -85,5 +85,27 @@ def main(argv=None) -> int:
         return 0
 
 
+def entry():
+    """The console script: :func:`main`, then the process ends at once with its status.
+    The command has closed its files by then; JAX's pending effects are waited for and
+    the standard streams and logging flushed, and the interpreter's teardown (JAX's
+    clean-up of its backends and compiled programs, then the modules': 1.0-1.4 s of a
+    default diagram's process, measured on a 2-core AMD EPYC, ``docs/profile.md``) is
+    skipped.  An exception out of :func:`main` (Ctrl-C) takes Python's normal exit."""
+    status = main()
+    import logging
+
+    import jax
+
+    jax.effects_barrier()
+    logging.shutdown()
+    for stream in (sys.stdout, sys.stderr):
+        try:
+            stream.flush()
+        except (OSError, ValueError):  # a closed pipe or stream: nothing more to tell it
+            pass
+    os._exit(status)
+
+
 if __name__ == "__main__":
-    sys.exit(main())
+    entry()
