@@ -269,6 +269,38 @@ def test_chord_falls_back_to_newton_where_the_chord_diverges():
     np.testing.assert_allclose(b.ds[1:3], [0.3, 0.2], rtol=1e-12)
 
 
+def test_a_piece_started_from_the_last_jacobian_of_a_nearby_problem_lands_where_newton_does():
+    # A branch in two pieces on two nearby problems (the s-curve at a = 1, then at
+    # a = 1.001, as a coarse and a finer discretisation of the same unknowns): the second
+    # piece's start solve iterates with the first piece's last Jacobian (`jacobian0`) and
+    # must land on the point of Newton's start, to the tolerance (1e-12 on an O(1)
+    # system: 1e-11 leaves a margin), and the piece must then follow the same points.
+    alg = _alg(6, ChordCorrector(), ds=0.05, ds_max=0.05, step_growth=1.0)
+    coarse = continue_branch(ContinuationProblem(s_curve, args=jnp.array(1.0)), jnp.array([1.5]), -1.875, alg)
+    x = coarse.u[-1, 0]
+    # the carried Jacobian is [F_u F_p] at the last point: closed form [-1 + 3 a x^2, 1]
+    np.testing.assert_allclose(np.asarray(coarse.last_jacobian), [[-1.0 + 3.0 * x**2, 1.0]], rtol=1e-12)
+    fine = ContinuationProblem(s_curve, args=jnp.array(1.001))
+
+    def piece(J=None):
+        return continue_branch(fine, coarse.u[-1], coarse.p[-1], alg, tangent0=coarse.tangents[-1], max_points=4,
+                               jacobian0=J)
+
+    newton = piece()
+    J = coarse.last_jacobian
+    for name, b in (("coarse Jacobian", piece(J)), ("Jacobian 10 % off", piece(1.1 * J)),
+                    ("singular bordered matrix", piece(jnp.zeros_like(J)))):
+        assert b.num_points == 4, name
+        np.testing.assert_allclose(b.u, newton.u, rtol=0, atol=1e-11, err_msg=name)
+        np.testing.assert_allclose(b.p, newton.p, rtol=0, atol=1e-11, err_msg=name)
+    # the start iterated with the matrix given: 10 % off, the chord converges at a rate
+    # ~0.1 where Newton converges quadratically, so it takes more steps
+    assert piece(1.1 * J).newton_steps[0] > newton.newton_steps[0] + 2
+    assert continue_branch(fine, coarse.u[-1], coarse.p[-1], alg).last_jacobian.shape == (1, 2)
+    with pytest.raises(ValueError, match="jacobian0"):
+        piece(jnp.zeros((2, 2)))
+
+
 @pytest.mark.parametrize("corrector, predictor", [(ChordCorrector(), "tangent"), (BroydenCorrector(), "quadratic")],
                          ids=["chord", "broyden-quadratic"])
 def test_fixed_matrix_correctors_under_vmap_equal_the_loop(corrector, predictor):

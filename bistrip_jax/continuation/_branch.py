@@ -9,7 +9,7 @@ from typing import Any
 
 import equinox as eqx
 import numpy as np
-from jaxtyping import Array, Bool, Float, Int
+from jaxtyping import Array, Bool, Float, Int, PyTree
 
 from ..solvers import _results as solver_results
 
@@ -110,6 +110,10 @@ class Branch(eqx.Module):
     - `result`: `RESULTS` for the whole branch (`message`: its text).
     - `special_points`: tuple of `SpecialPoint` (empty from `continue_branch_fixed`:
       use `first_fold` there).
+    - `last_jacobian`: `[F_u F_p]` at the last point, in the form of the problem's
+      linear-algebra route (device arrays), from `continue_branch`; `None` from
+      `continue_branch_fixed` and where no point was accepted.  A branch continued in
+      pieces hands it to the next piece's start solve (`continue_branch(jacobian0=...)`).
     """
 
     u: Float[Array, "points N"]
@@ -124,6 +128,7 @@ class Branch(eqx.Module):
     status: RESULTS
     result: RESULTS
     special_points: tuple = ()
+    last_jacobian: PyTree = None
 
     @property
     def message(self) -> str:

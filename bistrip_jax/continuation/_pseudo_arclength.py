@@ -84,6 +84,7 @@ def continue_branch(
     callback: Callable | None = None,
     max_points: int | None = None,
     ds0=None,
+    jacobian0=None,
 ) -> Branch:
     """Follow a branch of `F(u, p, args) = 0` from `(u0, p0)` by pseudo-arclength.
 
@@ -107,17 +108,24 @@ def continue_branch(
     - `max_points`: overrides `algorithm.max_points` (a host-loop bound: no recompilation).
     - `ds0`: overrides the first step's `algorithm.steps.ds` (traced: no recompilation),
       e.g. the last step of a branch continued in pieces.
+    - `jacobian0`: optional `[F_u F_p]` at `(u0, p0)` in the form of the problem's route,
+      of this problem or of a nearby one (`Branch.last_jacobian` of the piece before, on
+      a coarser discretisation of the same unknowns): a corrector that reuses the
+      Jacobian (chord, Broyden) then starts from it, and the start solve falls back to
+      Newton where that does not converge (same compiled step).
 
     **Returns:** a `Branch` (NumPy arrays) with `result` the `RESULTS` reason.
 
     **Raises:** `ValueError` for wrong shapes/dtypes, non-square residuals, bad
-    `direction`, `p_bounds`, `weights` or `tangent0`.
+    `direction`, `p_bounds`, `weights`, `tangent0` or `jacobian0`.
     """
     x0, t_ref, normal, bounds = _prepare(
         problem, u0, p0, algorithm, direction, p_bounds, tangent0
     )
+    if jacobian0 is not None:
+        _check_jacobian(problem, x0, jacobian0)
     ds0 = jnp.asarray(algorithm.steps.ds if ds0 is None else ds0, dtype=jnp.float64)
-    pt = step(problem, algorithm, x0, t_ref, ds0, bounds, jnp.array(True), normal)
+    pt = step(problem, algorithm, x0, t_ref, ds0, bounds, jnp.array(True), normal, J=jacobian0)
     rows = []
 
     def take(pt):
@@ -162,7 +170,19 @@ def continue_branch(
     branch = branch_from_rows(xs, ts, dss, steps, res, sig, sgn, np.ones(m, dtype=bool),
                               _status_per_point(m, stop), stop)
     specials = find_special_points(problem, branch, algorithm)
-    return eqx.tree_at(lambda b: b.special_points, branch, specials)
+    # `pt.J` is the Jacobian at the last accepted point (a step that records no point
+    # keeps the one it was given)
+    return eqx.tree_at(lambda b: (b.special_points, b.last_jacobian), branch,
+                       (specials, pt.J if m else None), is_leaf=lambda v: v is None)
+
+
+def _check_jacobian(problem, x0, J):
+    """`ValueError` unless `J` has the form of `problem`'s Jacobians at `x0`."""
+    want = jax.eval_shape(lambda: no_jacobian(problem, x0))
+    got = jax.tree.map(lambda a: jax.ShapeDtypeStruct(jnp.shape(a), jnp.result_type(a)), J)
+    if jax.tree.structure(got) != jax.tree.structure(want) or any(
+            (g.shape, g.dtype) != (w.shape, w.dtype) for g, w in zip(jax.tree.leaves(got), jax.tree.leaves(want))):
+        raise ValueError(f"jacobian0 must have the form of the problem's Jacobian, {want}, got {got}.")
 
 
 _start_result = eqx.filter_jit(start_result)
@@ -229,7 +249,8 @@ def continue_branch_fixed(
         active = first | (stop == RESULTS.successful)
 
         def go(pt):
-            return _step(problem, algorithm, pt.x, pt.t, pt.ds_next, bounds, first, normal, pt.J, pt.kappa)
+            return _step(problem, algorithm, pt.x, pt.t, pt.ds_next, bounds, first, normal, pt.J, pt.kappa,
+                         jnp.array(False))
 
         def frozen(pt):
             return eqx.tree_at(lambda q: (q.record, q.stop), pt, (jnp.array(False), stop))

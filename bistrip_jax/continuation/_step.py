@@ -108,7 +108,7 @@ class Point(eqx.Module):
     kappa: Float[Array, " N1"]
 
 
-def _step(problem, alg, x, t, ds, bounds, start, normal0, J, kappa):
+def _step(problem, alg, x, t, ds, bounds, start, normal0, J, kappa, start_with_jacobian):
     """One point of a branch: the single jitted function of a continuation.
 
     - `start = False`: one accepted pseudo-arclength step from `(x, t)` with step
@@ -116,7 +116,9 @@ def _step(problem, alg, x, t, ds, bounds, start, normal0, J, kappa):
       at fixed `p` on the bound (same corrector, other hyperplane).
     - `start = True`: solve on the hyperplane `normal0 . (y - x) = 0` from `x`, tangent
       oriented along `t` (start point, switched point, or a probe when locating special
-      points).
+      points).  With `start_with_jacobian` (traced), a corrector that reuses the
+      Jacobian first iterates with `J` (a Jacobian at `x` of a nearby problem, e.g. a
+      coarser discretisation of the same unknowns) and falls back to Newton.
 
     Every mode is one `while_loop` around one corrector, so a whole branch compiles a
     single Newton solve. `start` is traced: starting does not retrace.
@@ -125,9 +127,10 @@ def _step(problem, alg, x, t, ds, bounds, start, normal0, J, kappa):
     first tries the chord method with `J`, the Jacobian at `x` (the previous step's
     tangent computed it); if that fails, half the step (chord again) while the half is at
     least `steps.ds`, else the same step with Newton, and if that fails too, half the step
-    (chord first again).  A start solve uses Newton (`J` is then unused): a start guess
-    can be far from the branch, where the chord method diverges (measured on the ring's
-    branch switch: NaN after 6 chord steps where Newton converges in 5).
+    (chord first again).  A start solve uses Newton (`J` is then unused) unless
+    `start_with_jacobian`: a start guess can be far from the branch, where the chord
+    method diverges (measured on the ring's branch switch: NaN after 6 chord steps where
+    Newton converges in 5).
 
     **Returns:** a `Point`.
     """
@@ -199,7 +202,7 @@ def _step(problem, alg, x, t, ds, bounds, start, normal0, J, kappa):
         x_land=x,
         past=jnp.array(False),
         done=jnp.array(False),
-        use_jacobian=jnp.asarray(reuse) & ~start,
+        use_jacobian=jnp.asarray(reuse) & (~start | jnp.asarray(start_with_jacobian, dtype=bool)),
         by_jacobian=jnp.array(False),
         last=_Attempt.placeholder(problem, n1, x.dtype),
     )
@@ -266,11 +269,12 @@ def no_jacobian(problem, x):
 
 def step(problem, alg, x, t, ds, bounds, start, normal0, J=None, kappa=None) -> Point:
     """The jitted :func:`_step` (exported and cached); `J`: the Jacobian at `x` for a
-    corrector that reuses it, or `None` (zeros; a start solve; same compiled code
-    either way)."""
+    corrector that reuses it, or `None` (zeros; same compiled code either way).  A start
+    solve (`start` true) given `J` iterates with it first (:func:`_step`)."""
+    start_with_jacobian = jnp.asarray(J is not None)
     J = no_jacobian(problem, x) if J is None else J
     kappa = jnp.zeros_like(x) if kappa is None else kappa
-    return _step_compiled(problem, alg, x, t, ds, bounds, start, normal0, J, kappa)
+    return _step_compiled(problem, alg, x, t, ds, bounds, start, normal0, J, kappa, start_with_jacobian)
 
 
 def hyperplane_solve(problem, alg, x0, t_ref, normal) -> Point:

@@ -572,7 +572,9 @@ def follow_branch(bp: BranchPointInfo, params: RingParameters, shooting: Shootin
     `refine`: a finer discretisation with the same segments (so the same unknowns).  The
     branch is then followed with `shooting` while `|mu| <=` :data:`MU_REFINE`, and from the
     first point past it with `refine` (its start solve corrects that point onto the finer
-    discretisation, on the hyperplane normal to its tangent), to the usual stops.  The
+    discretisation, on the hyperplane normal to its tangent, by the algorithm's corrector
+    from the coarse Jacobian at that point, `Branch.last_jacobian`, with Newton as the
+    fallback), to the usual stops.  The
     ridge branch needs fine steps only where `beta` localises towards 0 after its fold
     (``docs/numerics.md``).  `RingBranch.refined` marks the points computed with `refine`;
     `max_points` counts all points.
@@ -613,7 +615,8 @@ def follow_branch(bp: BranchPointInfo, params: RingParameters, shooting: Shootin
         offset = br.num_points - 1
         tick = None if callback is None else (lambda i, u, p: callback(offset + i, u, p))
         br_fine = continue_branch(fine, br.u[-1], br.p[-1], algorithm, p_bounds=beta_n_bounds,
-                                  tangent0=br.tangents[-1], callback=tick, max_points=room)
+                                  tangent0=br.tangents[-1], callback=tick, max_points=room,
+                                  jacobian0=br.last_jacobian)
         if br_fine.num_points:
             pieces = [(problem, _drop_last(br)), (fine, br_fine)]
     return _ring_branch(bp, [(prob, b, i > 0) for i, (prob, b) in enumerate(pieces)])
