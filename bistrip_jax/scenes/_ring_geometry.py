@@ -35,6 +35,7 @@ edge of the model's domain, sec. 4.2) the rulings become tangent to the ridge an
 $\omega_3/\omega_1$ is infinite: the surface is then non-finite, like the model.
 """
 
+import jax
 import jax.numpy as jnp
 import numpy as np
 
@@ -128,10 +129,13 @@ def flap_surfaces(X, kappa_g, width: float = DEFAULT_WIDTH, num_v: int = 5):
         raise ValueError(f"width must be a finite number > 0 (units r0 = 1), got {width!r}.")
     if not (isinstance(num_v, (int, np.integer)) and num_v >= 2):
         raise ValueError(f"num_v must be an integer >= 2, got {num_v!r}.")
-    v = jnp.linspace(0.0, float(width), int(num_v))
+    v = np.linspace(0.0, float(width), int(num_v))
+    return tuple(np.asarray(S) for S in _ruled_surfaces(X, jnp.asarray(kappa_g, dtype=X.dtype), jnp.asarray(v)))
+
+
+@jax.jit
+def _ruled_surfaces(X, kappa_g, v):
+    """:func:`flap_surfaces`' arrays as one compiled program (op by op, the first picture
+    of a process loaded 27 small programs: 0.32 s against 0.01 s for the next)."""
     R = X[:, st.R]
-    surfs = tuple(
-        np.asarray(R[:, None, :] + v[None, :, None] * g[:, None, :])
-        for g in flap_rulings(X, kappa_g)
-    )
-    return surfs
+    return tuple(R[:, None, :] + v[None, :, None] * g[:, None, :] for g in flap_rulings(X, kappa_g))
