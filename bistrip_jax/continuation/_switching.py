@@ -19,7 +19,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from ._branch import Branch
-from ._problem import ContinuationProblem, wdot, wnorm
+from ._problem import ContinuationProblem
 from ._algorithm import PseudoArclength
 from ._pseudo_arclength import continue_branch
 
@@ -59,31 +59,33 @@ def switch_branch(
 
     **Raises:** `ValueError` for wrong shapes or a zero direction.
     """
-    u_bp = jnp.asarray(u_bp, dtype=jnp.float64)
-    p_bp = jnp.asarray(p_bp, dtype=jnp.float64)
+    # host arithmetic in NumPy (op by op in JAX, each operation is a small program that a
+    # new process loads)
+    u_bp = np.asarray(u_bp, dtype=np.float64)
+    p_bp = np.asarray(p_bp, dtype=np.float64)
     n = u_bp.shape[0]
-    v = jnp.asarray(null_vector, dtype=jnp.float64)
+    v = np.asarray(null_vector, dtype=np.float64)
     if v.shape == (n,):
-        d = jnp.concatenate([v, jnp.zeros(1, dtype=v.dtype)])
+        d = np.concatenate([v, np.zeros(1)])
     elif v.shape == (n + 1,):
         d = v
     else:
         raise ValueError(
             f"null_vector must have shape (N,) = ({n},) or (N + 1,) = ({n + 1},), got {v.shape}."
         )
-    w = algorithm.weights_for(n + 1, jnp.float64)
+    w = np.asarray(algorithm.weights_for(n + 1, jnp.float64))
     if tangent_old is not None:
-        to = jnp.asarray(tangent_old, dtype=jnp.float64)
+        to = np.asarray(tangent_old, dtype=np.float64)
         if to.shape != (n + 1,):
             raise ValueError(f"tangent_old must have shape ({n + 1},), got {to.shape}.")
-        d = d - wdot(w, d, to) / wdot(w, to, to) * to
-    nd = float(wnorm(w, d))
+        d = d - np.sum(w * d * to) / np.sum(w * to * to) * to
+    nd = float(np.sqrt(np.sum(w * d * d)))
     if not np.isfinite(nd) or nd == 0:
         raise ValueError(
             "the switching direction is zero (null_vector parallel to tangent_old, or zero)."
         )
     d = d / nd
-    xg = jnp.concatenate([u_bp, p_bp[None]]) + amplitude * d
+    xg = np.concatenate([u_bp, p_bp[None]]) + amplitude * d
     # The start corrector of `continue_branch` with `tangent0` solves on the hyperplane
     # through `xg` normal to `W tangent0`: exactly the switching system above.
     t0 = d if amplitude >= 0 else -d

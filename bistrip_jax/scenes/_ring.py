@@ -172,7 +172,7 @@ def ring_problem(params: RingParameters, shooting: Shooting, family: str, parame
     return ContinuationProblem(ring_residual, args, stop_condition=_edge_or_unresolved,
                                stop_at_turn=near_covered_circle,
                                linear_algebra=BlockJacobian(shooting.num_segments, FREE0.size)
-                               if block else DenseJacobian())
+                               if block else DenseJacobian(), residual_size=shooting.num_unknowns)
 
 
 def default_algorithm(shooting: Shooting, *, max_points: int = 400,
@@ -276,6 +276,17 @@ _circle_unknowns = export_jit(circle_unknowns)
 _block_null_space = export_jit(shooting_null_space)
 
 
+@eqx.filter_jit
+def _nodes(shooting: Shooting, z, params: RingParameters):
+    """`shooting.unpack(z, params).nodes` as one program, for host code (op by op, the
+    unpacking and its state scale are ~30 small programs, each loaded in a new process)."""
+    return shooting.unpack(z, params).nodes
+
+
+#: :func:`near_covered_circle` as one program, for host code
+_near_covered_circle = eqx.filter_jit(lambda u, p, args: near_covered_circle(u, p, args))
+
+
 def circle_tangent(params: RingParameters, shooting: Shooting, beta_n):
     """Tangent `(du/dbeta_n, 1)` of the circular branch (exact: the circle is known)."""
     _, dz = _circle_unknowns(params.replace(beta_n=float(beta_n)), shooting)
@@ -330,14 +341,15 @@ OBSERVABLE_CHUNK = 16
 def branch_observables(u, p, args: RingArgs, points_per_segment: int = 8):
     """`I_r, I_c` (`eq:auto-buckling-indicators`), energy, `mu`, min beta and the
     `beta(s)` profile of each point of a branch, `u` `(P, N)`, `p` `(P,)`."""
-    u, p = jnp.asarray(u), jnp.asarray(p)
+    # the padding and the chunks in NumPy (op by op in JAX, each is a small program)
+    u, p = np.asarray(u, dtype=np.float64), np.asarray(p, dtype=np.float64)
     P = u.shape[0]
     pad = -P % OBSERVABLE_CHUNK
-    u = jnp.concatenate([u, jnp.repeat(u[-1:], pad, axis=0)])
-    p = jnp.concatenate([p, jnp.repeat(p[-1:], pad, axis=0)])
+    u = np.concatenate([u, np.repeat(u[-1:], pad, axis=0)])
+    p = np.concatenate([p, np.repeat(p[-1:], pad, axis=0)])
     chunks = [_branch_observables(u[i:i + OBSERVABLE_CHUNK], p[i:i + OBSERVABLE_CHUNK], args, points_per_segment)
               for i in range(0, P + pad, OBSERVABLE_CHUNK)]
-    return {k: jnp.concatenate([c[k] for c in chunks])[:P] for k in chunks[0]}
+    return {k: np.concatenate([np.asarray(c[k]) for c in chunks])[:P] for k in chunks[0]}
 
 
 @export_jit
@@ -472,7 +484,7 @@ def covered_circle_multiplicity(u, p, args: RingArgs, tol: float = COVERED_CIRCL
     nearest the turn), not a fold of the solution set, and is reported apart from folds.
     """
     params = _with(args, p)
-    beta = np.asarray(args.shooting.unpack(jnp.asarray(u), params).nodes[:, st.BETA])
+    beta = np.asarray(_nodes(args.shooting, jnp.asarray(u), params))[:, st.BETA]
     if np.ptp(beta) > tol:
         return 0
     m = float(params.kappa_g) / math.cos(float(np.mean(beta)))
@@ -491,13 +503,13 @@ def end_reason(branch: Branch, mu_last: float, covered=(), args: RingArgs | None
         return branch.message
     u, p = jnp.asarray(branch.u[-1]), float(branch.p[-1])
     if beta_min is None and args is not None:
-        beta_min = float(jnp.min(args.shooting.unpack(u, _with(args, p)).nodes[:, st.BETA]))
+        beta_min = float(np.min(np.asarray(_nodes(args.shooting, u, _with(args, p)))[:, st.BETA]))
     at = f"beta_n = {p:.6f}" + ("" if beta_min is None else f", beta_min = {beta_min:.4g}")
     if branch.result != RESULTS.stop_condition:
         return f"{branch.message} (last point: {at})"
     tp = np.asarray(branch.tangents)[:, -1]
     turned = len(tp) >= 2 and tp[-1] * tp[-2] < 0
-    if turned and args is not None and bool(near_covered_circle(u, jnp.asarray(p), args)):
+    if turned and args is not None and bool(_near_covered_circle(u, jnp.asarray(p), args)):
         if covered:
             cp, m = covered[-1]
             return (f"passed through the {m}-covered circle at beta_n = {cp:.6f}: beyond it the branch "
@@ -526,7 +538,7 @@ def switch_amplitude(null_vector, bp: BranchPointInfo, params: RingParameters, s
     sits where $\beta$ localises towards 0 after the fold, and the branch stalls there
     (measured: the smallest singular value of the weighted Jacobian drops from 5e-4 to
     3e-7 at the fold, then the steps collapse; ``docs/numerics.md``)."""
-    dnodes = np.asarray(shooting.unpack(jnp.asarray(null_vector), params.replace(beta_n=bp.beta_n)).nodes)
+    dnodes = np.asarray(_nodes(shooting, jnp.asarray(null_vector), params.replace(beta_n=bp.beta_n)))
     lead = dnodes[0, st.BETA] if bp.family == "ridge" else dnodes[1, st.OMEGA_III]
     return abs(float(amplitude)) * (1.0 if lead >= 0 else -1.0)
 
@@ -728,7 +740,7 @@ def _ring_branch(bp: BranchPointInfo, pieces, reason: str | None = None) -> Ring
     pieces = [(flag, problem, br) for problem, br, flag in pieces if br.num_points]
     meshed = any(problem.args.shooting.lengths is not None for _, problem, _ in pieces)
     for flag, problem, br in pieces:
-        o = branch_observables(jnp.asarray(br.u), jnp.asarray(br.p), problem.args)
+        o = branch_observables(br.u, br.p, problem.args)
         obs.append({k: np.asarray(v) for k, v in o.items()})
         refined.append(np.full(br.num_points, bool(flag)))
         if meshed:
