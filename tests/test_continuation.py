@@ -454,6 +454,21 @@ def test_bad_input_raises():
         continue_branch(_stop_problem(), jnp.zeros(1, dtype=jnp.float32), 0.0, PseudoArclength())
 
 
+def test_a_declared_residual_size_is_checked_in_place_of_the_traced_shape():
+    # `residual_size` replaces the traced shape check: a start point of another length is
+    # refused all the same, and the branch is the one of the undeclared problem
+    declared = ContinuationProblem(s_curve, args=jnp.array(1.0), residual_size=1)
+    plain = ContinuationProblem(s_curve, args=jnp.array(1.0))
+    alg = _alg(5, ds=0.05, ds_max=0.05)
+    a, b = (continue_branch(pr, jnp.array([1.5]), -1.875, alg) for pr in (declared, plain))
+    np.testing.assert_array_equal(a.p, b.p)
+    with pytest.raises(ValueError, match="square system"):
+        continue_branch(declared, jnp.array([1.5, 0.0]), -1.875, alg)
+    for bad in (0, 1.0, True):
+        with pytest.raises(ValueError, match="residual_size"):
+            ContinuationProblem(s_curve, residual_size=bad)
+
+
 @pytest.mark.parametrize(
     "build, match",
     [

@@ -320,3 +320,16 @@ def test_circle_tangent_equals_a_central_difference():
     t = ring.circle_tangent(p, SH, 0.3)
     assert t.shape == (SH.num_unknowns + 1,) and t[-1] == 1.0
     np.testing.assert_allclose(t[:-1], fd, rtol=0, atol=1e-8 * max(1.0, np.max(np.abs(fd))))
+
+
+def test_the_ring_problem_declares_the_length_of_its_residual():
+    # `ring_problem` declares N (the drivers then skip tracing the residual for its
+    # shape): the declared length is the traced one, on both linear-algebra routes
+    import jax
+
+    p = RingParameters(beta_n=0.3, **DEFAULT_SCENE)
+    for route in ("dense", "block"):
+        problem = ring.ring_problem(p, SH, "ridge", linear_solver=route)
+        z = jax.numpy.zeros(SH.num_unknowns)
+        out = jax.eval_shape(problem.residual, z, jax.numpy.asarray(0.3), problem.args)
+        assert out.shape == (problem.residual_size,) == (SH.num_unknowns,)

@@ -36,8 +36,13 @@ class ContinuationProblem(eqx.Module):
     - `linear_algebra`: how `J = [F_u F_p]` is held and solved with: `DenseJacobian()`
       (default, any residual) or `BlockJacobian(num_segments)` (a multiple-shooting
       residual, `O(M)`; module `jacobian`).
+    - `residual_size`: optional `N`, the length of `F`, declared by whoever builds a
+      residual of known size (the ring's `ring_problem`): the drivers then check the
+      square system against it instead of tracing `residual` for its shape (`jax.eval_shape`;
+      through a shooting integration, ~0.3 s in every new process for each discretisation).
 
-    **Raises:** `ValueError` for another `linear_algebra`.
+    **Raises:** `ValueError` for another `linear_algebra`, or a `residual_size` that is
+    not a positive integer.
     """
 
     residual: Callable
@@ -45,11 +50,16 @@ class ContinuationProblem(eqx.Module):
     stop_condition: Callable | None = None
     stop_at_turn: Callable | None = None
     linear_algebra: DenseJacobian | BlockJacobian = eqx.field(default_factory=DenseJacobian)
+    residual_size: int | None = eqx.field(default=None, static=True)
 
     def __check_init__(self):
         if not isinstance(self.linear_algebra, JACOBIAN_ROUTES):
             raise ValueError("linear_algebra must be a DenseJacobian or a BlockJacobian, "
                              f"got {self.linear_algebra!r}.")
+        if self.residual_size is not None and not (
+                isinstance(self.residual_size, int) and not isinstance(self.residual_size, bool)
+                and self.residual_size > 0):
+            raise ValueError(f"residual_size must be a positive integer or None, got {self.residual_size!r}.")
 
     def F(self, x: Float[Array, " N1"]) -> Float[Array, " N"]:
         """`F` at `x = concatenate([u, [p]])`."""

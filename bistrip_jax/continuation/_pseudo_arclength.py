@@ -36,11 +36,15 @@ def _prepare(problem, u0, p0, alg, direction, p_bounds, tangent0):
             f"u0 must have shape (N,) and p0 be a scalar, got shapes {u0.shape} and {p0.shape}."
         )
     n = u0.shape[0]
-    out = jax.eval_shape(problem.residual, u0, p0, problem.args)
-    if getattr(out, "shape", None) != (n,):
+    if problem.residual_size is None:
+        out = jax.eval_shape(problem.residual, u0, p0, problem.args)
+        shape = getattr(out, "shape", out)
+    else:
+        shape = (problem.residual_size,)
+    if shape != (n,):
         raise ValueError(
             f"residual(u, p, args) must return shape (N,) = ({n},) for u of shape ({n},), "
-            f"got {getattr(out, 'shape', out)}. Continuation needs a square system: add "
+            f"got {shape}. Continuation needs a square system: add "
             "a phase condition / unfolding unknown or remove a redundant equation."
         )
     if direction not in (1, -1):
