@@ -295,6 +295,18 @@ def test_console_script_map_fills_persistent_cache(tmp_path):
     assert any("_map_kernel" in f.name for f in cache.iterdir()), list(cache.iterdir())
 
 
+def test_console_script_ends_with_the_command_status_and_its_output_flushed(tmp_path):
+    # the console script ends the process with os._exit (cli.main.entry): the status of
+    # the command and everything it printed must still come out, for success and for
+    # bad input (status 2, the message on stderr)
+    ok = _run_script(["thresholds", "--Kr", "155", "--beta0", "0.535", "--json"], tmp_path / "cache")
+    assert ok.returncode == 0, ok.stderr
+    assert json.loads(ok.stdout)  # the whole JSON document, not a truncated buffer
+    bad = _run_script(["thresholds", "--Kr", "-1", "--beta0", "0.535"], tmp_path / "cache")
+    assert bad.returncode == 2
+    assert "error" in bad.stderr and "Kr" in bad.stderr
+
+
 @pytest.mark.slow
 def test_console_script_second_run_hits_cache(tmp_path):
     cache = tmp_path / "cache"
