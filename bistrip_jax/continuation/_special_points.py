@@ -156,9 +156,10 @@ def _fold_vectors(problem, x, t_ref, w):
     return t, v[:, None], problem.linear_algebra.left_null_vector(J, w * t)[:, None]
 
 
-def _host_info(problem, x, t_ref, w, neighbours, J=None):
+def _host_info(problem, x, t_ref, w, neighbours, J=None, sigma=True):
     """Host-side SVD data at `x` (`J`: the Jacobian there if known, else computed):
-    `(t, U, S, Vt, fu_scale, sig_J, sig_scale)`.
+    `(t, U, S, Vt, fu_scale, sig_J, sig_scale)` (`sigma=False`: `sig_J`, `sig_scale`
+    `None`, one SVD less at `x` and at each neighbour, 43 ms for `536 x 537`).
 
     `t`: unit tangent (null vector of `J`, sign along `t_ref`); `U, S, Vt`: SVD of
     `F_u`; `fu_scale`: largest singular value of `F_u` at `x` and `neighbours` (without
@@ -173,14 +174,15 @@ def _host_info(problem, x, t_ref, w, neighbours, J=None):
     t = VJt[-1]
     t = -t if np.sum(w * t * t_ref) < 0 else t
     t = t / np.sqrt(np.sum(w * t * t))
-    sig_J = np.linalg.svd(J / sqw[None, :], compute_uv=False)
-    fu_scale, sig_scale = (S[0] if S.size else 0.0), sig_J[0]
+    sig_J = np.linalg.svd(J / sqw[None, :], compute_uv=False) if sigma else None
+    fu_scale, sig_scale = (S[0] if S.size else 0.0), (sig_J[0] if sigma else None)
     if not neighbours:
         fu_scale = max(fu_scale, SJ[0])
     for y in neighbours:
         Jy = np.asarray(_jacobian(problem, jnp.asarray(y)))
         fu_scale = max(fu_scale, np.linalg.svd(Jy[:, :-1], compute_uv=False)[0])
-        sig_scale = max(sig_scale, np.linalg.svd(Jy / sqw[None, :], compute_uv=False)[0])
+        if sigma:
+            sig_scale = max(sig_scale, np.linalg.svd(Jy / sqw[None, :], compute_uv=False)[0])
     return t, U, S, Vt, fu_scale, sig_J, sig_scale
 
 
@@ -493,7 +495,7 @@ def find_special_points(
                 # the located probe's own Jacobian (no program of its own to compile, no
                 # Jacobians of the neighbours: the scale of F_u then comes from J at the fold)
                 neighbours = () if J is not None else (X[i], X[i + 1])
-                t, U, S, Vt, scale, _, _ = _host_info(problem, x, T[i], w, neighbours, J)
+                t, U, S, Vt, scale, _, _ = _host_info(problem, x, T[i], w, neighbours, J, sigma=False)
                 null_dim, right, left = _null_info(U, S, Vt, scale, det.null_rtol)
             else:
                 t, right, left = (np.asarray(a) for a in _fold_vectors(problem, jnp.asarray(x), jnp.asarray(T[i]),
