@@ -14,8 +14,9 @@ from scipy.special import ellipk
 from bistrip_jax import analysis
 from bistrip_jax.base_state import RingParameters
 from bistrip_jax.model import state as st
-from bistrip_jax.continuation import (RESULTS, BlockJacobian, ChordCorrector, ContinuationProblem, DenseJacobian, NewtonSettings,
-                                      PseudoArclength, StepControl, continue_branch, switch_branch)
+from bistrip_jax.continuation import (RESULTS, BlockJacobian, BroydenCorrector, ChordCorrector, ContinuationProblem,
+                                      DenseJacobian, NewtonSettings, PseudoArclength, StepControl, continue_branch,
+                                      switch_branch)
 from bistrip_jax.scenes import _ring as ring
 from bistrip_jax.scenes._ring_diagram import DIAGRAM_SOLVERS
 from bistrip_jax.solvers import Shooting
@@ -227,6 +228,32 @@ def test_block_route_locates_a_simple_branch_point_as_the_dense_route_does():
     # closed form p = 4 K(k)^2, k = sin(theta(0)/2); scipy's ellipk takes m = k^2 (measured
     # 1.3e-11 relative up to theta(0) = 0.96: the discretisation)
     np.testing.assert_allclose(p, 4.0 * ellipk(np.sin(theta0 / 2.0) ** 2) ** 2, rtol=1e-9)
+
+
+def test_a_start_from_the_last_jacobian_on_the_block_route():
+    """`Branch.last_jacobian` on the block route is the route's block system: a start solve
+    from it (Broyden's corrector iterating with it, Newton as the fallback) lands where
+    Newton's start does, from a guess off the elastica's trivial branch (both solve to
+    1e-12 on an O(1) system: 1e-10 leaves a margin), and a Jacobian of the dense form is
+    refused there."""
+    problem = ContinuationProblem(elastica, linear_algebra=BlockJacobian(ELASTICA_M, head=1, block=2))
+    alg = PseudoArclength(corrector=BroydenCorrector(), newton=NewtonSettings(rtol=1e-12, atol=1e-12),
+                          steps=StepControl(ds=0.5, ds_max=1.0), max_points=4)
+    n = 1 + 2 * (ELASTICA_M - 1)
+    first = continue_branch(problem, jnp.zeros(n), 5.0, alg, p_bounds=(5.0, 15.0))
+    assert first.num_points == 4 and first.p[-1] < math.pi**2  # still before the branch point
+    J = first.last_jacobian
+    assert jax.tree.structure(J) == jax.tree.structure(problem.linear_algebra.zeros(n + 1, jnp.float64))
+    guess = first.u[-1] + 1e-3 * np.cos(np.arange(n))
+    kw = dict(tangent0=first.tangents[-1], max_points=2, p_bounds=(5.0, 15.0))
+    newton = continue_branch(problem, guess, first.p[-1], alg, **kw)
+    broyden = continue_branch(problem, guess, first.p[-1], alg, jacobian0=J, **kw)
+    assert newton.num_points == broyden.num_points == 2
+    np.testing.assert_allclose(broyden.u, newton.u, rtol=0, atol=1e-10)
+    np.testing.assert_allclose(broyden.p, newton.p, rtol=0, atol=1e-10)
+    assert np.max(np.abs(broyden.u[0])) <= 1e-10  # back on the trivial branch
+    with pytest.raises(ValueError, match="jacobian0"):
+        continue_branch(problem, guess, first.p[-1], alg, jacobian0=jnp.zeros((n, n + 1)), **kw)
 
 
 def double_elastica(u, p, args):
