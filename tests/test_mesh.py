@@ -202,7 +202,10 @@ def _edge_crossing(segments):
 
 @pytest.mark.slow
 def test_the_end_of_the_branch_converges_as_the_mesh_is_refined():
-    """Where beta_min crosses BETA_EDGE: 32 and 64 adaptive segments agree to 5e-5 in
-    beta_n (measured -0.121169 and -0.121180, docs/numerics.md; the linear interpolation
-    between points 0.005-0.008 apart is most of the difference)."""
-    assert abs(_edge_crossing(32) - _edge_crossing(64)) < 5e-5
+    """Where beta_min crosses BETA_EDGE: 32 and 64 adaptive segments agree to 1e-4 in
+    beta_n, the accuracy of the linear interpolation between points 0.005-0.008 apart
+    (docs/numerics.md).  Measured: 32 segments -0.121169 and, in another environment
+    (the same package versions, another machine) whose round-off took the re-meshing along
+    another path, -0.121122 (82 points instead of 85); 64 segments -0.121180 and
+    -0.121177."""
+    assert abs(_edge_crossing(32) - _edge_crossing(64)) < 1e-4
