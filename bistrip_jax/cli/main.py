@@ -12,8 +12,11 @@ Exit status: 0 on success; 2 for bad input -- argparse's own errors, and every
 
 import argparse
 import importlib
+import logging
 import os
 import sys
+
+import jax
 
 from . import _common
 
@@ -93,10 +96,6 @@ def entry():
     default diagram's process, measured on a 2-core AMD EPYC, ``docs/profile.md``) is
     skipped.  An exception out of :func:`main` (Ctrl-C) takes Python's normal exit."""
     status = main()
-    import logging
-
-    import jax
-
     jax.effects_barrier()
     logging.shutdown()
     for stream in (sys.stdout, sys.stderr):

@@ -240,7 +240,7 @@ def identify_mode(null_vectors, shooting: Shooting, params: RingParameters):
     """
     amp_beta, amp_om3, spectrum = 0.0, 0.0, 0.0
     for v in np.asarray(null_vectors).T:
-        dnodes = np.asarray(shooting.unpack(jnp.asarray(v), params).nodes)
+        dnodes = np.asarray(_nodes(shooting, jnp.asarray(v), params))
         # the fixed part of node 0 is not an unknown: its perturbation is zero by construction
         db, dw = dnodes[:, st.BETA], dnodes[:, st.OMEGA_III]
         amp_beta += float(np.sum(db**2))
@@ -284,7 +284,7 @@ def _nodes(shooting: Shooting, z, params: RingParameters):
 
 
 #: :func:`near_covered_circle` as one program, for host code
-_near_covered_circle = eqx.filter_jit(lambda u, p, args: near_covered_circle(u, p, args))
+_near_covered_circle = eqx.filter_jit(near_covered_circle)
 
 
 def circle_tangent(params: RingParameters, shooting: Shooting, beta_n):
@@ -740,8 +740,7 @@ def _ring_branch(bp: BranchPointInfo, pieces, reason: str | None = None) -> Ring
     pieces = [(flag, problem, br) for problem, br, flag in pieces if br.num_points]
     meshed = any(problem.args.shooting.lengths is not None for _, problem, _ in pieces)
     for flag, problem, br in pieces:
-        o = branch_observables(br.u, br.p, problem.args)
-        obs.append({k: np.asarray(v) for k, v in o.items()})
+        obs.append(branch_observables(br.u, br.p, problem.args))
         refined.append(np.full(br.num_points, bool(flag)))
         if meshed:
             ell = problem.args.shooting.lengths
