@@ -3,8 +3,8 @@ paper's tool, AUTO-07p, on the same 17-dimensional BVP in the same run.
 
 `bistrip diagram` runs, each a separate process, as a user would run it:
 
-- cold: a fresh persistent-compilation cache and a fresh output folder (everything is
-  traced and compiles), with stability and plots;
+- cold: a fresh persistent-compilation cache, no compiled bytecode of the package and a
+  fresh output folder (everything is traced and compiles), with stability and plots;
 - warm: the same cache, a fresh output folder (the traced programs of the big functions
   and the compiled code are loaded, every branch is recomputed), with stability and
   plots, and again with `--no-plots`.
@@ -60,9 +60,19 @@ def load_average() -> list:
         return []
 
 
+def drop_bytecode():
+    """Remove the package's compiled bytecode (``__pycache__``), which the cold run then
+    writes again, as a first run on a user's machine does."""
+    for folder in (ROOT / "bistrip_jax").rglob("__pycache__"):
+        shutil.rmtree(folder, ignore_errors=True)
+
+
 def run_bistrip(out, cache, extra, plots=True):
-    """`(wall seconds, --json summary)` of one `bistrip diagram` process."""
-    env = dict(os.environ, BISTRIP_JAX_CACHE=str(cache), MPLBACKEND="Agg")
+    """`(wall seconds, --json summary)` of one `bistrip diagram` process, with Python's
+    default bytecode cache (``PYTHONDONTWRITEBYTECODE`` dropped from the environment: an
+    editable install's modules are otherwise compiled from source in every process)."""
+    env = {k: v for k, v in os.environ.items() if k != "PYTHONDONTWRITEBYTECODE"}
+    env.update(BISTRIP_JAX_CACHE=str(cache), MPLBACKEND="Agg")
     cmd = [sys.executable, "-m", "bistrip_jax.cli.main", "diagram", "--json", "--out", str(out), *extra]
     if not plots:
         cmd.append("--no-plots")
@@ -153,6 +163,7 @@ def main():
     with tempfile.TemporaryDirectory() as tmp:
         tmp = Path(tmp)
         runner = None if a.no_auto else Auto(PEER, tmp)
+        drop_bytecode()
         cold, summary = run_bistrip(tmp / "cold", tmp / "cache", extra)
         warms, warms_np = [], []
         for k in range(a.repeats):

@@ -8,7 +8,7 @@ compilation cache, and what the backend allows (:func:`batched_lapack_safe`).
   persistent cache in ``~/.cache/bistrip_jax/jax`` (or the folder ``$BISTRIP_JAX_CACHE``;
   ``BISTRIP_JAX_CACHE=off`` turns it off; a ``jax_compilation_cache_dir`` set before the
   import is kept), plus the exported traced programs of :mod:`bistrip_jax._export_cache`
-  in its ``exported/`` subfolder.  A new process then skips most of the compile
+  and their executables in its ``exported/`` subfolder.  A new process then skips most of the compile
   (measured in ``docs/performance.md``, *First solve in a new process*).
 - **Threads** (set in ``bistrip_jax/__init__.py`` before JAX and NumPy start, each only
   when the user has not set it): ``OPENBLAS_NUM_THREADS=1`` and

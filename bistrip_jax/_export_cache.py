@@ -9,8 +9,17 @@ program up: for the diagram job that is about 15 s of a warm run (measured,
 (arrays traced, everything else static) and, once :func:`enable` has named a folder,
 stores each traced program there with `jax.export` (StableHLO, plus a pickled template of
 the output's tree structure).  A later process loads it and calls it: no tracing, no
-lowering of the function; the compiled program then comes from the persistent
-compilation cache.
+lowering of the function.
+
+Beside each traced program, the compiled one (`jax.experimental.serialize_executable`),
+keyed by the traced program's text (without its source locations) and by what the
+executable depends on beyond it (the compiler options, ``XLA_FLAGS``, the device kind, the
+platform version, the CPU's instruction sets): a later process deserialises it and calls
+it, with no lowering of the traced program and no look-up in JAX's persistent cache, and a
+program traced again after a change of the package's source finds the executable of the
+same program.  Only a program compiled in this process is written: an executable that
+JAX's persistent cache returned does not serialise whole (jax 0.10.2: its copy runs into
+``Function ... not found``).
 
 The key of a program is everything that can change it: the function (module, name,
 code), every static argument (recursively: module fields, functions and their closures,
@@ -28,6 +37,7 @@ import functools
 import hashlib
 import os
 import pickle
+import re
 import threading
 import types
 from pathlib import Path
@@ -50,7 +60,17 @@ _LOCKS: dict = {}
 _LOCK = threading.Lock()
 _REFUSED = object()
 #: counters (tests, benchmarks): programs exported, loaded from disk, calls on the plain route
-STATS = {"exported": 0, "loaded": 0, "fallback_calls": 0, "refused": 0}
+STATS = {"exported": 0, "loaded": 0, "executables_written": 0, "executables_loaded": 0,
+         "fallback_calls": 0, "refused": 0}
+_CACHE_HIT = threading.local()  # .hit: JAX's persistent cache answered this thread's last compilation
+
+
+def _on_event(event, **kwargs):
+    if event == "/jax/compilation_cache/cache_hits":
+        _CACHE_HIT.hit = True
+
+
+jax.monitoring.register_event_listener(_on_event)
 
 
 class _Unkeyable(Exception):
@@ -87,6 +107,35 @@ def _salt() -> str:
             h.update(f"{dist}=none".encode())
     h.update(f"{jax.default_backend()} x64={jax.config.jax_enable_x64}".encode())
     return h.hexdigest()
+
+
+@functools.lru_cache(maxsize=1)
+def _machine() -> str:
+    """Hash of what a compiled program depends on beyond its trace (module docstring)."""
+    device = jax.devices()[0]
+    h = hashlib.sha256(repr((COMPILER_OPTIONS, os.environ.get("XLA_FLAGS", ""), device.platform,
+                             device.device_kind, device.client.platform_version)).encode())
+    try:
+        with open("/proc/cpuinfo") as f:
+            h.update(next((line for line in f if line.startswith("flags")), "").encode())
+    except OSError:
+        import platform
+
+        h.update(platform.processor().encode())
+    return h.hexdigest()[:16]
+
+
+_LOCATION = re.compile(r'^#loc\d* = .*$| loc\((#loc\d*|"[^"]*")\)', re.MULTILINE)
+
+
+def _content(exported) -> str:
+    """Hash of a traced program's text without its source locations (the Python
+    tracebacks of its trace: the same program traced from another line is the same)."""
+    return hashlib.sha256(_LOCATION.sub("", exported.mlir_module()).encode()).hexdigest()[:40]
+
+
+def _executable_path(folder: Path, content: str) -> Path:
+    return folder / f"{content}.{_machine()}.xla"
 
 
 def _describe(obj, out: list) -> None:
@@ -156,23 +205,58 @@ def _key(fun, args) -> str:
 
 
 class _Entry:
-    """A traced program and its output structure; the first call compiles it (or loads it
-    from the persistent cache) while other threads wait for it, instead of compiling the
-    same program at the same time (the diagram's two branch threads share programs)."""
+    """A program and its output structure: a deserialised executable, or a traced program
+    whose first call compiles it (or loads it from JAX's persistent cache) and writes the
+    executable to `path`, while other threads wait for it instead of compiling the same
+    program at the same time (the diagram's two branch threads share programs)."""
 
-    def __init__(self, exported, treedef):
-        self._call = jax.jit(exported.call, compiler_options=COMPILER_OPTIONS)
+    def __init__(self, treedef, exported=None, executable=None, path=None):
         self.treedef = treedef
+        self._exported, self._path = exported, path
+        self._call = executable
         self._first = threading.Lock()
-        self._ready = False
+
+    def _compile(self, leaves):
+        exported = self._exported
+
+        def exported_program(*xs):  # named apart from plain `jit(call)` programs: JAX's
+            return exported.call(*xs)  # cache holds this name only beside an executable
+
+        _CACHE_HIT.hit = False
+        compiled = jax.jit(exported_program, compiler_options=COMPILER_OPTIONS).lower(*leaves).compile()
+        if not _CACHE_HIT.hit:  # compiled here: its executable serialises whole
+            from jax.experimental import serialize_executable
+
+            try:
+                _write(self._path, pickle.dumps(serialize_executable.serialize(compiled)))
+                STATS["executables_written"] += 1
+            except Exception:  # noqa: BLE001 - not serialisable here: the traced route stays
+                pass
+        return compiled
 
     def call(self, *leaves):
-        if not self._ready:
+        if self._call is None:
             with self._first:
-                out = self._call(*leaves)
-                self._ready = True
-                return out
+                if self._call is None:
+                    self._call = self._compile(leaves)
         return self._call(*leaves)
+
+
+def _load_executable(path: Path):
+    """The deserialised executable at `path`, or `None` (missing or unreadable)."""
+    from jax._src.lax import linalg
+    from jax.experimental import serialize_executable
+
+    if not path.exists():
+        return None
+    # the LAPACK kernels' addresses, which jaxlib sets up at the first lowering of a LAPACK
+    # call (and `jax.export`'s call at every load): a process that only loads executables
+    # would run their LAPACK calls on null pointers (a segmentation fault, measured)
+    linalg.initialize_lapack()
+    try:
+        return serialize_executable.deserialize_and_load(*pickle.loads(path.read_bytes()))
+    except Exception:  # noqa: BLE001 - damaged or foreign: the traced route
+        return None
 
 
 def _export(fun, args, key, folder):
@@ -198,10 +282,29 @@ def _export(fun, args, key, folder):
     blob = pickle.dumps(template)
     if jax.tree.structure(pickle.loads(blob)) != out_def:
         raise _Unkeyable("output structure does not survive pickling")
+    content = _content(exported)
     _write(folder / f"{key}.tree", blob)
     _write(folder / f"{key}.hlo", bytes(exported.serialize()))
+    _write(folder / f"{key}.program", content.encode())
     STATS["exported"] += 1
-    return _Entry(exported, out_def)
+    return _program(out_def, folder / f"{key}.hlo", content, folder, exported)
+
+
+def _program(treedef, hlo: Path, content: str, folder, exported=None):
+    """The entry of the traced program in file `hlo`, whose text hashes to `content`: its
+    executable where one is kept and fits, else the traced program (`exported`, or read
+    from `hlo`), to be compiled."""
+    from jax import export
+
+    path = _executable_path(folder, content)
+    executable = _load_executable(path)
+    if executable is not None and executable.out_tree.num_leaves == treedef.num_leaves:
+        STATS["executables_loaded"] += 1
+        return _Entry(treedef, executable=executable)
+    exported = export.deserialize(bytearray(hlo.read_bytes())) if exported is None else exported
+    if treedef.num_leaves != len(exported.out_avals):
+        raise ValueError("the output structure does not fit the program")
+    return _Entry(treedef, exported, path=path)
 
 
 def _write(path: Path, data: bytes) -> None:
@@ -211,22 +314,18 @@ def _write(path: Path, data: bytes) -> None:
 
 
 def _load(key, folder):
-    from jax import export
-
-    hlo, tree = folder / f"{key}.hlo", folder / f"{key}.tree"
+    hlo, tree, program = (folder / f"{key}.{ext}" for ext in ("hlo", "tree", "program"))
     if (folder / f"{key}.refused").exists():
         return _REFUSED
-    if not (hlo.exists() and tree.exists()):
+    if not (hlo.exists() and tree.exists() and program.exists()):
         return None
     try:
-        exported = export.deserialize(bytearray(hlo.read_bytes()))
-        treedef = jax.tree.structure(pickle.loads(tree.read_bytes()))
+        entry = _program(jax.tree.structure(pickle.loads(tree.read_bytes())), hlo, program.read_text(), folder)
     except Exception:  # noqa: BLE001 - a damaged file: export again
         return None
-    if treedef.num_leaves != len(exported.out_avals):
-        return None
-    STATS["loaded"] += 1
-    return _Entry(exported, treedef)
+    if entry._exported is not None:
+        STATS["loaded"] += 1
+    return entry
 
 
 def _entry(fun, args, key):

@@ -390,6 +390,17 @@ def test_stop_max_points():
     assert b.message == RESULTS[RESULTS.max_points]
 
 
+def test_the_first_step_is_the_one_ds0_names():
+    """`continue_branch(ds0=...)` (a branch continued in pieces): the first arc step is
+    `ds0`, not `steps.ds`, and the step control goes on from it (on the line `u = p` every
+    corrector is easy: each step grows by `step_growth` up to `ds_max`)."""
+    alg = _alg(6, ds=0.01, ds_min=1e-6, ds_max=0.2, step_growth=1.5, easy_newton_steps=10)
+    for ds0, first in ((None, 0.01), (0.08, 0.08)):
+        b = continue_branch(_stop_problem(), jnp.zeros(1), 0.0, alg, ds0=ds0)
+        want = [0.0] + [min(first * 1.5**k, 0.2) for k in range(5)]
+        np.testing.assert_allclose(np.asarray(b.ds), want, rtol=1e-12)
+
+
 def test_stop_condition():
     b = continue_branch(_stop_problem(stop_above=0.5), jnp.zeros(1), 0.0, STOP_ALG)
     assert b.result == RESULTS.stop_condition

@@ -63,7 +63,8 @@ def test_program_is_loaded_without_tracing_and_equals_the_plain_route(folder):
     assert len(list(folder.glob("*.hlo"))) == 1 and len(list(folder.glob("*.tree"))) == 1
     _new_process()
     again = f(x, m, 3)
-    assert ec.STATS["loaded"] == before["loaded"] + 1 and len(TRACES) == 2  # no new trace
+    loads = lambda: ec.STATS["loaded"] + ec.STATS["executables_loaded"]  # noqa: E731
+    assert loads() == before["loaded"] + before["executables_loaded"] + 1 and len(TRACES) == 2  # no new trace
     for out in (got, again):
         assert out.keys() == plain.keys()
         for k in plain:
@@ -75,6 +76,57 @@ def test_program_is_loaded_without_tracing_and_equals_the_plain_route(folder):
     f(x, Scaled(1.0, jnp.asarray(0.25)), 3)
     f(jnp.ones(5), m, 3)
     assert len(list(folder.glob("*.hlo"))) == 4
+
+
+def test_the_compiled_program_is_loaded_in_place_of_the_traced_one_and_equals_the_plain_route(folder):
+    x, m = jnp.linspace(0.0, 1.0, 5), Scaled(1.5, jnp.asarray(-0.5))
+    plain = f.plain(x, m, 4)
+    before = dict(ec.STATS)
+    f(x, m, 4)
+    # this process runs without JAX's persistent cache (conftest): compiled here, written
+    assert ec.STATS["executables_written"] == before["executables_written"] + 1
+    (exe,) = folder.glob("*.xla")
+    _new_process()
+    got = f(x, m, 4)
+    assert ec.STATS["executables_loaded"] == before["executables_loaded"] + 1
+    assert ec.STATS["loaded"] == before["loaded"] and len(TRACES) == 2  # neither lowered nor traced
+    for k in plain:
+        np.testing.assert_array_equal(got[k], plain[k])
+    # the package's source changed (another salt): traced again, but the same program bytes
+    # find the executable
+    ec._STATE["salt"] = "another source"
+    _new_process()
+    np.testing.assert_array_equal(f(x, m, 4)["y"], plain["y"])
+    assert ec.STATS["exported"] == before["exported"] + 2 and len(TRACES) == 3
+    assert ec.STATS["executables_loaded"] == before["executables_loaded"] + 2
+    assert ec.STATS["executables_written"] == before["executables_written"] + 1
+    # a damaged executable: the traced program, compiled again, and the file mended
+    exe.write_bytes(b"not an executable")
+    _new_process()
+    np.testing.assert_array_equal(f(x, m, 4)["y"], plain["y"])
+    assert ec.STATS["loaded"] == before["loaded"] + 1
+    assert ec.STATS["executables_written"] == before["executables_written"] + 2
+    _new_process()
+    np.testing.assert_array_equal(f(x, m, 4)["y"], plain["y"])
+    assert ec.STATS["executables_loaded"] == before["executables_loaded"] + 3
+
+
+def test_an_executable_from_jax_s_persistent_cache_is_not_written(folder, monkeypatch):
+    """JAX's cache answers the compilation (its event, as `compiler.py` records it): that
+    executable does not serialise whole, so none is written and the traced program stays."""
+    x, m = jnp.linspace(0.0, 1.0, 3), Scaled(0.5, jnp.asarray(0.0))
+    compile_ = jax.stages.Lowered.compile
+
+    def answered_by_the_cache(self, *a, **k):
+        out = compile_(self, *a, **k)
+        jax.monitoring.record_event("/jax/compilation_cache/cache_hits")
+        return out
+
+    monkeypatch.setattr(jax.stages.Lowered, "compile", answered_by_the_cache)
+    before = dict(ec.STATS)
+    np.testing.assert_array_equal(f(x, m, 2)["y"], f.plain(x, m, 2)["y"])
+    assert ec.STATS["executables_written"] == before["executables_written"] and not list(folder.glob("*.xla"))
+    assert list(folder.glob("*.hlo"))
 
 
 def test_what_the_key_cannot_describe_takes_the_plain_route(folder):
@@ -174,6 +226,22 @@ def test_import_turns_on_the_caches_in_the_folder_bistrip_jax_cache_names(tmp_pa
     assert compiled, "no compiled program in the persistent cache after one solve"
     assert list((cache / "exported").glob("*.hlo")), "no exported program after one solve"
     assert not (tmp_path / "home" / ".cache").exists()  # the default folder is not touched
+
+
+#: a new process that only loads executables (no lowering of a LAPACK call before): the
+#: dense solve of the continuation's bordered system runs, and gives the first run's branch
+_LOAD_ONLY = _ONE_SOLVE.replace("points=int(branch.u.shape[0])",
+                                "points=int(branch.u.shape[0]), u=branch.u.tolist(), stats=ec.STATS")
+
+
+def test_a_process_that_only_loads_executables_runs_their_lapack_calls(tmp_path):
+    cache = tmp_path / "cache"
+    first = _new_python(_LOAD_ONLY, tmp_path, BISTRIP_JAX_CACHE=str(cache))
+    second = _new_python(_LOAD_ONLY, tmp_path, BISTRIP_JAX_CACHE=str(cache))
+    assert first["stats"]["executables_written"] >= 1 and first["stats"]["executables_loaded"] == 0
+    assert second["stats"]["executables_loaded"] == first["stats"]["executables_written"]
+    assert second["stats"]["loaded"] == 0 and second["stats"]["exported"] == 0
+    assert second["u"] == first["u"]  # the same programs: the same branch bit for bit
 
 
 def test_bistrip_jax_cache_off_turns_both_caches_off(tmp_path):

@@ -231,7 +231,7 @@ def _step(problem, alg, x, t, ds, bounds, start, normal0, J, kappa, start_with_j
         # accepted by the Newton fallback: the step was past the chord's basin, so the next
         # one is shorter (a failed chord costs its max_steps residuals for nothing)
         ds_next = jnp.where(c.by_jacobian, ds_next, jnp.maximum(ds_ok / sc.step_growth, sc.ds_min))
-    ds_next = jnp.where(start, jnp.asarray(sc.ds, dtype=x.dtype), ds_next)
+    ds_next = jnp.where(start, jnp.asarray(ds, dtype=x.dtype), ds_next)  # a start: the step it was given
     return Point(
         x=jnp.where(record, xn, x),
         t=jnp.where(record, tn, t),

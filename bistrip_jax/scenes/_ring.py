@@ -596,9 +596,10 @@ def follow_branch(bp: BranchPointInfo, params: RingParameters, shooting: Shootin
     points at a time; after each stretch the segment lengths are equidistributed from its
     last point, which is carried over to the new mesh with its tangent (when some length
     changes by more than `mesh.min_change`) and continued from there (its first point
-    corrects the carried-over one; the step size goes on).  The branch then runs until a
-    node's `beta` falls below `BETA_EDGE` (the model's edge) instead of :data:`BETA_STOP`,
-    or another stop; `RingBranch.lengths` holds each point's mesh.
+    corrects the carried-over one; each stretch starts from the algorithm's `steps.ds`).
+    The branch then runs until a node's `beta` falls below `BETA_EDGE` (the model's edge)
+    instead of :data:`BETA_STOP`, or another stop; `RingBranch.lengths` holds each
+    point's mesh.
 
     `linear_solver`: the route of every linear solve (:func:`ring_problem`; the switching
     direction from :func:`augmented_null_vector` on the same route).
@@ -714,7 +715,7 @@ def _follow_adaptive(bp, params, shooting, refine, algorithm, v, amplitude, beta
             current = [None if c is None else with_lengths(c, ell) for c in current]
             problem_next = problem_for()
             nxt = continue_branch(problem_next, np.asarray(u), p, algorithm, p_bounds=beta_n_bounds, tangent0=t,
-                                  callback=tick(), max_points=min(chunk, room), ds0=br.ds[-1])
+                                  callback=tick(), max_points=min(chunk, room))
             if nxt.num_points:
                 break
         if nxt.num_points == 0:  # not even on the old mesh: the stretch before is the end
