@@ -205,18 +205,24 @@ def _key(fun, args) -> str:
 
 
 class _Entry:
-    """A program and its output structure: a deserialised executable, or a traced program
-    whose first call compiles it (or loads it from JAX's persistent cache) and writes the
-    executable to `path`, while other threads wait for it instead of compiling the same
-    program at the same time (the diagram's two branch threads share programs)."""
+    """A program and its output structure, and its callable on each device: the kept
+    executable (deserialised onto the default device), or the traced program compiled
+    there (or loaded from JAX's persistent cache) at the device's first call, which writes
+    the executable to `path` for the first device; other threads wait for that call
+    instead of compiling the same program at the same time (the diagram's two branch
+    threads share programs)."""
 
-    def __init__(self, treedef, exported=None, executable=None, path=None):
+    def __init__(self, treedef, hlo: Path, path: Path, exported=None, executable=None, device=None):
         self.treedef = treedef
-        self._exported, self._path = exported, path
-        self._call = executable
+        self._hlo, self._path, self._exported = hlo, path, exported
+        self._calls = {} if executable is None else {device: executable}
         self._first = threading.Lock()
 
-    def _compile(self, leaves):
+    def _compile(self, leaves, write: bool):
+        from jax import export
+
+        if self._exported is None:
+            self._exported = export.deserialize(bytearray(self._hlo.read_bytes()))
         exported = self._exported
 
         def exported_program(*xs):  # named apart from plain `jit(call)` programs: JAX's
@@ -224,7 +230,7 @@ class _Entry:
 
         _CACHE_HIT.hit = False
         compiled = jax.jit(exported_program, compiler_options=COMPILER_OPTIONS).lower(*leaves).compile()
-        if not _CACHE_HIT.hit:  # compiled here: its executable serialises whole
+        if write and not _CACHE_HIT.hit:  # compiled here: its executable serialises whole
             from jax.experimental import serialize_executable
 
             try:
@@ -234,16 +240,24 @@ class _Entry:
                 pass
         return compiled
 
-    def call(self, *leaves):
-        if self._call is None:
+    def call(self, device, *leaves):
+        """The program on `leaves`, all committed to `device`."""
+        fn = self._calls.get(device)
+        if fn is None:
             with self._first:
-                if self._call is None:
-                    self._call = self._compile(leaves)
-        return self._call(*leaves)
+                fn = self._calls.get(device)
+                if fn is None:
+                    fn = self._calls[device] = self._compile(leaves, write=not self._calls)
+        return fn(*leaves)
 
 
-def _load_executable(path: Path):
-    """The deserialised executable at `path`, or `None` (missing or unreadable)."""
+def _default_device():
+    return jax.config.jax_default_device or jax.devices()[0]
+
+
+def _load_executable(path: Path, device):
+    """The executable at `path` deserialised onto `device`, or `None` (missing or
+    unreadable)."""
     from jax._src.lax import linalg
     from jax.experimental import serialize_executable
 
@@ -254,7 +268,9 @@ def _load_executable(path: Path):
     # would run their LAPACK calls on null pointers (a segmentation fault, measured)
     linalg.initialize_lapack()
     try:
-        return serialize_executable.deserialize_and_load(*pickle.loads(path.read_bytes()))
+        blob, in_tree, out_tree = pickle.loads(path.read_bytes())
+        return serialize_executable.deserialize_and_load(blob, in_tree, out_tree, backend=device.client,
+                                                         execution_devices=[device])
     except Exception:  # noqa: BLE001 - damaged or foreign: the traced route
         return None
 
@@ -293,18 +309,14 @@ def _export(fun, args, key, folder):
 def _program(treedef, hlo: Path, content: str, folder, exported=None):
     """The entry of the traced program in file `hlo`, whose text hashes to `content`: its
     executable where one is kept and fits, else the traced program (`exported`, or read
-    from `hlo`), to be compiled."""
-    from jax import export
-
+    from `hlo` at its first call), to be compiled."""
     path = _executable_path(folder, content)
-    executable = _load_executable(path)
+    device = _default_device()
+    executable = _load_executable(path, device)
     if executable is not None and executable.out_tree.num_leaves == treedef.num_leaves:
         STATS["executables_loaded"] += 1
-        return _Entry(treedef, executable=executable)
-    exported = export.deserialize(bytearray(hlo.read_bytes())) if exported is None else exported
-    if treedef.num_leaves != len(exported.out_avals):
-        raise ValueError("the output structure does not fit the program")
-    return _Entry(treedef, exported, path=path)
+        return _Entry(treedef, hlo, path, exported, executable, device)
+    return _Entry(treedef, hlo, path, exported)
 
 
 def _write(path: Path, data: bytes) -> None:
@@ -314,6 +326,8 @@ def _write(path: Path, data: bytes) -> None:
 
 
 def _load(key, folder):
+    from jax import export
+
     hlo, tree, program = (folder / f"{key}.{ext}" for ext in ("hlo", "tree", "program"))
     if (folder / f"{key}.refused").exists():
         return _REFUSED
@@ -321,10 +335,13 @@ def _load(key, folder):
         return None
     try:
         entry = _program(jax.tree.structure(pickle.loads(tree.read_bytes())), hlo, program.read_text(), folder)
+        if not entry._calls:  # the traced program, to be compiled: read it now
+            entry._exported = export.deserialize(bytearray(hlo.read_bytes()))
+            if entry.treedef.num_leaves != len(entry._exported.out_avals):
+                return None
+            STATS["loaded"] += 1
     except Exception:  # noqa: BLE001 - a damaged file: export again
         return None
-    if entry._exported is not None:
-        STATS["loaded"] += 1
     return entry
 
 
@@ -348,15 +365,15 @@ def _entry(fun, args, key):
 
 
 def _committed(leaves):
-    """`leaves` all committed to one device (the one they are on, else the default),
-    or `None` if they are on several: a jitted exported call compiles again when the
-    mix of committed and uncommitted arguments changes (measured: the continuation step,
-    12 s, twice)."""
+    """`(leaves, device)`: `leaves` all committed to one device (the one they are on, else
+    the default), or `None` if they are on several: a jitted exported call compiles again
+    when the mix of committed and uncommitted arguments changes (measured: the
+    continuation step, 12 s, twice)."""
     devices = {d for v in leaves if isinstance(v, jax.Array) and v.committed for d in v.devices()}
     if len(devices) > 1:
         return None
-    device = devices.pop() if devices else (jax.config.jax_default_device or jax.devices()[0])
-    return jax.device_put(leaves, device)
+    device = devices.pop() if devices else _default_device()
+    return jax.device_put(leaves, device), device
 
 
 def export_jit(fun):
@@ -390,11 +407,12 @@ def export_jit(fun):
         if entry is _REFUSED:
             STATS["fallback_calls"] += 1
             return jitted(*args)
-        leaves = _committed([v for v in jax.tree.leaves(args) if eqx.is_array(v)])
-        if leaves is None:  # arrays on several devices: the plain route decides
+        committed = _committed([v for v in jax.tree.leaves(args) if eqx.is_array(v)])
+        if committed is None:  # arrays on several devices: the plain route decides
             STATS["fallback_calls"] += 1
             return jitted(*args)
-        return jax.tree.unflatten(entry.treedef, entry.call(*leaves))
+        leaves, device = committed
+        return jax.tree.unflatten(entry.treedef, entry.call(device, *leaves))
 
     wrapper.plain = jitted
     return wrapper

@@ -244,6 +244,36 @@ def test_a_process_that_only_loads_executables_runs_their_lapack_calls(tmp_path)
     assert second["u"] == first["u"]  # the same programs: the same branch bit for bit
 
 
+#: two host devices: a program kept from the first device is called with arrays on the
+#: second one (its own compilation there), in this process and in a new one that loads it
+_TWO_DEVICES = r"""
+import json, os
+os.environ["XLA_FLAGS"] = os.environ.get("XLA_FLAGS", "") + " --xla_force_host_platform_device_count=2"
+import jax, jax.numpy as jnp
+import bistrip_jax
+from bistrip_jax import _export_cache as ec
+g = ec.export_jit(lambda x, n: jnp.linalg.solve(x + n * jnp.eye(3), jnp.ones(3)))
+a = jnp.diag(jnp.arange(1.0, 4.0))
+out = {}
+for d in jax.devices():
+    y = g(jax.device_put(a, d), 2)
+    out[str(d.id)] = dict(y=y.tolist(), on=[e.id for e in y.devices()])
+print(json.dumps(dict(out=out, devices=len(jax.devices()), stats=ec.STATS)))
+"""
+
+
+def test_a_kept_program_runs_on_the_device_its_arguments_are_on(tmp_path):
+    cache = tmp_path / "cache"
+    first = _new_python(_TWO_DEVICES, tmp_path, BISTRIP_JAX_CACHE=str(cache))
+    second = _new_python(_TWO_DEVICES, tmp_path, BISTRIP_JAX_CACHE=str(cache))
+    assert first["devices"] == 2 and first["stats"]["executables_written"] == 1
+    assert second["stats"]["executables_loaded"] == 1 and second["stats"]["executables_written"] == 0
+    for got in (first, second):
+        for d in ("0", "1"):
+            assert got["out"][d]["on"] == [int(d)]
+            np.testing.assert_allclose(got["out"][d]["y"], [1 / 3, 1 / 4, 1 / 5], rtol=1e-15)
+
+
 def test_bistrip_jax_cache_off_turns_both_caches_off(tmp_path):
     got = _new_python(_ONE_SOLVE, tmp_path, BISTRIP_JAX_CACHE="off")
     assert got["cache"] is None and got["exported"] is None
