@@ -12,12 +12,13 @@ the output's tree structure).  A later process loads it and calls it: no tracing
 lowering of the function.
 
 Beside each traced program, the compiled one (`jax.experimental.serialize_executable`),
-keyed by the traced program's text (without its source locations) and by what the
-executable depends on beyond it (the compiler options, ``XLA_FLAGS``, the device kind, the
-platform version, the CPU's instruction sets): a later process deserialises it and calls
-it, with no lowering of the traced program and no look-up in JAX's persistent cache, and a
-program traced again after a change of the package's source finds the executable of the
-same program.  Only a program compiled in this process is written: an executable that
+keyed by the traced program's bytes (each operation located by its innermost frame only,
+so that the program traced from another call site is the same) and by what the executable
+depends on beyond them (the compiler options, ``XLA_FLAGS``, the device kind, the platform
+version, the CPU's instruction sets): a later process deserialises it and calls it, with
+no lowering of the traced program and no look-up in JAX's persistent cache, and a program
+traced again after a change of the package's source that left it as it was finds its
+executable.  Only a program compiled in this process is written: an executable that
 JAX's persistent cache returned does not serialise whole (jax 0.10.2: its copy runs into
 ``Function ... not found``).
 
@@ -37,7 +38,6 @@ import functools
 import hashlib
 import os
 import pickle
-import re
 import threading
 import types
 from pathlib import Path
@@ -45,6 +45,7 @@ from pathlib import Path
 import equinox as eqx
 import jax
 import numpy as np
+from jax._src import config as jax_config
 
 #: XLA options of every program compiled through :func:`export_jit`: no loop-invariant code
 #: motion.  Its analysis of the trip counts of nested while loops (the continuation step
@@ -125,13 +126,8 @@ def _machine() -> str:
     return h.hexdigest()[:16]
 
 
-_LOCATION = re.compile(r'^#loc\d* = .*$| loc\((#loc\d*|"[^"]*")\)', re.MULTILINE)
-
-
-def _content(exported) -> str:
-    """Hash of a traced program's text without its source locations (the Python
-    tracebacks of its trace: the same program traced from another line is the same)."""
-    return hashlib.sha256(_LOCATION.sub("", exported.mlir_module()).encode()).hexdigest()[:40]
+def _content(serialized: bytes) -> str:
+    return hashlib.sha256(serialized).hexdigest()[:40]
 
 
 def _executable_path(folder: Path, content: str) -> Path:
@@ -292,15 +288,19 @@ def _export(fun, args, key, folder):
 
     specs = [jax.ShapeDtypeStruct(v.shape, v.dtype, weak_type=bool(getattr(v, "weak_type", False)))
              for v in leaves]
-    exported = export.export(jax.jit(flat))(*specs)
+    # each operation located by its innermost frame only (no traceback of the call): the
+    # same program traced from another call site has the same bytes, and so its executable
+    with jax_config.include_full_tracebacks_in_locations(False), jax_config.traceback_in_locations_limit(0):
+        exported = export.export(jax.jit(flat))(*specs)
     out_def = holder[-1]
     template = jax.tree.unflatten(out_def, [0] * out_def.num_leaves)
     blob = pickle.dumps(template)
     if jax.tree.structure(pickle.loads(blob)) != out_def:
         raise _Unkeyable("output structure does not survive pickling")
-    content = _content(exported)
+    hlo = bytes(exported.serialize())
+    content = _content(hlo)
     _write(folder / f"{key}.tree", blob)
-    _write(folder / f"{key}.hlo", bytes(exported.serialize()))
+    _write(folder / f"{key}.hlo", hlo)
     _write(folder / f"{key}.program", content.encode())
     STATS["exported"] += 1
     return _program(out_def, folder / f"{key}.hlo", content, folder, exported)
