@@ -635,6 +635,21 @@ def follow_branch(bp: BranchPointInfo, params: RingParameters, shooting: Shootin
     return _ring_branch(bp, [(prob, b, i > 0) for i, (prob, b) in enumerate(pieces)])
 
 
+def prepare_continuation(params: RingParameters, shooting: Shooting, algorithm, refine: Shooting | None = None,
+                         linear_solver: str = "auto") -> None:
+    """Compile (or load) the continuation step that :func:`follow_branch` (uniform mesh)
+    runs with these settings, by a start solve on the circle at `params.beta_n` (a point
+    of the trivial branch: it converges at once).  The step's program does not depend on
+    the family, the point or the refined discretisation's `pieces` (all traced), so a
+    caller can compile it beside other work: the diagram does it while it finds the
+    circle's bifurcation points (``docs/profile.md``)."""
+    problem = ring_problem(params, shooting, "ridge", mu_stop=MU_STOP if refine is None else MU_REFINE,
+                           linear_solver=linear_solver)
+    z, dz = _circle_unknowns(params, shooting)
+    continue_branch(problem, z, params.beta_n, algorithm, tangent0=np.concatenate([np.asarray(dz), [1.0]]),
+                    max_points=1)
+
+
 def _switch_failure(br: Branch, amplitudes, params: RingParameters) -> str:
     """The end reason of a branch that did not start; where the switch's first solve did not
     converge or its guess was not finite, with the amplitudes tried and the measured

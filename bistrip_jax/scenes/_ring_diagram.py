@@ -68,6 +68,7 @@ from ._ring import (
     circle_bifurcations,
     default_algorithm,
     follow_branch,
+    prepare_continuation,
 )
 
 FAMILIES = ("ridge", "centerline")
@@ -662,19 +663,20 @@ class _Job:
             self.log(f"circle: no stable interval around beta0 ({e})")
             return None
 
-    def run(self, bps, workers):
+    def run(self, bps, workers, interval=None):
         """`([(branch, stability)], circle_interval)`: every branch point's job, in the order
         of `bps`, on `workers` threads, while this thread warms up the stability and finds
-        the circle's stable interval.  An exception here (Ctrl-C) or in a worker stops
-        every worker at its next point; the pieces finished by then are in the store."""
+        the circle's stable interval (or takes it from `interval()`, which waits for the
+        thread that finds it).  An exception here (Ctrl-C) or in a worker stops every
+        worker at its next point; the pieces finished by then are in the store."""
         with ThreadPoolExecutor(max_workers=workers, thread_name_prefix="branch") as pool:
             self.pool = pool
             futures = [pool.submit(self, i, bp) for i, bp in enumerate(bps)]
             try:
                 if bps and self.settings.grid is not None and not self.stability_stored(bps):
                     self.warm_up_stability()
-                interval = self.circle_interval()
-                return [f.result() for f in futures], interval
+                found = self.circle_interval() if interval is None else interval()
+                return [f.result() for f in futures], found
             except BaseException:
                 self.cancel.set()
                 self.warmed.set()
@@ -683,6 +685,42 @@ class _Job:
                 raise
             finally:
                 self.pool = None  # a worker still running shares with nobody
+
+
+def _side_work(job: "_Job", store):
+    """A thread that, while the calling thread finds the circle's bifurcation points (on
+    one core), compiles (or loads) the branches' continuation step
+    (:func:`prepare_continuation`; not where every branch is in the store, nor on the
+    adaptive mesh, whose steps run on meshes of their own; a failure there is left to the
+    branches, which then compile the step themselves), then finds the circle's stable
+    interval (:meth:`_Job.circle_interval`), which the diagram reports at its end."""
+    params, settings = job.params, job.settings
+    names = [f"{family}_n{int(n)}" for n in settings.ns for family in settings.families]
+    continued = settings.mesh is None and not (store is not None and all(
+        store.load(name, job.record) is not None for name in names))
+    out = {}
+
+    def run():
+        if continued:
+            try:
+                prepare_continuation(params, settings.shooting, job.algorithm, refine=settings.refine)
+            except Exception:  # noqa: BLE001 - the branches compile the step themselves
+                pass
+        try:
+            out["interval"] = job.circle_interval()
+        except BaseException as e:  # noqa: BLE001 - handed to the thread that waits for it
+            out["error"] = e
+
+    thread = threading.Thread(target=run, name="side-work", daemon=True)
+    thread.start()
+
+    def interval():
+        thread.join()
+        if "error" in out:
+            raise out["error"]
+        return out["interval"]
+
+    return interval
 
 
 def ring_diagram(params: RingParameters, settings: DiagramSettings, *, store: DiagramStore | None = None,
@@ -713,16 +751,18 @@ def ring_diagram(params: RingParameters, settings: DiagramSettings, *, store: Di
     t0 = time.time()
     bounds = tuple(float(b) for b in settings.beta_n_bounds)
     ns = tuple(int(n) for n in settings.ns)
+    algorithm = default_algorithm(settings.shooting, detection=dict(branch_points=False), max_points=settings.max_points)
+    timings = {}
+    job = _Job(params, settings, algorithm, store, progress, log, timings)
+    interval = _side_work(job, store)
     log(f"circle: bifurcation points for n = {list(ns)} in beta_n {bounds}")
     bps = circle_bifurcations(params, settings.shooting, bounds, ns=ns, families=settings.families)
-    timings = {"circle": time.time() - t0}
+    timings["circle"] = time.time() - t0
     for bp in bps:
         log(f"  {bp.family} n={bp.n} at beta_n = {bp.beta_n:.10f} (null dim {bp.null_dim})")
-    algorithm = default_algorithm(settings.shooting, detection=dict(branch_points=False), max_points=settings.max_points)
-    job = _Job(params, settings, algorithm, store, progress, log, timings)
     workers = _workers(settings.workers, len(bps))
     t = time.time()
-    results, interval = job.run(bps, workers)
+    results, interval = job.run(bps, workers, interval)
     timings["branches_wall"] = time.time() - t
     return RingDiagram(params=params, settings=settings, bifurcations=bps, branches=[b for b, _ in results],
                        stability=[s for _, s in results], circle_stable_interval=interval, workers=workers,
