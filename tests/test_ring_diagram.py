@@ -109,6 +109,34 @@ def test_diagram_through_the_library_resumes_from_its_store():
     assert s1 == s2
 
 
+def test_the_step_compiles_once_beside_the_circle_and_the_branches_run_it():
+    """The continuation step compiles on the side thread while the calling thread finds the
+    circle's bifurcation points (`prepare_continuation`), and both branches, on two
+    workers, run that program: across the diagram `_step` compiles once, on that thread
+    (a discretisation no other test of this file uses, so that it compiles here; the tests
+    run without the caches, where nothing else keeps two threads from compiling it at once)."""
+    import jax
+
+    compiled = []
+
+    def listener(event, duration, **kw):
+        if event == "/jax/core/compile/backend_compile_duration" and kw.get("fun_name") == "jit(_step)":
+            compiled.append(threading.current_thread().name)
+
+    shooting, _ = diagram_shootings(segments=12, refine_steps=0)
+    settings = _settings(families=("ridge", "centerline"), shooting=shooting, max_points=3, stability_grid=0,
+                         workers=2)
+    jax.monitoring.register_event_duration_secs_listener(listener)
+    try:
+        d = ring_diagram(PARAMS, settings)
+    finally:
+        jax.monitoring.unregister_event_duration_listener(listener)
+    assert [len(b.beta_n) for b in d.branches] == [3, 3]
+    assert compiled == ["side-work"]
+    # the circle's stable interval, found on that thread too, is not computed without a grid
+    assert d.circle_stable_interval is None
+
+
 @pytest.mark.slow  # a second diagram compiled: ~15 s on 2 cores
 def test_ctrl_c_stops_the_worker_at_its_next_point():
     """Ctrl-C (SIGINT to the main thread) once the branch has its first point: the call

@@ -14,9 +14,11 @@ r"""The bifurcation diagram of the closed ring as one call (fig. `PhaseDiagram`,
    (:func:`stability.circle_stable_interval`).
 
 The branches are independent: each one, then its stability, runs on a worker thread
-(`workers`, 0: one per CPU, at most one per branch), the circle's stable interval
-meanwhile on the calling thread; a worker done with its own branch takes part of another
-branch's stability (its points on the other discretisation).  JAX runs compiled code outside the GIL, so on 2 cores
+(`workers`, 0: one per CPU, at most one per branch); a worker done with its own branch
+takes part of another branch's stability (its points on the other discretisation).  A
+side thread compiles (or loads) the continuation step while the calling thread finds the
+circle's bifurcation points in step 1, then finds the circle's stable interval; the
+calling thread meanwhile compiles the stability's polish.  JAX runs compiled code outside the GIL, so on 2 cores
 two branches take about as long as the longer one, and the results are the same bit for
 bit as with one worker.  A `KeyboardInterrupt` (Ctrl-C) stops every worker at its next
 point.
@@ -541,6 +543,9 @@ class _Job:
         #: compiled) or is done: the other workers wait for it instead of compiling the
         #: same step a second time in parallel
         self.warmed = threading.Event()
+        #: set once the side thread has compiled the continuation step (or will not): the
+        #: first worker waits for it, so that no route compiles the step twice at once
+        self.prepared = threading.Event()
         self.cancel = threading.Event()
         self.pool = None
 
@@ -624,8 +629,7 @@ class _Job:
         return stab
 
     def __call__(self, position, bp):
-        if position > 0:
-            self.warmed.wait()
+        self.prepared.wait() if position == 0 else self.warmed.wait()
         self._check()
         name = f"{bp.family}_n{bp.n}"
         try:
@@ -679,6 +683,7 @@ class _Job:
                 return [f.result() for f in futures], found
             except BaseException:
                 self.cancel.set()
+                self.prepared.set()
                 self.warmed.set()
                 for f in futures:
                     f.cancel()
@@ -701,11 +706,13 @@ def _side_work(job: "_Job", store):
     out = {}
 
     def run():
-        if continued:
-            try:
+        try:
+            if continued:
                 prepare_continuation(params, settings.shooting, job.algorithm, refine=settings.refine)
-            except Exception:  # noqa: BLE001 - the branches compile the step themselves
-                pass
+        except Exception:  # noqa: BLE001 - the branches compile the step themselves
+            pass
+        finally:
+            job.prepared.set()
         try:
             out["interval"] = job.circle_interval()
         except BaseException as e:  # noqa: BLE001 - handed to the thread that waits for it
