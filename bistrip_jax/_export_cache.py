@@ -9,8 +9,18 @@ program up: for the diagram job that is about 15 s of a warm run (measured,
 (arrays traced, everything else static) and, once :func:`enable` has named a folder,
 stores each traced program there with `jax.export` (StableHLO, plus a pickled template of
 the output's tree structure).  A later process loads it and calls it: no tracing, no
-lowering of the function; the compiled program then comes from the persistent
-compilation cache.
+lowering of the function.
+
+Beside each traced program, the compiled one (`jax.experimental.serialize_executable`),
+keyed by the traced program's bytes (each operation located by its innermost frame only,
+so that the program traced from another call site is the same) and by what the executable
+depends on beyond them (the compiler options, ``XLA_FLAGS``, the device kind, the platform
+version, the CPU's instruction sets): a later process deserialises it and calls it, with
+no lowering of the traced program and no look-up in JAX's persistent cache, and a program
+traced again after a change of the package's source that left it as it was finds its
+executable.  Only a program compiled in this process is written: an executable that
+JAX's persistent cache returned does not serialise whole (jax 0.10.2: its copy runs into
+``Function ... not found``).
 
 The key of a program is everything that can change it: the function (module, name,
 code), every static argument (recursively: module fields, functions and their closures,
@@ -35,6 +45,7 @@ from pathlib import Path
 import equinox as eqx
 import jax
 import numpy as np
+from jax._src import config as jax_config
 
 #: XLA options of every program compiled through :func:`export_jit`: no loop-invariant code
 #: motion.  Its analysis of the trip counts of nested while loops (the continuation step
@@ -50,7 +61,17 @@ _LOCKS: dict = {}
 _LOCK = threading.Lock()
 _REFUSED = object()
 #: counters (tests, benchmarks): programs exported, loaded from disk, calls on the plain route
-STATS = {"exported": 0, "loaded": 0, "fallback_calls": 0, "refused": 0}
+STATS = {"exported": 0, "loaded": 0, "executables_written": 0, "executables_loaded": 0,
+         "fallback_calls": 0, "refused": 0}
+_CACHE_HIT = threading.local()  # .hit: JAX's persistent cache answered this thread's last compilation
+
+
+def _on_event(event, **kwargs):
+    if event == "/jax/compilation_cache/cache_hits":
+        _CACHE_HIT.hit = True
+
+
+jax.monitoring.register_event_listener(_on_event)
 
 
 class _Unkeyable(Exception):
@@ -87,6 +108,30 @@ def _salt() -> str:
             h.update(f"{dist}=none".encode())
     h.update(f"{jax.default_backend()} x64={jax.config.jax_enable_x64}".encode())
     return h.hexdigest()
+
+
+@functools.lru_cache(maxsize=1)
+def _machine() -> str:
+    """Hash of what a compiled program depends on beyond its trace (module docstring)."""
+    device = jax.devices()[0]
+    h = hashlib.sha256(repr((COMPILER_OPTIONS, os.environ.get("XLA_FLAGS", ""), device.platform,
+                             device.device_kind, device.client.platform_version)).encode())
+    try:
+        with open("/proc/cpuinfo") as f:
+            h.update(next((line for line in f if line.startswith("flags")), "").encode())
+    except OSError:
+        import platform
+
+        h.update(platform.processor().encode())
+    return h.hexdigest()[:16]
+
+
+def _content(serialized: bytes) -> str:
+    return hashlib.sha256(serialized).hexdigest()[:40]
+
+
+def _executable_path(folder: Path, content: str) -> Path:
+    return folder / f"{content}.{_machine()}.xla"
 
 
 def _describe(obj, out: list) -> None:
@@ -156,23 +201,74 @@ def _key(fun, args) -> str:
 
 
 class _Entry:
-    """A traced program and its output structure; the first call compiles it (or loads it
-    from the persistent cache) while other threads wait for it, instead of compiling the
-    same program at the same time (the diagram's two branch threads share programs)."""
+    """A program and its output structure, and its callable on each device: the kept
+    executable (deserialised onto the default device), or the traced program compiled
+    there (or loaded from JAX's persistent cache) at the device's first call, which writes
+    the executable to `path` for the first device; other threads wait for that call
+    instead of compiling the same program at the same time (the diagram's two branch
+    threads share programs)."""
 
-    def __init__(self, exported, treedef):
-        self._call = jax.jit(exported.call, compiler_options=COMPILER_OPTIONS)
+    def __init__(self, treedef, hlo: Path, path: Path, exported=None, executable=None, device=None):
         self.treedef = treedef
+        self._hlo, self._path, self._exported = hlo, path, exported
+        self._calls = {} if executable is None else {device: executable}
         self._first = threading.Lock()
-        self._ready = False
 
-    def call(self, *leaves):
-        if not self._ready:
+    def _compile(self, leaves, write: bool):
+        from jax import export
+
+        if self._exported is None:
+            self._exported = export.deserialize(bytearray(self._hlo.read_bytes()))
+        exported = self._exported
+
+        def exported_program(*xs):  # named apart from plain `jit(call)` programs: JAX's
+            return exported.call(*xs)  # cache holds this name only beside an executable
+
+        _CACHE_HIT.hit = False
+        compiled = jax.jit(exported_program, compiler_options=COMPILER_OPTIONS).lower(*leaves).compile()
+        if write and not _CACHE_HIT.hit:  # compiled here: its executable serialises whole
+            from jax.experimental import serialize_executable
+
+            try:
+                _write(self._path, pickle.dumps(serialize_executable.serialize(compiled)))
+                STATS["executables_written"] += 1
+            except Exception:  # noqa: BLE001 - not serialisable here: the traced route stays
+                pass
+        return compiled
+
+    def call(self, device, *leaves):
+        """The program on `leaves`, all committed to `device`."""
+        fn = self._calls.get(device)
+        if fn is None:
             with self._first:
-                out = self._call(*leaves)
-                self._ready = True
-                return out
-        return self._call(*leaves)
+                fn = self._calls.get(device)
+                if fn is None:
+                    fn = self._calls[device] = self._compile(leaves, write=not self._calls)
+        return fn(*leaves)
+
+
+def _default_device():
+    return jax.config.jax_default_device or jax.devices()[0]
+
+
+def _load_executable(path: Path, device):
+    """The executable at `path` deserialised onto `device`, or `None` (missing or
+    unreadable)."""
+    from jax._src.lax import linalg
+    from jax.experimental import serialize_executable
+
+    if not path.exists():
+        return None
+    # the LAPACK kernels' addresses, which jaxlib sets up at the first lowering of a LAPACK
+    # call (and `jax.export`'s call at every load): a process that only loads executables
+    # would run their LAPACK calls on null pointers (a segmentation fault, measured)
+    linalg.initialize_lapack()
+    try:
+        blob, in_tree, out_tree = pickle.loads(path.read_bytes())
+        return serialize_executable.deserialize_and_load(blob, in_tree, out_tree, backend=device.client,
+                                                         execution_devices=[device])
+    except Exception:  # noqa: BLE001 - damaged or foreign: the traced route
+        return None
 
 
 def _export(fun, args, key, folder):
@@ -192,16 +288,35 @@ def _export(fun, args, key, folder):
 
     specs = [jax.ShapeDtypeStruct(v.shape, v.dtype, weak_type=bool(getattr(v, "weak_type", False)))
              for v in leaves]
-    exported = export.export(jax.jit(flat))(*specs)
+    # each operation located by its innermost frame only (no traceback of the call): the
+    # same program traced from another call site has the same bytes, and so its executable
+    with jax_config.include_full_tracebacks_in_locations(False), jax_config.traceback_in_locations_limit(0):
+        exported = export.export(jax.jit(flat))(*specs)
     out_def = holder[-1]
     template = jax.tree.unflatten(out_def, [0] * out_def.num_leaves)
     blob = pickle.dumps(template)
     if jax.tree.structure(pickle.loads(blob)) != out_def:
         raise _Unkeyable("output structure does not survive pickling")
+    hlo = bytes(exported.serialize())
+    content = _content(hlo)
     _write(folder / f"{key}.tree", blob)
-    _write(folder / f"{key}.hlo", bytes(exported.serialize()))
+    _write(folder / f"{key}.hlo", hlo)
+    _write(folder / f"{key}.program", content.encode())
     STATS["exported"] += 1
-    return _Entry(exported, out_def)
+    return _program(out_def, folder / f"{key}.hlo", content, folder, exported)
+
+
+def _program(treedef, hlo: Path, content: str, folder, exported=None):
+    """The entry of the traced program in file `hlo`, whose text hashes to `content`: its
+    executable where one is kept and fits, else the traced program (`exported`, or read
+    from `hlo` at its first call), to be compiled."""
+    path = _executable_path(folder, content)
+    device = _default_device()
+    executable = _load_executable(path, device)
+    if executable is not None and executable.out_tree.num_leaves == treedef.num_leaves:
+        STATS["executables_loaded"] += 1
+        return _Entry(treedef, hlo, path, exported, executable, device)
+    return _Entry(treedef, hlo, path, exported)
 
 
 def _write(path: Path, data: bytes) -> None:
@@ -213,20 +328,21 @@ def _write(path: Path, data: bytes) -> None:
 def _load(key, folder):
     from jax import export
 
-    hlo, tree = folder / f"{key}.hlo", folder / f"{key}.tree"
+    hlo, tree, program = (folder / f"{key}.{ext}" for ext in ("hlo", "tree", "program"))
     if (folder / f"{key}.refused").exists():
         return _REFUSED
-    if not (hlo.exists() and tree.exists()):
+    if not (hlo.exists() and tree.exists() and program.exists()):
         return None
     try:
-        exported = export.deserialize(bytearray(hlo.read_bytes()))
-        treedef = jax.tree.structure(pickle.loads(tree.read_bytes()))
+        entry = _program(jax.tree.structure(pickle.loads(tree.read_bytes())), hlo, program.read_text(), folder)
+        if not entry._calls:  # the traced program, to be compiled: read it now
+            entry._exported = export.deserialize(bytearray(hlo.read_bytes()))
+            if entry.treedef.num_leaves != len(entry._exported.out_avals):
+                return None
+            STATS["loaded"] += 1
     except Exception:  # noqa: BLE001 - a damaged file: export again
         return None
-    if treedef.num_leaves != len(exported.out_avals):
-        return None
-    STATS["loaded"] += 1
-    return _Entry(exported, treedef)
+    return entry
 
 
 def _entry(fun, args, key):
@@ -249,15 +365,15 @@ def _entry(fun, args, key):
 
 
 def _committed(leaves):
-    """`leaves` all committed to one device (the one they are on, else the default),
-    or `None` if they are on several: a jitted exported call compiles again when the
-    mix of committed and uncommitted arguments changes (measured: the continuation step,
-    12 s, twice)."""
+    """`(leaves, device)`: `leaves` all committed to one device (the one they are on, else
+    the default), or `None` if they are on several: a jitted exported call compiles again
+    when the mix of committed and uncommitted arguments changes (measured: the
+    continuation step, 12 s, twice)."""
     devices = {d for v in leaves if isinstance(v, jax.Array) and v.committed for d in v.devices()}
     if len(devices) > 1:
         return None
-    device = devices.pop() if devices else (jax.config.jax_default_device or jax.devices()[0])
-    return jax.device_put(leaves, device)
+    device = devices.pop() if devices else _default_device()
+    return jax.device_put(leaves, device), device
 
 
 def export_jit(fun):
@@ -291,11 +407,12 @@ def export_jit(fun):
         if entry is _REFUSED:
             STATS["fallback_calls"] += 1
             return jitted(*args)
-        leaves = _committed([v for v in jax.tree.leaves(args) if eqx.is_array(v)])
-        if leaves is None:  # arrays on several devices: the plain route decides
+        committed = _committed([v for v in jax.tree.leaves(args) if eqx.is_array(v)])
+        if committed is None:  # arrays on several devices: the plain route decides
             STATS["fallback_calls"] += 1
             return jitted(*args)
-        return jax.tree.unflatten(entry.treedef, entry.call(*leaves))
+        leaves, device = committed
+        return jax.tree.unflatten(entry.treedef, entry.call(device, *leaves))
 
     wrapper.plain = jitted
     return wrapper
