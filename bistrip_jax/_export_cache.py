@@ -14,8 +14,8 @@ lowering of the function.
 Beside each traced program, the compiled one (`jax.experimental.serialize_executable`),
 keyed by the traced program's bytes (each operation located by its innermost frame only,
 so that the program traced from another call site is the same) and by what the executable
-depends on beyond them (the compiler options, ``XLA_FLAGS``, the device kind, the platform
-version, the CPU's instruction sets): a later process deserialises it and calls it, with
+depends on beyond them (the versions of jax and jaxlib, the compiler options,
+``XLA_FLAGS``, the device kind, the platform version, the CPU's instruction sets): a later process deserialises it and calls it, with
 no lowering of the traced program and no look-up in JAX's persistent cache, and a program
 traced again after a change of the package's source that left it as it was finds its
 executable.  Only a program compiled in this process is written: an executable that
@@ -112,9 +112,19 @@ def _salt() -> str:
 
 @functools.lru_cache(maxsize=1)
 def _machine() -> str:
-    """Hash of what a compiled program depends on beyond its trace (module docstring)."""
+    """Hash of what a compiled program depends on beyond its trace (module docstring):
+    the versions of jax and jaxlib (the CPU client's `platform_version` is only
+    ``"cpu"``), the compiler options, ``XLA_FLAGS``, the device and the CPU's flags."""
+    from importlib.metadata import PackageNotFoundError, version
+
+    versions = []
+    for dist in ("jax", "jaxlib"):
+        try:
+            versions.append(version(dist))
+        except PackageNotFoundError:
+            versions.append(getattr(jax, "__version__", "none"))
     device = jax.devices()[0]
-    h = hashlib.sha256(repr((COMPILER_OPTIONS, os.environ.get("XLA_FLAGS", ""), device.platform,
+    h = hashlib.sha256(repr((versions, COMPILER_OPTIONS, os.environ.get("XLA_FLAGS", ""), device.platform,
                              device.device_kind, device.client.platform_version)).encode())
     try:
         with open("/proc/cpuinfo") as f:

@@ -111,6 +111,25 @@ def test_the_compiled_program_is_loaded_in_place_of_the_traced_one_and_equals_th
     assert ec.STATS["executables_loaded"] == before["executables_loaded"] + 3
 
 
+def test_the_executable_s_key_changes_with_what_it_depends_on_beyond_the_program(monkeypatch):
+    """Another jaxlib (whose CPU client names its platform version only "cpu"), other XLA
+    flags or compiler options: another executable file for the same traced program."""
+    import importlib.metadata
+
+    base = ec._machine.__wrapped__()
+    real = importlib.metadata.version
+    monkeypatch.setattr(importlib.metadata, "version", lambda d: "0.0.0" if d == "jaxlib" else real(d))
+    assert ec._machine.__wrapped__() != base
+    monkeypatch.setattr(importlib.metadata, "version", real)
+    flags = os.environ.get("XLA_FLAGS")
+    monkeypatch.setenv("XLA_FLAGS", (flags or "") + " --xla_cpu_enable_fast_math=false")
+    assert ec._machine.__wrapped__() != base
+    monkeypatch.setenv("XLA_FLAGS", flags) if flags is not None else monkeypatch.delenv("XLA_FLAGS")
+    assert ec._machine.__wrapped__() == base
+    monkeypatch.setattr(ec, "COMPILER_OPTIONS", {})
+    assert ec._machine.__wrapped__() != base
+
+
 def test_an_executable_from_jax_s_persistent_cache_is_not_written(folder, monkeypatch):
     """JAX's cache answers the compilation (its event, as `compiler.py` records it): that
     executable does not serialise whole, so none is written and the traced program stays."""
