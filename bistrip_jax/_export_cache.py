@@ -231,9 +231,12 @@ class _Entry:
             self._exported = export.deserialize(bytearray(self._hlo.read_bytes()))
         exported = self._exported
 
-        def exported_program(*xs):  # named apart from plain `jit(call)` programs: JAX's
-            return exported.call(*xs)  # cache holds this name only beside an executable
+        def exported_program(*xs):
+            return exported.call(*xs)
 
+        # named by the executable's key: JAX's cache holds this name only beside an
+        # executable of that key (so a new key is a miss there too, and gets written)
+        exported_program.__name__ = exported_program.__qualname__ = f"exported_{_machine()}"
         _CACHE_HIT.hit = False
         compiled = jax.jit(exported_program, compiler_options=COMPILER_OPTIONS).lower(*leaves).compile()
         if write and not _CACHE_HIT.hit:  # compiled here: its executable serialises whole
