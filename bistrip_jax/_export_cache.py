@@ -320,15 +320,24 @@ def _export(fun, args, key, folder):
 
 
 def _program(treedef, hlo: Path, content: str, folder, exported=None):
-    """The entry of the traced program in file `hlo`, whose text hashes to `content`: its
+    """The entry of the traced program in file `hlo`, whose bytes hash to `content`: its
     executable where one is kept and fits, else the traced program (`exported`, or read
-    from `hlo` at its first call), to be compiled."""
+    from `hlo`), to be compiled.
+
+    **Raises:** `ValueError` where the program read from `hlo` does not fit `treedef`."""
+    from jax import export
+
     path = _executable_path(folder, content)
     device = _default_device()
     executable = _load_executable(path, device)
     if executable is not None and executable.out_tree.num_leaves == treedef.num_leaves:
         STATS["executables_loaded"] += 1
         return _Entry(treedef, hlo, path, exported, executable, device)
+    if exported is None:
+        exported = export.deserialize(bytearray(hlo.read_bytes()))
+        if treedef.num_leaves != len(exported.out_avals):
+            raise ValueError("the traced program does not fit its output structure")
+        STATS["loaded"] += 1
     return _Entry(treedef, hlo, path, exported)
 
 
@@ -339,23 +348,15 @@ def _write(path: Path, data: bytes) -> None:
 
 
 def _load(key, folder):
-    from jax import export
-
     hlo, tree, program = (folder / f"{key}.{ext}" for ext in ("hlo", "tree", "program"))
     if (folder / f"{key}.refused").exists():
         return _REFUSED
     if not (hlo.exists() and tree.exists() and program.exists()):
         return None
     try:
-        entry = _program(jax.tree.structure(pickle.loads(tree.read_bytes())), hlo, program.read_text(), folder)
-        if not entry._calls:  # the traced program, to be compiled: read it now
-            entry._exported = export.deserialize(bytearray(hlo.read_bytes()))
-            if entry.treedef.num_leaves != len(entry._exported.out_avals):
-                return None
-            STATS["loaded"] += 1
+        return _program(jax.tree.structure(pickle.loads(tree.read_bytes())), hlo, program.read_text(), folder)
     except Exception:  # noqa: BLE001 - a damaged file: export again
         return None
-    return entry
 
 
 def _entry(fun, args, key):

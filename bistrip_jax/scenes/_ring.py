@@ -615,8 +615,7 @@ def follow_branch(bp: BranchPointInfo, params: RingParameters, shooting: Shootin
     if mesh is not None:
         return _follow_adaptive(bp, params, shooting, refine, algorithm, v, amplitude, beta_n_bounds, callback, mesh,
                                 linear_solver)
-    problem = ring_problem(params, shooting, bp.family, mu_stop=MU_STOP if refine is None else MU_REFINE,
-                           linear_solver=linear_solver)
+    problem = _first_piece_problem(params, shooting, bp.family, refine, linear_solver)
     br, tried = _switch(problem, bp, v, algorithm, amplitude, params, p_bounds=beta_n_bounds, callback=callback)
     if br.num_points == 0:
         return _empty_branch(bp, _switch_failure(br, tried, params))
@@ -635,6 +634,13 @@ def follow_branch(bp: BranchPointInfo, params: RingParameters, shooting: Shootin
     return _ring_branch(bp, [(prob, b, i > 0) for i, (prob, b) in enumerate(pieces)])
 
 
+def _first_piece_problem(params, shooting, family, refine, linear_solver):
+    """The problem of :func:`follow_branch`'s first piece on the uniform mesh (stopped
+    where `|mu|` passes :data:`MU_REFINE` when a `refine` takes over)."""
+    return ring_problem(params, shooting, family, mu_stop=MU_STOP if refine is None else MU_REFINE,
+                        linear_solver=linear_solver)
+
+
 def prepare_continuation(params: RingParameters, shooting: Shooting, algorithm, refine: Shooting | None = None,
                          linear_solver: str = "auto") -> None:
     """Compile (or load) the continuation step that :func:`follow_branch` (uniform mesh)
@@ -643,8 +649,7 @@ def prepare_continuation(params: RingParameters, shooting: Shooting, algorithm, 
     the family, the point or the refined discretisation's `pieces` (all traced), so a
     caller can compile it beside other work: the diagram does it while it finds the
     circle's bifurcation points (``docs/profile.md``)."""
-    problem = ring_problem(params, shooting, "ridge", mu_stop=MU_STOP if refine is None else MU_REFINE,
-                           linear_solver=linear_solver)
+    problem = _first_piece_problem(params, shooting, "ridge", refine, linear_solver)
     z, dz = _circle_unknowns(params, shooting)
     continue_branch(problem, z, params.beta_n, algorithm, tangent0=np.concatenate([np.asarray(dz), [1.0]]),
                     max_points=1)

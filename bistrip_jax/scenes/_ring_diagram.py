@@ -667,19 +667,19 @@ class _Job:
             self.log(f"circle: no stable interval around beta0 ({e})")
             return None
 
-    def run(self, bps, workers, interval=None):
+    def run(self, bps, workers, interval):
         """`([(branch, stability)], circle_interval)`: every branch point's job, in the order
-        of `bps`, on `workers` threads, while this thread warms up the stability and finds
-        the circle's stable interval (or takes it from `interval()`, which waits for the
-        thread that finds it).  An exception here (Ctrl-C) or in a worker stops every
-        worker at its next point; the pieces finished by then are in the store."""
+        of `bps`, on `workers` threads, while this thread warms up the stability, then
+        takes the circle's stable interval from `interval()` (:func:`_side_work`, which
+        waits for the thread that finds it).  An exception here (Ctrl-C) or in a worker
+        stops every worker at its next point; the pieces finished by then are in the store."""
         with ThreadPoolExecutor(max_workers=workers, thread_name_prefix="branch") as pool:
             self.pool = pool
             futures = [pool.submit(self, i, bp) for i, bp in enumerate(bps)]
             try:
                 if bps and self.settings.grid is not None and not self.stability_stored(bps):
                     self.warm_up_stability()
-                found = self.circle_interval() if interval is None else interval()
+                found = interval()
                 return [f.result() for f in futures], found
             except BaseException:
                 self.cancel.set()
