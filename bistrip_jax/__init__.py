@@ -247,6 +247,7 @@ from .scenes import (  # noqa: E402
     RingDiagram as RingDiagram,
     bisecting_frame as bisecting_frame,
     branch_observables as branch_observables,
+    branch_point_states as branch_point_states,
     circle_bifurcations as circle_bifurcations,
     circle_criticality as circle_criticality,
     basin_amplitude as basin_amplitude,

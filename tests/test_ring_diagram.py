@@ -1,5 +1,6 @@
 """`scenes.ring_diagram`: the diagram as a library call (no CLI, no files), its resume from
-a store, its cancellation, and its settings' checks."""
+a store, its cancellation, and its settings' checks; the CLI's pictures of the same small
+diagram (drawn as each branch is handed over)."""
 
 import signal
 import threading
@@ -67,8 +68,16 @@ def test_diagram_through_the_library_resumes_from_its_store():
     takes every piece from the store: no bar opened, no point computed, equal results."""
     store, rec = MemoryStore(), Recorder()
     settings = _settings()
-    d = ring_diagram(PARAMS, settings, store=store, progress=rec, log=rec.log)
+    handed = []  # (thread, branch, the bars opened by then) of every on_branch call
+
+    def on_branch(branch):
+        handed.append((threading.current_thread(), branch, sorted(rec.updates)))
+
+    d = ring_diagram(PARAMS, settings, store=store, progress=rec, log=rec.log, on_branch=on_branch)
     assert [b.name for b in d.branches] == ["ridge_n2"] and d.loaded == ()
+    # the finished branch handed over once, from its worker, before its stability began
+    assert [(b, bars) for _, b, bars in handed] == [(d.branches[0], ["ridge_n2"])]
+    assert handed[0][0] is not threading.current_thread()
     (bp,), (b,), (stab,) = d.bifurcations, d.branches, d.stability
     # the circle's branch point from the exact Jacobian vs the closed form
     # eq:RidgeModeCriterion (Brent's method to 1e-13; both in float64)
@@ -95,9 +104,10 @@ def test_diagram_through_the_library_resumes_from_its_store():
     assert summary["branches"][0]["stability"]["num_unstable"] == stab.num_unstable.tolist()
     assert {"circle", "ridge_n2", "ridge_n2_stability", "branches_wall"} <= set(d.timings)
 
-    again = Recorder()
-    d2 = ring_diagram(PARAMS, settings, store=store, progress=again, log=again.log)
+    again, handed = Recorder(), []
+    d2 = ring_diagram(PARAMS, settings, store=store, progress=again, log=again.log, on_branch=on_branch)
     assert again.updates == {} and d2.loaded == ("ridge_n2", "ridge_n2_stability")
+    assert [b for _, b, _ in handed] == [d2.branches[0]]  # a branch taken from the store is handed over too
     assert "ridge_n2: loaded (finished earlier)" in again.lines
     assert "ridge_n2" not in d2.timings  # nothing followed
     _assert_same_branch(d2.branches[0], b)
@@ -107,6 +117,40 @@ def test_diagram_through_the_library_resumes_from_its_store():
     for k in ("wall_time_s", "timings_s"):
         s1.pop(k), s2.pop(k)
     assert s1 == s2
+
+
+def test_the_cli_draws_each_branch_as_it_is_handed_over_and_raises_a_failed_picture(tmp_path, monkeypatch, capsys):
+    """`bistrip diagram` with pictures on the small diagram above: its branch's pictures
+    (the `beta` profiles, the 3-D picture) are queued when the branch is handed over
+    (`on_branch`, above) and drawn on the drawing thread, like the diagram's; every picture
+    is a PNG listed in `diagram.json`; a picture that fails raises its error from the
+    command instead of leaving a file out (here the 3-D picture, replaced by one that
+    raises)."""
+    import json
+
+    from bistrip_jax import plotting
+    from bistrip_jax.cli import main as cli
+
+    args = ["diagram", "--segments", "16", "--refine-steps", "0", "--max-points", "4", "--families", "ridge",
+            "--stability-grid", "16", "--workers", "1"]
+    drawn = []
+    real = plotting.plot_solution_3d
+    monkeypatch.setattr(plotting, "plot_solution_3d",
+                        lambda *a, **k: drawn.append(threading.current_thread().name) or real(*a, **k))
+    assert cli.main([*args, "--out", str(tmp_path / "d")]) == 0
+    summary = json.loads((tmp_path / "d" / "diagram.json").read_text())
+    names = {"diagram", "beta_profiles_ridge_n2", "solution_ridge_n2"}
+    assert names <= set(summary["files"]) and drawn == ["pictures"]
+    for name in names:
+        assert (tmp_path / "d" / f"{name}.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+
+    def broken(*a, **k):
+        raise RuntimeError("no 3-D picture")
+
+    monkeypatch.setattr(plotting, "plot_solution_3d", broken)
+    with pytest.raises(RuntimeError, match="no 3-D picture"):
+        cli.main([*args, "--out", str(tmp_path / "e")])
+    capsys.readouterr()
 
 
 def test_the_step_compiles_once_beside_the_circle_and_the_branches_run_it():

@@ -226,3 +226,4 @@ def test_the_package_import_leaves_out_plotting_and_the_cli():
         if (isinstance(node, ast.Import) and any(a.name.split(".")[0] == "matplotlib" for a in node.names))
         or (isinstance(node, ast.ImportFrom) and not node.level and (node.module or "").split(".")[0] == "matplotlib"))
     assert matplotlib_users and all(m.startswith(f"{TOP}.plotting") for m in matplotlib_users), matplotlib_users
+

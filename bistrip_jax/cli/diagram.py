@@ -5,7 +5,8 @@ The diagram itself is :func:`bistrip_jax.scenes._ring_diagram.ring_diagram` (the
 bifurcation points, every branch with its folds, the stability of every point, the
 circle's stable interval, worker threads, resume); this command turns the options into
 its :class:`~bistrip_jax.scenes._ring_diagram.DiagramSettings`, gives it a store on disk
-and progress bars, and draws and prints the result.
+and progress bars, draws the pictures (each branch's as soon as that branch is finished,
+on a thread of its own, while the others run) and prints the result.
 
 Files in ``--out``: ``branches/<family>_n<n>.npz`` and ``.csv`` (one per finished branch,
 written as soon as it is finished, ``.json`` last: an interrupted run keeps them and a
@@ -24,15 +25,19 @@ the circle's stable interval.
 """
 
 import csv
+import functools
 import json
 import math
+import os
+import queue
 import threading
 import time
 from pathlib import Path
 
 import numpy as np
 
-from .. import DIAGRAM_SOLVERS, DiagramSettings, MeshAdaptation, RingParameters, diagram_shootings, ring_diagram
+from .. import (DIAGRAM_SOLVERS, DiagramSettings, MeshAdaptation, RingParameters, branch_point_states,
+                 diagram_shootings, ring_diagram)
 from . import _common
 
 #: the columns of ``branches/<name>.csv``
@@ -175,13 +180,20 @@ def run(args) -> int:
     out = _common.ensure_out_dir(args.out)
     folder = _common.ensure_out_dir(out / "branches")
     t0 = time.time()
-    diagram = ring_diagram(params, settings, store=DirectoryStore(folder), progress=_Bars(t0), log=_common.info)
+    drawer = None if args.no_plots else _Drawer(out, params, settings)
+    try:
+        diagram = ring_diagram(params, settings, store=DirectoryStore(folder), progress=_Bars(t0),
+                               log=_common.info, on_branch=None if drawer is None else drawer.branch)
+    except BaseException:  # Ctrl-C or a failure: no picture starts after it
+        if drawer is not None:
+            drawer.close(cancel=True)
+        raise
     summary = diagram.summary(criticality=args.criticality)
     files = {"branches": str(folder)}
-    if not args.no_plots:
+    if drawer is not None:
         t_plots = time.time()
-        files.update(_plots(out, diagram))
-        summary["timings_s"]["plots"] = time.time() - t_plots
+        files.update(drawer.finish(diagram))
+        summary["timings_s"]["plots"] = time.time() - t_plots  # after the diagram: what was left to draw
     summary.update(versions=_common.versions(), files=files, wall_time_s=time.time() - t0)
     _common.write_json(out / "diagram.json", summary)
     if args.json:
@@ -196,27 +208,83 @@ def run(args) -> int:
     return 0
 
 
-def _plots(out, diagram):
-    from ..plotting import close_figure, plot_beta_profiles, plot_ring_diagram, plot_solution_3d
+class _Drawer:
+    """The pictures, drawn on a thread of their own: each branch's as soon as the diagram
+    hands it over (`on_branch`), while the other branches and the stability run (the
+    pictures of a branch need only its points), the diagram's once it is finished.  All of
+    Matplotlib's work happens on that thread (Matplotlib is not thread-safe), with the Agg
+    backend (files only).  The default diagram, warm, ten alternating runs each (2-core AMD
+    EPYC): 9.41 s on average (7.91-11.17) against 10.38 s (8.78-11.90) with every picture
+    drawn after the diagram; what is left to draw then 0.36-0.43 s against 1.1-1.9 s
+    (``docs/profile.md``)."""
 
-    fig = plot_ring_diagram(diagram)
-    fig.savefig(out / "diagram.png", dpi=130)
-    close_figure(fig)
-    files = {"diagram": str(out / "diagram.png")}
-    for b in diagram.branches:
+    def __init__(self, out: Path, params, settings):
+        self.out, self.params, self.settings = out, params, settings
+        self.files, self.error, self.cancelled = {}, None, False
+        self.tasks = queue.Queue()
+        self.thread = threading.Thread(target=self._work, name="pictures", daemon=True)
+        self.thread.start()
+
+    def branch(self, branch):
+        """`on_branch` of :func:`ring_diagram`: queue the branch's pictures."""
+        self.tasks.put(functools.partial(self._branch_pictures, branch))
+
+    def finish(self, diagram) -> dict:
+        """Draw the diagram's picture after the queued ones; `{name: path}` of every file.
+
+        **Raises:** the first exception of a drawing."""
+        self.tasks.put(functools.partial(self._diagram_picture, diagram))
+        self.close()
+        self.thread.join()
+        if self.error is not None:
+            raise self.error
+        return self.files
+
+    def close(self, cancel: bool = False):
+        """No more pictures: the thread ends after the queued ones (`cancel`: after the
+        one it is drawing)."""
+        self.cancelled = self.cancelled or cancel
+        self.tasks.put(None)
+
+    def _work(self):
+        from ..plotting import ensure_backend
+
+        ensure_backend(files_only=True)
+        while (task := self.tasks.get()) is not None:
+            if self.error is None and not self.cancelled:
+                try:
+                    task()
+                except BaseException as e:  # noqa: BLE001 - raised by finish, on the calling thread
+                    self.error = e
+
+    def _save(self, fig, name: str, dpi: int):
+        """Write `fig` to ``<name>.png`` whole or not at all (a stopped run leaves no
+        truncated picture)."""
+        from ..plotting import close_figure
+
+        path = self.out / f"{name}.png"
+        partial = path.with_name(f".{name}.partial.png")
+        fig.savefig(partial, dpi=dpi)
+        close_figure(fig)
+        os.replace(partial, path)
+        self.files[name] = str(path)
+
+    def _branch_pictures(self, b):
+        from ..plotting import plot_beta_profiles, plot_solution_3d
+
         if len(b.beta_n) == 0:
-            continue
+            return
         if b.family == "ridge":
-            fig = plot_beta_profiles(b.s, b.beta, b.beta_n, title=f"beta(s) along {b.name}")
-            fig.savefig(out / f"beta_profiles_{b.name}.png", dpi=130)
-            close_figure(fig)
-            files[f"beta_profiles_{b.name}"] = str(out / f"beta_profiles_{b.name}.png")
+            self._save(plot_beta_profiles(b.s, b.beta, b.beta_n, title=f"beta(s) along {b.name}"),
+                       f"beta_profiles_{b.name}", 130)
         # 3-D picture of the point of largest I_r + I_c, i.e. far along the branch
         k = int(np.argmax(b.I_r + b.I_c))
-        _, X = diagram.point_states(b, k)
-        fig = plot_solution_3d((np.asarray(X), float(diagram.params.replace(beta_n=float(b.beta_n[k])).kappa_g)))
+        _, X = branch_point_states(b, k, self.params, self.settings)
+        fig = plot_solution_3d((np.asarray(X), float(self.params.replace(beta_n=float(b.beta_n[k])).kappa_g)))
         fig.suptitle(f"{b.name} at beta_n = {float(b.beta_n[k]):.4f}")
-        fig.savefig(out / f"solution_{b.name}.png", dpi=120)
-        close_figure(fig)
-        files[f"solution_{b.name}"] = str(out / f"solution_{b.name}.png")
-    return files
+        self._save(fig, f"solution_{b.name}", 120)
+
+    def _diagram_picture(self, diagram):
+        from ..plotting import plot_ring_diagram
+
+        self._save(plot_ring_diagram(diagram), "diagram", 130)

@@ -80,6 +80,7 @@ from ._ring_diagram import (
     MemoryStore,
     RingBranchStability,
     RingDiagram,
+    branch_point_states,
     diagram_shootings,
     resolved_points,
     ring_diagram,

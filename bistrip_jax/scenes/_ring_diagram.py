@@ -339,6 +339,18 @@ def _finite_or_none(x):
     return x if math.isfinite(x) else None
 
 
+def branch_point_states(branch: RingBranch, k: int, params: RingParameters, settings: DiagramSettings,
+                        points_per_segment: int = 16):
+    """`(s, X)` of point `k` of a diagram's `branch` on a fine grid (`points_per_segment`
+    per segment), with the discretisation of `settings` that computed it (the coarse or
+    the refined one: :meth:`scenes.ring.RingBranch.shooting_of`), as one program
+    (:func:`stability.equilibrium.dense_point_states`; :func:`scenes.ring.solution_states`
+    computes the same op by op).  For a branch as soon as it is finished (`on_branch` of
+    :func:`ring_diagram`), before the diagram is; :meth:`RingDiagram.point_states` after."""
+    shooting = branch.shooting_of(k, settings.shooting, settings.refine)
+    return dense_point_states(branch.u[k], float(branch.beta_n[k]), params, shooting, points_per_segment)
+
+
 class RingDiagram(eqx.Module):
     """The result of :func:`ring_diagram`.
 
@@ -383,11 +395,9 @@ class RingDiagram(eqx.Module):
         raise KeyError(f"no branch {name!r}; the branches are {[b.name for b in self.branches]}.")
 
     def point_states(self, branch: RingBranch, k: int, points_per_segment: int = 16):
-        """`(s, X)` of point `k` of `branch` on a fine grid, with the discretisation that
-        computed it (:func:`scenes.ring.solution_states`, as one program:
-        :func:`stability.equilibrium.dense_point_states`)."""
-        shooting = branch.shooting_of(k, self.settings.shooting, self.settings.refine)
-        return dense_point_states(branch.u[k], float(branch.beta_n[k]), self.params, shooting, points_per_segment)
+        """:func:`branch_point_states` of point `k` of `branch` with this diagram's
+        parameters and settings."""
+        return branch_point_states(branch, k, self.params, self.settings, points_per_segment)
 
     def summary(self, criticality: bool = False) -> dict:
         """A JSON-able summary: the parameters, the circle's branch points, per branch its
@@ -533,9 +543,11 @@ class _Job:
     own jobs takes one of the two (:meth:`share`).
     """
 
-    def __init__(self, params, settings: DiagramSettings, algorithm, store, progress, log, timings):
+    def __init__(self, params, settings: DiagramSettings, algorithm, store, progress, log, timings,
+                 on_branch=None):
         self.params, self.settings, self.algorithm = params, settings, algorithm
         self.store, self.progress, self.log, self.timings = store, progress, log, timings
+        self.on_branch = on_branch
         self.record = settings.record(params)
         self.stability_record = settings.stability_record(params)
         self.loaded = []
@@ -637,6 +649,8 @@ class _Job:
         finally:  # loaded, finished or failed: the others need not wait any longer
             if position == 0:
                 self.warmed.set()
+        if self.on_branch is not None:
+            self.on_branch(branch)
         stab = None if self.settings.grid is None else self._stability(name, branch)
         return branch, stab
 
@@ -731,7 +745,7 @@ def _side_work(job: "_Job", store):
 
 
 def ring_diagram(params: RingParameters, settings: DiagramSettings, *, store: DiagramStore | None = None,
-                 progress=None, log=None) -> RingDiagram:
+                 progress=None, log=None, on_branch=None) -> RingDiagram:
     r"""The bifurcation diagram of the ring (fig. `PhaseDiagram`, sec. 7; module docstring):
     the circle's branch points in `settings.beta_n_bounds`, every requested branch with its
     folds and covered-circle crossings, the stability of every point and the circle's
@@ -746,6 +760,11 @@ def ring_diagram(params: RingParameters, settings: DiagramSettings, *, store: Di
       pieces are saved there, and pieces saved with the same settings are taken back.
     - `progress`: optional `progress(name, total) -> handle` (module docstring), called
       from the worker threads; `log`: optional `log(message)` for status lines.
+    - `on_branch`: optional `on_branch(branch)`, called from the worker thread with each
+      :class:`scenes.ring.RingBranch` once it is finished or taken from the store, before
+      its stability (the CLI draws a branch's pictures meanwhile, on a thread of its own:
+      :func:`branch_point_states` gives its points' states).  It should return at once;
+      an exception there stops the diagram as a worker's does.
 
     **Returns:** a :class:`RingDiagram`.
 
@@ -760,7 +779,7 @@ def ring_diagram(params: RingParameters, settings: DiagramSettings, *, store: Di
     ns = tuple(int(n) for n in settings.ns)
     algorithm = default_algorithm(settings.shooting, detection=dict(branch_points=False), max_points=settings.max_points)
     timings = {}
-    job = _Job(params, settings, algorithm, store, progress, log, timings)
+    job = _Job(params, settings, algorithm, store, progress, log, timings, on_branch)
     interval = _side_work(job, store)
     log(f"circle: bifurcation points for n = {list(ns)} in beta_n {bounds}")
     bps = circle_bifurcations(params, settings.shooting, bounds, ns=ns, families=settings.families)
