@@ -161,3 +161,18 @@ def test_plot_solution_3d_draws_both_flaps_equal_aspect():
     np.testing.assert_allclose(spans, spans[0], rtol=1e-12)  # equal aspect: same ranges
     with pytest.raises(ValueError, match="plot_solution_3d takes"):
         plot_solution_3d(np.asarray(X))
+
+
+def test_ensure_backend_keeps_a_forced_backend_unless_files_only():
+    """A backend forced by ``MPLBACKEND`` is kept; `files_only` selects Agg over it (the
+    CLI's drawing thread), checked in a new process (the backend is process-wide)."""
+    import os
+    import subprocess
+    import sys
+
+    code = ("from bistrip_jax.plotting import ensure_backend\n"
+            "print(ensure_backend().lower(), ensure_backend(files_only=True).lower())\n")
+    r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
+                       env=dict(os.environ, MPLBACKEND="svg"))
+    assert r.returncode == 0, r.stderr
+    assert r.stdout.split() == ["svg", "agg"]
