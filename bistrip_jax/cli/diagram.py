@@ -16,7 +16,8 @@ stability of every point, ``--stability-grid`` cells of the discrete energy,
 per point: its count, whether polished and resolved), ``diagram.png`` (stable parts solid,
 unstable dashed, unresolved verdicts marked by grey squares), ``beta_profiles_*.png``,
 ``solution_*.png`` (3-D pictures), ``diagram.json`` (parameters, tolerances, versions,
-special points).
+special points, the phases' seconds: ``timings_s.plots`` is what was left to draw after the
+diagram, the branches' pictures being drawn while it runs).
 
 ``--json`` prints that summary with, per branch, ``family, n, bifurcation, folds,
 covered_circles, end_reason, stability`` (unstable directions per point, whether each is
