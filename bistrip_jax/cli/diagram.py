@@ -187,7 +187,7 @@ def run(args) -> int:
                                log=_common.info, on_branch=None if drawer is None else drawer.branch)
     except BaseException:  # Ctrl-C or a failure: no picture starts after it
         if drawer is not None:
-            drawer.close(cancel=True)
+            drawer.cancel()
         raise
     summary = diagram.summary(criticality=args.criticality)
     files = {"branches": str(folder)}
@@ -241,11 +241,16 @@ class _Drawer:
             raise self.error
         return self.files
 
-    def close(self, cancel: bool = False):
-        """No more pictures: the thread ends after the queued ones (`cancel`: after the
-        one it is drawing)."""
-        self.cancelled = self.cancelled or cancel
+    def close(self):
+        """No more pictures: the thread ends after the queued ones."""
         self.tasks.put(None)
+
+    def cancel(self, timeout: float = 10.0):
+        """No more pictures: wait (at most `timeout` seconds) for the one being drawn,
+        so that the process does not end in the middle of its JAX or Matplotlib calls."""
+        self.cancelled = True
+        self.close()
+        self.thread.join(timeout)
 
     def _work(self):
         from ..plotting import ensure_backend
