@@ -146,6 +146,11 @@ def diagram(rec) -> list:
         "",
         *table(("phase", "cold", "warm"), phases),
         "",
+        "The phases are the job's own timings (`diagram.json`): the branches and their stability "
+        "run on the worker threads and overlap (`branches_wall` is their wall time); `plots` is "
+        "what was left to draw after the diagram, the branches' pictures being drawn on a thread "
+        "of their own while it runs.",
+        "",
         *table(("branch", "leaves the circle at", "folds", "points", "end"), branches),
         "",
     ]
