@@ -382,6 +382,11 @@ class CoveredCircle(NamedTuple):
     m: int
 
 
+def _branch_name(family: str, n) -> str:
+    """`"<family>_n<n>"`: the name of a branch, and of its pieces in a diagram's store."""
+    return f"{family}_n{int(n)}"
+
+
 class RingBranch(eqx.Module):
     """A buckled branch of the ring with its observables (read-only host NumPy arrays,
     one row per point `P`).
@@ -427,8 +432,8 @@ class RingBranch(eqx.Module):
 
     @property
     def name(self) -> str:
-        """`"<family>_n<n>"`, e.g. `"ridge_n2"`."""
-        return f"{self.family}_n{self.n}"
+        """:func:`_branch_name` of its family and `n`, e.g. `"ridge_n2"`."""
+        return _branch_name(self.family, self.n)
 
     def shooting_of(self, k: int, shooting: Shooting, refine: Shooting | None = None) -> Shooting:
         """The discretisation of point `k`: `refine` where it was refined, on its mesh."""

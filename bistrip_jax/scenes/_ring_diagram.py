@@ -66,6 +66,7 @@ from ._ring import (
     MU_REFINE,
     BranchPointInfo,
     RingBranch,
+    _branch_name,
     _frozen,
     circle_bifurcations,
     default_algorithm,
@@ -581,7 +582,7 @@ class _Job:
         """Whether every branch's stability is in the store with these settings (a resumed
         run: nothing to compile the polish for)."""
         return self.store is not None and all(
-            self.store.load(f"{bp.family}_n{bp.n}_stability", self.stability_record) is not None for bp in bps)
+            self.store.load(f"{_branch_name(bp.family, bp.n)}_stability", self.stability_record) is not None for bp in bps)
 
     def _check(self):
         if self.cancel.is_set():
@@ -643,7 +644,7 @@ class _Job:
     def __call__(self, position, bp):
         self.prepared.wait() if position == 0 else self.warmed.wait()
         self._check()
-        name = f"{bp.family}_n{bp.n}"
+        name = _branch_name(bp.family, bp.n)
         try:
             branch = self._branch(position, bp, name)
         finally:  # loaded, finished or failed: the others need not wait any longer
@@ -714,7 +715,7 @@ def _side_work(job: "_Job", store):
     branches, which then compile the step themselves), then finds the circle's stable
     interval (:meth:`_Job.circle_interval`), which the diagram reports at its end."""
     params, settings = job.params, job.settings
-    names = [f"{family}_n{int(n)}" for n in settings.ns for family in settings.families]
+    names = [_branch_name(family, n) for n in settings.ns for family in settings.families]
     continued = settings.mesh is None and not (store is not None and all(
         store.load(name, job.record) is not None for name in names))
     out = {}
