@@ -95,7 +95,8 @@ def test_diagram_through_the_library_resumes_from_its_store():
     np.testing.assert_array_equal(stab.abs_mu, np.abs(b.mu))
     np.testing.assert_array_equal(stab.resolved, stab.polished & (np.abs(b.mu) <= 1e-6))
     # the pieces in the store, under the settings they were computed with
-    assert sorted(store.pieces) == ["ridge_n2", "ridge_n2_stability"]
+    assert sorted(store.pieces) == ["circle_stability", "ridge_n2", "ridge_n2_stability"]
+    assert store.pieces["circle_stability"][1]["settings"] == settings.stability_record(PARAMS)
     assert store.pieces["ridge_n2"][1]["settings"] == settings.record(PARAMS)
     assert store.pieces["ridge_n2_stability"][1]["settings"] == settings.stability_record(PARAMS)
     assert store.load("ridge_n2", _settings(max_points=3).record(PARAMS)) is None  # other settings: not reused
@@ -106,7 +107,9 @@ def test_diagram_through_the_library_resumes_from_its_store():
 
     again, handed = Recorder(), []
     d2 = ring_diagram(PARAMS, settings, store=store, progress=again, log=again.log, on_branch=on_branch)
-    assert again.updates == {} and d2.loaded == ("ridge_n2", "ridge_n2_stability")
+    assert again.updates == {} and d2.loaded == ("circle_stability", "ridge_n2", "ridge_n2_stability")
+    # the circle's interval taken back, not found again
+    assert d2.circle_stable_interval == d.circle_stable_interval and "circle_stability: loaded (finished earlier)" in again.lines
     assert [b for _, b, _ in handed] == [d2.branches[0]]  # a branch taken from the store is handed over too
     assert "ridge_n2: loaded (finished earlier)" in again.lines
     assert "ridge_n2" not in d2.timings  # nothing followed

@@ -17,8 +17,10 @@ The branches are independent: each one, then its stability, runs on a worker thr
 (`workers`, 0: one per CPU, at most one per branch); a worker done with its own branch
 takes part of another branch's stability (its points on the other discretisation).  A
 side thread compiles (or loads) the continuation step while the calling thread finds the
-circle's bifurcation points in step 1, then finds the circle's stable interval; the
-calling thread meanwhile compiles the stability's polish.  JAX runs compiled code outside the GIL, so on 2 cores
+circle's bifurcation points in step 1, then finds the circle's stable interval with the
+stability's polish program (the circle's spectrum is that program without a step); the
+calling thread, once the first branch has its first point, compiles that program or waits
+for it.  JAX runs compiled code outside the GIL, so on 2 cores
 two branches take about as long as the longer one, and the results are the same bit for
 bit as with one worker.  A `KeyboardInterrupt` (Ctrl-C) stops every worker at its next
 point.
@@ -28,7 +30,8 @@ stability) go to an optional `store` as soon as they are finished, and a rerun w
 same settings takes them back instead of computing them again:
 
 - ``store.load(name, settings) -> (arrays, meta) | None``: the piece saved under `name`
-  (``"ridge_n2"``, ``"ridge_n2_stability"``) if its ``meta["settings"]`` equals
+  (``"ridge_n2"``, ``"ridge_n2_stability"``, the circle's stable interval
+  ``"circle_stability"``) if its ``meta["settings"]`` equals
   `settings` (a JSON-able dict), else `None`;
 - ``store.save(name, arrays, meta)``: `arrays` a dict of NumPy arrays, `meta` a JSON-able
   dict that holds ``"settings"``.
@@ -82,6 +85,9 @@ _circle_unknowns = export_jit(circle_unknowns)
 
 #: the ODE solvers of the segments, by name
 DIAGRAM_SOLVERS = {"tsit5": diffrax.Tsit5, "dopri8": diffrax.Dopri8}
+
+#: the store's name of the circle's stable interval (array `interval`: `(lo, hi)`)
+CIRCLE_PIECE = "circle_stability"
 
 #: lowest eigenvalues of the second variation kept per point
 STABILITY_K = 4
@@ -365,7 +371,7 @@ class RingDiagram(eqx.Module):
     - `workers`: threads used; `newton`: the continuation's Newton tolerances;
       `timings`: seconds per phase (`circle`, each computed branch and stability,
       `branches_wall`); `wall_time_s`; `loaded`: the names of the pieces taken from the
-      store.
+      store, sorted.
     """
 
     params: RingParameters
@@ -661,7 +667,9 @@ class _Job:
         compiled): one polish of the circle at `beta0` through the route of the branches'
         stability, so that they find the program compiled when they finish (the polish's
         tracing and compilation take ~11 s, which two workers would wait for after their
-        first branch; ``docs/numerics.md``)."""
+        first branch; ``docs/numerics.md``).  Where the side thread finds the circle's
+        interval it usually compiles the program first (the same program): this thread
+        then waits for it, and the warm-up is one polish."""
         self.warmed.wait()
         if self.cancel.is_set():
             return
@@ -671,16 +679,23 @@ class _Job:
                                 mode="beta_n")
 
     def circle_interval(self):
-        """The circle's stable interval on the grid, or `None` without a grid or when the
-        circle is unstable at `beta0` on it."""
+        """The circle's stable interval on the grid (taken from the store, or found and
+        saved there as :data:`CIRCLE_PIECE`), or `None` without a grid or when the circle is
+        unstable at `beta0` on it."""
         if self.settings.grid is None:
             return None
+        found = self._load(CIRCLE_PIECE, self.stability_record)
+        if found is not None:
+            return tuple(float(x) for x in found[0]["interval"])
         try:
-            return tuple(float(x) for x in circle_stable_interval(self.params.Kr_bar, self.params.beta0,
-                                                                  self.settings.grid))
+            interval = tuple(float(x) for x in circle_stable_interval(self.params.Kr_bar, self.params.beta0,
+                                                                      self.settings.grid, k=STABILITY_K))
         except ValueError as e:
             self.log(f"circle: no stable interval around beta0 ({e})")
             return None
+        if self.store is not None:
+            self.store.save(CIRCLE_PIECE, {"interval": np.asarray(interval)}, dict(settings=self.stability_record))
+        return interval
 
     def run(self, bps, workers, interval):
         """`([(branch, stability)], circle_interval)`: every branch point's job, in the order
@@ -794,4 +809,4 @@ def ring_diagram(params: RingParameters, settings: DiagramSettings, *, store: Di
     return RingDiagram(params=params, settings=settings, bifurcations=bps, branches=[b for b, _ in results],
                        stability=[s for _, s in results], circle_stable_interval=interval, workers=workers,
                        newton=_newton_record(algorithm), timings=timings, wall_time_s=time.time() - t0,
-                       loaded=job.loaded)
+                       loaded=sorted(job.loaded))
