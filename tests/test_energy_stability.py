@@ -126,7 +126,7 @@ def test_circle_stability_changes_at_the_closed_form_thresholds_with_rate_h2(cap
         lo, hi = eq.circle_stable_interval(K, B0, g)
         errs.append((lo - RIDGE, hi - CTL))
         for b, want in ((lo + 2e-4, 0), (lo - 2e-4, 2), (hi - 2e-4, 0), (hi + 2e-4, 2)):
-            assert eq.circle_spectrum(RingParameters(K, B0, b), g, 1)[0] == want, (N, b)
+            assert eq.circle_spectrum(RingParameters(K, B0, b), g, 6)[0] == want, (N, b)
     errs = np.abs(np.asarray(errs))
     with capsys.disabled():
         print(f"\ncircle threshold errors (ridge, centerline) N=32: {errs[0]}, N=64: {errs[1]}")
@@ -151,11 +151,11 @@ def test_triply_covered_circle_changes_stability_at_its_closed_form_threshold():
     errs = []
     for N in (32, 64):
         g = en.EnergyGrid(N)
-        low = lambda b: eq.circle_spectrum(RingParameters(K, B0, b), g, 1, covering=3)[1][0]
+        low = lambda b: eq.circle_spectrum(RingParameters(K, B0, b), g, 6, covering=3)[1][0]
         root = brentq(low, 1.25, 1.3, xtol=1e-12)
         errs.append(abs(root - float(c23)))
-        assert eq.circle_spectrum(RingParameters(K, B0, root - 1e-3), g, 1, covering=3)[0] == 2
-        assert eq.circle_spectrum(RingParameters(K, B0, root + 1e-3), g, 1, covering=3)[0] == 0
+        assert eq.circle_spectrum(RingParameters(K, B0, root - 1e-3), g, 6, covering=3)[0] == 2
+        assert eq.circle_spectrum(RingParameters(K, B0, root + 1e-3), g, 6, covering=3)[0] == 0
     assert errs[0] < 2e-3
     assert abs(errs[0] / errs[1] - 4.0) < 0.4, errs
 

@@ -57,17 +57,6 @@ def write_json(path, obj) -> Path:
     return path
 
 
-#: zlib level of the commands' PNG files: 1 instead of Pillow's default 6 (a 1170 x 780
-#: plot: its encoding 31 ms against 89 ms, the file 18 % larger; ``docs/profile.md``)
-PNG_COMPRESS_LEVEL = 1
-
-
-def save_png(fig, path, dpi: int) -> Path:
-    """`fig.savefig(path, dpi=dpi)` as a PNG at :data:`PNG_COMPRESS_LEVEL`."""
-    fig.savefig(path, dpi=dpi, format="png", pil_kwargs={"compress_level": PNG_COMPRESS_LEVEL})
-    return Path(path)
-
-
 def write_csv(path, columns: dict) -> Path:
     """The 1-D arrays `columns` (name -> values, one length) as a CSV file with a header row,
     full precision (`%.17g`: every float64 read back exactly)."""

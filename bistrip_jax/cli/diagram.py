@@ -270,7 +270,7 @@ class _Drawer:
 
         path = self.out / f"{name}.png"
         partial = path.with_name(f".{name}.partial.png")
-        _common.save_png(fig, partial, dpi)
+        fig.savefig(partial, dpi=dpi)
         close_figure(fig)
         os.replace(partial, path)
         self.files[name] = str(path)

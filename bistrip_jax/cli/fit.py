@@ -286,7 +286,7 @@ def run_fold(args) -> int:
 
         ensure_backend()
         fig = plot_fold_fit(curve, np.asarray(fit.beta0), data["beta_n"], Kr_bar=fit.Kr_bar, Kr_bar_se=fit.Kr_bar_se)
-        _common.save_png(fig, out / "fold_fit.png", 120)
+        fig.savefig(out / "fold_fit.png", dpi=120)
         close_figure(fig)
     _write_summary(out, "fold", summary)
     if args.json:
@@ -357,7 +357,7 @@ def run(args) -> int:
     out = _common.ensure_out_dir(args.out)
     ensure_backend()
     fig = plot_pinch_fit(fit, data["theta0"], data["phi"])
-    _common.save_png(fig, out / "pinch_fit.png", 120)
+    fig.savefig(out / "pinch_fit.png", dpi=120)
     close_figure(fig)
     _write_summary(out, "pinch", summary)
     if args.json:

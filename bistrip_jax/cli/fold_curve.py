@@ -60,7 +60,7 @@ def _write(out, curve, rec):
     from ..plotting import close_figure, plot_fold_curve
 
     fig = plot_fold_curve(curve)
-    _common.save_png(fig, out / "fold_curve.png", 130)
+    fig.savefig(out / "fold_curve.png", dpi=130)
     close_figure(fig)
 
 

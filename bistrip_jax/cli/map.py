@@ -225,7 +225,7 @@ def _write_arrays(out_dir, stem, data, meta, plot, dpi):
     np.savez_compressed(files["npz"], **data)
     fig = plot(data)
     try:
-        _common.save_png(fig, files["png"], dpi)
+        fig.savefig(files["png"], dpi=dpi)
     finally:
         close_figure(fig)
     meta = {**meta, "files": {k: str(v) for k, v in files.items()}}

@@ -84,7 +84,7 @@ def _write(out, pm, rec):
     from ..plotting import close_figure, plot_phase_map
 
     fig = plot_phase_map(pm)
-    _common.save_png(fig, out / "phase_map.png", 140)
+    fig.savefig(out / "phase_map.png", dpi=140)
     close_figure(fig)
 
 

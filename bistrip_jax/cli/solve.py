@@ -156,7 +156,7 @@ def write_outputs(out_dir, report, sol, width, dpi):
         ensure_backend()
         fig = plot_solution_3d(sol, width=width)
         files["png"] = out / f"{STEM}.png"
-        _common.save_png(fig, files["png"], dpi)
+        fig.savefig(files["png"], dpi=dpi)
         close_figure(fig)
     summary = {**report, "files": {k: (None if v is None else v.name) for k, v in files.items()},
                "versions": _common.versions()}
