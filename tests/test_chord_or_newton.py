@@ -101,29 +101,3 @@ def test_the_program_holds_the_residual_once_and_its_jacobian_once():
     count = lambda low, op: low.as_text().count(f"stablehlo.{op}")
     assert (count(ours, "sine"), count(ours, "cosine")) == (3, 2)
     assert count(theirs, "sine") > count(ours, "sine") and count(theirs, "cosine") > count(ours, "cosine")
-
-
-def test_frozen_takes_no_step_in_the_same_program():
-    # `frozen` (traced, the same compiled program as the solves above): the root is `y0`
-    # itself, with no step counted, and the residual and Jacobian returned are those at
-    # `y0` (closed-form derivative, as above); `accept` is asked as for a root found: the
-    # true root passed as `y0` is accepted, a point that is not a root is refused by both
-    # attempts (the caller sees the fallback flag).
-    accept = lambda y, F: jnp.all(jnp.abs(F) < 1e-9)
-    traces = []
-
-    @jax.jit
-    def run(y0, frozen):
-        traces.append(1)
-        return chord_then_newton(system, y0, 0.3, 1e-11, 1e-11, 60, accept, frozen)
-
-    root = run(jnp.zeros(4), jnp.asarray(False))[0]
-    for y0, accepted in ((root, True), (jnp.asarray(np.full(4, 0.1)), False)):
-        y, F, J, steps, newton = run(y0, jnp.asarray(True))
-        np.testing.assert_array_equal(np.asarray(y), np.asarray(y0))
-        assert int(steps) == 0 and bool(newton) is not accepted
-        np.testing.assert_allclose(np.asarray(F), np.asarray(system(y0, 0.3)), rtol=0, atol=1e-15)
-        yv = np.asarray(y0)
-        J_exact = A + np.diag(0.9 * np.sin(yv) ** 2 * np.cos(yv) + 0.4 * yv)
-        np.testing.assert_allclose(np.asarray(J), J_exact, rtol=0, atol=1e-14)
-    assert len(traces) == 1

@@ -92,27 +92,6 @@ def test_closure_detects_an_open_ring():
     assert float(jnp.max(jnp.abs(en.closure(x, p, g)))) > 1e-2
 
 
-def test_circle_spectrum_through_the_points_program_equals_the_chain_hessian_route():
-    """`circle_spectrum` runs the points' polish program without a step (`frozen`), the
-    Hessian from the KKT system's `jax.jacfwd`; the other route is `second_variation` of
-    the circle with its own Hessian from the chain structure (`lagrangian_derivatives`,
-    an independent derivative).  The same counts, and the lowest eigenvalues equal to
-    1e-11 of the largest (round-off of two Hessians of a 64 x 64 system; measured 3e-13
-    at N = 32 and 128), on both sides of both thresholds and on the triply covered circle."""
-    g = en.EnergyGrid(32)
-    chain = jax.jit(lambda p, c: (lambda sv: (sv.num_unstable, sv.eigenvalues[:6]))(
-        kkt.second_variation(en.circle_unknowns(p, g, c), p, g)))
-    for covering, betas in ((1, (0.1, RIDGE, 0.3, B0, CTL, 0.7)), (3, (1.25, 1.3))):
-        for b in betas:
-            p = RingParameters(K, B0, b)
-            n_ref, ev_ref = chain(p, jnp.asarray(float(covering)))
-            n, ev = eq.circle_spectrum(p, g, 6, covering)
-            assert n == int(n_ref), (covering, b)
-            np.testing.assert_allclose(ev, np.asarray(ev_ref), rtol=0, atol=1e-11 * np.max(np.abs(ev_ref)))
-    with pytest.raises(ValueError, match="covering"):
-        eq.circle_spectrum(RingParameters(K, B0, 0.3), g, 6, covering=0)
-
-
 def test_circle_stability_changes_at_the_closed_form_thresholds_with_rate_h2(capsys):
     """The discrete circle is stable on an interval of beta_n found from its lowest
     eigenvalue alone; its ends converge to the closed forms (eq:RidgeModeCriterion,
@@ -126,7 +105,7 @@ def test_circle_stability_changes_at_the_closed_form_thresholds_with_rate_h2(cap
         lo, hi = eq.circle_stable_interval(K, B0, g)
         errs.append((lo - RIDGE, hi - CTL))
         for b, want in ((lo + 2e-4, 0), (lo - 2e-4, 2), (hi - 2e-4, 0), (hi + 2e-4, 2)):
-            assert eq.circle_spectrum(RingParameters(K, B0, b), g, 6)[0] == want, (N, b)
+            assert eq.circle_spectrum(RingParameters(K, B0, b), g, 1)[0] == want, (N, b)
     errs = np.abs(np.asarray(errs))
     with capsys.disabled():
         print(f"\ncircle threshold errors (ridge, centerline) N=32: {errs[0]}, N=64: {errs[1]}")
@@ -151,11 +130,11 @@ def test_triply_covered_circle_changes_stability_at_its_closed_form_threshold():
     errs = []
     for N in (32, 64):
         g = en.EnergyGrid(N)
-        low = lambda b: eq.circle_spectrum(RingParameters(K, B0, b), g, 6, covering=3)[1][0]
+        low = lambda b: eq.circle_spectrum(RingParameters(K, B0, b), g, 1, covering=3)[1][0]
         root = brentq(low, 1.25, 1.3, xtol=1e-12)
         errs.append(abs(root - float(c23)))
-        assert eq.circle_spectrum(RingParameters(K, B0, root - 1e-3), g, 6, covering=3)[0] == 2
-        assert eq.circle_spectrum(RingParameters(K, B0, root + 1e-3), g, 6, covering=3)[0] == 0
+        assert eq.circle_spectrum(RingParameters(K, B0, root - 1e-3), g, 1, covering=3)[0] == 2
+        assert eq.circle_spectrum(RingParameters(K, B0, root + 1e-3), g, 1, covering=3)[0] == 0
     assert errs[0] < 2e-3
     assert abs(errs[0] / errs[1] - 4.0) < 0.4, errs
 

@@ -17,10 +17,8 @@ The branches are independent: each one, then its stability, runs on a worker thr
 (`workers`, 0: one per CPU, at most one per branch); a worker done with its own branch
 takes part of another branch's stability (its points on the other discretisation).  A
 side thread compiles (or loads) the continuation step while the calling thread finds the
-circle's bifurcation points in step 1, then finds the circle's stable interval with the
-stability's polish program (the circle's spectrum is that program without a step); the
-calling thread, once the first branch has its first point, compiles that program or waits
-for it.  JAX runs compiled code outside the GIL, so on 2 cores
+circle's bifurcation points in step 1, then finds the circle's stable interval; the
+calling thread meanwhile compiles the stability's polish.  JAX runs compiled code outside the GIL, so on 2 cores
 two branches take about as long as the longer one, and the results are the same bit for
 bit as with one worker.  A `KeyboardInterrupt` (Ctrl-C) stops every worker at its next
 point.
@@ -667,9 +665,7 @@ class _Job:
         compiled): one polish of the circle at `beta0` through the route of the branches'
         stability, so that they find the program compiled when they finish (the polish's
         tracing and compilation take ~11 s, which two workers would wait for after their
-        first branch; ``docs/numerics.md``).  Where the side thread finds the circle's
-        interval it usually compiles the program first (the same program): this thread
-        then waits for it, and the warm-up is one polish."""
+        first branch; ``docs/numerics.md``)."""
         self.warmed.wait()
         if self.cancel.is_set():
             return
@@ -689,7 +685,7 @@ class _Job:
             return tuple(float(x) for x in found[0]["interval"])
         try:
             interval = tuple(float(x) for x in circle_stable_interval(self.params.Kr_bar, self.params.beta0,
-                                                                      self.settings.grid, k=STABILITY_K))
+                                                                      self.settings.grid))
         except ValueError as e:
             self.log(f"circle: no stable interval around beta0 ({e})")
             return None

@@ -9,10 +9,7 @@ program holds the residual once and the residual with its Jacobian once:
 
 - chord: the dense Jacobian at the first iterate, factorised once (LU), then
   `y_{k+1} = y_k - J_0^{-1} F(y_k)`;
-- Newton: a new Jacobian and factorisation at every iterate;
-- neither, where `options["frozen"]` (a traced bool) is true: no step, the root is the
-  first iterate (a point known to be a root, e.g. the stability's exact circle, goes
-  through the same program as the points to polish).
+- Newton: a new Jacobian and factorisation at every iterate.
 
 The Jacobian is `jax.jacfwd` of the residual with the residual as its primal (one forward
 pass gives both); the linear solves are `lineax.LU` on the materialised matrix, as
@@ -46,8 +43,7 @@ class _State(eqx.Module):
 
 class ChordOrNewton(optx.AbstractRootFinder):
     """The chord method, or Newton's where `options["newton"]` (a traced bool, default
-    false) is true, or no step where `options["frozen"]` is (module docstring), for `y` a
-    1-D array.
+    false) is true (module docstring), for `y` a 1-D array.
 
     **Arguments:** `rtol`, `atol` (as `optimistix.Chord`'s and `Newton`'s Cauchy
     termination), `norm` (default `optimistix.max_norm`).
@@ -89,25 +85,22 @@ class ChordOrNewton(optx.AbstractRootFinder):
         return y - sol.value, new_state, aux
 
     def terminate(self, fn, y, args, options, state: _State, tags):
-        del fn, args, tags
+        del fn, args, options, tags
         y_scale = self.atol + self.rtol * jnp.abs(y)
         converged = (self.norm(jnp.abs(state.diff) / y_scale) < 1) & (self.norm(jnp.abs(state.f) / self.atol) < 1)
         failed = state.result != optx.RESULTS.successful
-        # optimistix asks before the first step too: frozen, none is taken
-        frozen = jnp.asarray(options.get("frozen", False), dtype=bool)
-        return converged | failed | frozen, optx.RESULTS.where(failed, state.result, optx.RESULTS.successful)
+        return converged | failed, optx.RESULTS.where(failed, state.result, optx.RESULTS.successful)
 
     def postprocess(self, fn, y, aux, args, options, state, tags, result):
         return y, aux, {}
 
 
-def chord_then_newton(fn, y0, args, rtol: float, atol: float, max_steps: int, accept, frozen=False):
+def chord_then_newton(fn, y0, args, rtol: float, atol: float, max_steps: int, accept):
     """The chord method on `fn(y, args) = 0` (`fn` returns the residual, `y` 1-D) from `y0`,
     and where its root is not accepted, Newton's from `y0`: both as one `ChordOrNewton`
     root find in a loop of at most two attempts (one copy of `fn` and one of `fn` with its
     Jacobian in the program). `accept(y, F) -> bool` judges an attempt's root `y` by its
-    residual `F`. `frozen` (a traced bool): no step, `y0` taken for the root (its residual
-    and Jacobian evaluated, `accept` asked as for a root found).
+    residual `F`.
 
     **Returns:** `(y, F, J, num_steps, newton)`: the last attempt's root, the residual and
     Jacobian there (one `jax.jacfwd` pass), its root find's steps, and whether it was
@@ -118,8 +111,7 @@ def chord_then_newton(fn, y0, args, rtol: float, atol: float, max_steps: int, ac
     int_dtype = jnp.asarray(0).dtype
 
     def attempt(newton):
-        sol = optx.root_find(fn, solver, y0, args, options=dict(newton=newton, frozen=frozen), max_steps=max_steps,
-                             throw=False)
+        sol = optx.root_find(fn, solver, y0, args, options=dict(newton=newton), max_steps=max_steps, throw=False)
         f, J, _ = residual_and_jacobian(fn_aux, sol.value, args)
         return sol.value, f, J, jnp.asarray(sol.stats["num_steps"], int_dtype)
 
