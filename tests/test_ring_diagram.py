@@ -4,6 +4,7 @@ diagram (drawn as each branch is handed over)."""
 
 import signal
 import threading
+import time
 
 import numpy as np
 import pytest
@@ -188,16 +189,30 @@ def test_the_step_compiles_once_beside_the_circle_and_the_branches_run_it():
 def test_ctrl_c_stops_the_worker_at_its_next_point():
     """Ctrl-C (SIGINT to the main thread) once the branch has its first point: the call
     raises `KeyboardInterrupt`, the worker stops at its next point, nothing unfinished is
-    stored."""
+    stored.  The worker goes on to its next point only once the main thread has taken the
+    signal (and half a second more): on a loaded machine (the slow tests of several files
+    at once) the main thread can otherwise be scheduled after the worker's next points,
+    and the test would measure the scheduler, not the stop."""
     store = MemoryStore()
+    taken = threading.Event()
+
+    def on_sigint(signum, frame):  # Python's own handler, which also says it ran
+        taken.set()
+        raise KeyboardInterrupt
 
     def interrupt(name, done):
         if done == 1:
             signal.pthread_kill(threading.main_thread().ident, signal.SIGINT)
+            assert taken.wait(60), "the main thread did not take the signal"
+            time.sleep(0.5)
 
     rec = Recorder(on_update=interrupt)
-    with pytest.raises(KeyboardInterrupt):
-        ring_diagram(PARAMS, _settings(max_points=40, stability_grid=0), store=store, progress=rec)
+    previous = signal.signal(signal.SIGINT, on_sigint)
+    try:
+        with pytest.raises(KeyboardInterrupt):
+            ring_diagram(PARAMS, _settings(max_points=40, stability_grid=0), store=store, progress=rec)
+    finally:
+        signal.signal(signal.SIGINT, previous)
     assert store.pieces == {}
     done = [d for d, _ in rec.updates["ridge_n2"]]
     assert done[-1] <= 2, done  # the point under way when the signal came, at most
