@@ -56,3 +56,23 @@ def test_cli_thresholds_numeric(capsys):
     out = json.loads(capsys.readouterr().out)
     assert abs(out["ridge_numeric"] - out["ridge"]) < 1e-9
     assert abs(out["centerline_numeric"] - out["centerline"]) < 1e-9
+
+
+def test_jacobians_in_chunks_equal_the_one_point_jacobian():
+    """`corotating_jacobians` (one program, `JACOBIAN_CHUNK` angles a call, the last piece
+    padded) at 70 angles, a length that is no multiple of the chunk, equals
+    `corotating_jacobian` point by point (the same `jax.jacfwd` unbatched: round-off of
+    17 x 17 entries of size ~1e2, 1e-12 absolute)."""
+    import jax.numpy as jnp
+
+    from bistrip_jax.base_state import RingParameters
+    from bistrip_jax.stability._circle_modes import JACOBIAN_CHUNK, corotating_jacobian, corotating_jacobians
+
+    beta_n = np.linspace(-0.2, 1.5, 70)
+    assert len(beta_n) % JACOBIAN_CHUNK != 0
+    A = corotating_jacobians(155.0, 0.535, beta_n)
+    assert A.shape == (70, 17, 17)
+    for k in (0, 33, 63, 64, 69):
+        ref = np.asarray(corotating_jacobian(RingParameters(155.0, 0.535, float(beta_n[k]))))
+        np.testing.assert_allclose(A[k], ref, rtol=0, atol=1e-12 * max(1.0, np.max(np.abs(ref))))
+    assert corotating_jacobians(155.0, 0.535, 0.3).shape == (1, 17, 17)  # a scalar angle

@@ -56,14 +56,29 @@ def corotating_jacobian(params: RingParameters):
     return jax.jacfwd(corotating_rhs)(corotating_state(params), params.kappa_g, params.ridge)
 
 
-@export_jit
-def _dets(beta_n, Kr_bar, beta0, n):
-    def one(b):
-        p = RingParameters(Kr_bar, beta0, b)  # tracers: range checks skipped
-        A = corotating_jacobian(p).astype(jnp.complex128)
-        return jnp.linalg.det(A - (1j * n) * jnp.eye(17, dtype=jnp.complex128))
+#: natural angles per call of :func:`_corotating_jacobians` (fixed: its one compilation
+#: serves the scan's grid, in pieces, and each point of the refinement, padded)
+JACOBIAN_CHUNK = 64
 
-    return jax.vmap(one)(beta_n)
+
+@export_jit
+def _corotating_jacobians(beta_n, Kr_bar, beta0):
+    """:func:`corotating_jacobian` at each of `beta_n` `(C,)`: `(C, 17, 17)`."""
+    # tracers: the parameters' range checks are skipped
+    return jax.vmap(lambda b: corotating_jacobian(RingParameters(Kr_bar, beta0, b)))(beta_n)
+
+
+def corotating_jacobians(Kr_bar, beta0, beta_n) -> np.ndarray:
+    """`A` at each natural angle of `beta_n` (array), `(len, 17, 17)` NumPy: one program
+    for any number of angles (:data:`JACOBIAN_CHUNK` at a time, the last piece padded)."""
+    b = np.atleast_1d(np.asarray(beta_n, dtype=float))
+    K, B = jnp.asarray(Kr_bar, dtype=float), jnp.asarray(beta0, dtype=float)
+    out = []
+    for i in range(0, len(b), JACOBIAN_CHUNK):
+        piece = b[i:i + JACOBIAN_CHUNK]
+        padded = np.concatenate([piece, np.full(JACOBIAN_CHUNK - len(piece), piece[-1])])
+        out.append(np.asarray(_corotating_jacobians(jnp.asarray(padded), K, B))[:len(piece)])
+    return np.concatenate(out)
 
 
 def _phase_of(raw):
@@ -74,8 +89,7 @@ def _phase_of(raw):
 
 
 def _raw_dets(Kr_bar, beta0, n, beta_n):
-    b = jnp.atleast_1d(jnp.asarray(beta_n, dtype=float))
-    return np.asarray(_dets(b, jnp.asarray(Kr_bar, dtype=float), jnp.asarray(beta0, dtype=float), float(n)))
+    return _det(corotating_jacobians(Kr_bar, beta0, beta_n), n)
 
 
 def mode_test_function(Kr_bar, beta0, n, beta_n):
@@ -91,13 +105,13 @@ def mode_test_function(Kr_bar, beta0, n, beta_n):
 
 
 def _det(A, n):
-    """`det(A - i n I)` of one 17 x 17 `A` (NumPy)."""
+    """`det(A - i n I)` of a 17 x 17 `A` or of each of a stack `(..., 17, 17)` (NumPy)."""
     return np.linalg.det(np.asarray(A) - 1j * n * np.eye(17))
 
 
 def mode_family(Kr_bar, beta0, n, beta_n) -> str:
     """'ridge' or 'centerline' from the null vector of $A - i n I$ at a threshold."""
-    A = np.asarray(corotating_jacobian(RingParameters(Kr_bar, beta0, beta_n)))
+    A = corotating_jacobians(Kr_bar, beta0, beta_n)[0]
     _, _, Vh = np.linalg.svd(A - 1j * n * np.eye(17))
     v = Vh[-1].conj()
     return "ridge" if abs(v[st.BETA]) > abs(v[st.OMEGA_III]) else "centerline"
@@ -129,9 +143,9 @@ def numeric_thresholds(Kr_bar, beta0, n, beta_n_bounds=(-math.pi / 2, math.pi / 
     raw = _raw_dets(Kr_bar, beta0, n, grid)
     phase = _phase_of(raw)
     f = np.real(raw / phase)
-    # one point at a time: A from its own program (compiled for mode_family anyway) and
-    # the determinant in NumPy, instead of a second compilation of _dets for one point
-    g = lambda b: float(np.real(_det(corotating_jacobian(RingParameters(Kr_bar, beta0, b)), n) / phase))
+    # one point at a time: A from the scan's program (the point padded to its chunk) and
+    # the determinant in NumPy, as on the scan's grid: one compilation for both
+    g = lambda b: float(np.real(_det(corotating_jacobians(Kr_bar, beta0, b)[0], n) / phase))
     out = []
     for i in np.nonzero(np.sign(f[1:]) * np.sign(f[:-1]) < 0)[0]:
         root = brentq(g, grid[i], grid[i + 1], xtol=xtol)
