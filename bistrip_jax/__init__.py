@@ -197,6 +197,7 @@ from .stability import (  # noqa: E402
     circle_unknowns as circle_unknowns,
     closure as closure,
     corotating_jacobian as corotating_jacobian,
+    corotating_jacobians as corotating_jacobians,
     discrete_energy as discrete_energy,
     discrete_ridge_branch as discrete_ridge_branch,
     kkt_residual as kkt_residual,

@@ -63,10 +63,10 @@ def test_jacobians_in_chunks_equal_the_one_point_jacobian():
     padded) at 70 angles, a length that is no multiple of the chunk, equals
     `corotating_jacobian` point by point (the same `jax.jacfwd` unbatched: round-off of
     17 x 17 entries of size ~1e2, 1e-12 absolute)."""
-    import jax.numpy as jnp
 
     from bistrip_jax.base_state import RingParameters
-    from bistrip_jax.stability._circle_modes import JACOBIAN_CHUNK, corotating_jacobian, corotating_jacobians
+    from bistrip_jax.stability import corotating_jacobian, corotating_jacobians
+    from bistrip_jax.stability._circle_modes import JACOBIAN_CHUNK
 
     beta_n = np.linspace(-0.2, 1.5, 70)
     assert len(beta_n) % JACOBIAN_CHUNK != 0

@@ -3,6 +3,7 @@ second variation of the discrete energy at equilibria of the ring."""
 
 from ._circle_modes import (
     corotating_jacobian,
+    corotating_jacobians,
     mode_family,
     mode_test_function,
     numeric_threshold,
