@@ -76,3 +76,5 @@ def test_jacobians_in_chunks_equal_the_one_point_jacobian():
         ref = np.asarray(corotating_jacobian(RingParameters(155.0, 0.535, float(beta_n[k]))))
         np.testing.assert_allclose(A[k], ref, rtol=0, atol=1e-12 * max(1.0, np.max(np.abs(ref))))
     assert corotating_jacobians(155.0, 0.535, 0.3).shape == (1, 17, 17)  # a scalar angle
+    with pytest.raises(ValueError, match="no natural angle"):
+        corotating_jacobians(155.0, 0.535, [])

@@ -577,9 +577,8 @@ class _Job:
             self.log(f"{name}: loaded (finished earlier)")
         return found
 
-    def _save(self, name, piece, record):
+    def _save(self, name, arrays, meta, record):
         if self.store is not None:
-            arrays, meta = piece.to_record()
             self.store.save(name, arrays, dict(meta, settings=record))
 
     def stability_stored(self, bps) -> bool:
@@ -615,7 +614,7 @@ class _Job:
         finally:
             bar.close()
         self.timings[name] = time.time() - t
-        self._save(name, rb, self.record)
+        self._save(name, *rb.to_record(), self.record)
         self.log(f"{name}: {len(rb.beta_n)} points, folds {['%.6f' % f for f in rb.folds]}, covered circles "
                  f"{[(c.beta_n, c.m) for c in rb.covered_circles]}, end: {rb.end_reason}")
         return rb
@@ -642,7 +641,7 @@ class _Job:
         finally:
             bar.close()
         self.timings[stem] = time.time() - t
-        self._save(stem, stab, self.stability_record)
+        self._save(stem, *stab.to_record(), self.stability_record)
         return stab
 
     def __call__(self, position, bp):
@@ -689,8 +688,7 @@ class _Job:
         except ValueError as e:
             self.log(f"circle: no stable interval around beta0 ({e})")
             return None
-        if self.store is not None:
-            self.store.save(CIRCLE_PIECE, {"interval": np.asarray(interval)}, dict(settings=self.stability_record))
+        self._save(CIRCLE_PIECE, {"interval": np.asarray(interval)}, {}, self.stability_record)
         return interval
 
     def run(self, bps, workers, interval):

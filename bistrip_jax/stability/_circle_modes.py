@@ -70,8 +70,12 @@ def _corotating_jacobians(beta_n, Kr_bar, beta0):
 
 def corotating_jacobians(Kr_bar, beta0, beta_n) -> np.ndarray:
     """`A` at each natural angle of `beta_n` (array), `(len, 17, 17)` NumPy: one program
-    for any number of angles (:data:`JACOBIAN_CHUNK` at a time, the last piece padded)."""
+    for any number of angles (:data:`JACOBIAN_CHUNK` at a time, the last piece padded).
+
+    **Raises:** `ValueError` for no angle."""
     b = np.atleast_1d(np.asarray(beta_n, dtype=float))
+    if b.size == 0:
+        raise ValueError("beta_n holds no natural angle.")
     K, B = jnp.asarray(Kr_bar, dtype=float), jnp.asarray(beta0, dtype=float)
     out = []
     for i in range(0, len(b), JACOBIAN_CHUNK):
