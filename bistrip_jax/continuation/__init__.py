@@ -1,8 +1,9 @@
 """Generic continuation of `F(u, p, args) = 0` (physics-free).
 
 `continuation/` sees a residual, not strips, and is tested on `x**3 - p*x`.
-Pseudo-arclength with a weighted norm on top of `optimistix.Newton` / `optimistix.Chord`
-and Broyden's method as an optimistix root finder (correctors as objects), a tangent or
+Pseudo-arclength with a weighted norm, its correctors (Newton, chord, Broyden; objects)
+each one optimistix root find that ends with the Jacobian at its root
+(`solvers._chord_or_newton.ChordOrNewton`), Broyden's method as an optimistix root finder, a tangent or
 quadratic predictor, adaptive steps, clean stops (`RESULTS`), fold and branch-point
 detection and location (singular values, null vectors, null-space dimension), branch
 switching, and a fixed-shape `lax.scan` variant for `jax.vmap`. Forward-mode autodiff only.
@@ -17,7 +18,7 @@ residual and the algebra on `x = (u, p)`), `broyden`, `correctors`, `algorithm` 
 from ._algorithm import Detection, NewtonSettings, PseudoArclength, StepControl
 from ._branch import RESULTS, Branch, SpecialPoint, count_sign_changes, fold_mask
 from ._broyden import Broyden
-from ._correctors import AbstractCorrector, BroydenCorrector, ChordCorrector, NewtonCorrector
+from ._correctors import AbstractCorrector, BroydenCorrector, ChordCorrector, Correction, NewtonCorrector
 from ._jacobian import BlockJacobian, DenseJacobian
 from ._problem import ContinuationProblem
 from ._pseudo_arclength import continue_branch, continue_branch_fixed
@@ -33,6 +34,7 @@ __all__ = [
     "BroydenCorrector",
     "ChordCorrector",
     "ContinuationProblem",
+    "Correction",
     "DenseJacobian",
     "Detection",
     "FoldPoint",

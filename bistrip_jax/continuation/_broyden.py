@@ -30,6 +30,8 @@ import lineax as lx
 import optimistix as optx
 from jaxtyping import Array, Float, Int
 
+from ..solvers._chord_or_newton import secant_step
+
 
 class _BroydenState(eqx.Module):
     f: Float[Array, " N"]
@@ -74,21 +76,13 @@ class Broyden(optx.AbstractRootFinder):
         fx, aux = fn(y, args)
         jac, linear_state = state.linear_state
         sol = lx.linear_solve(jac, fx, self.linear_solver, state=jax.lax.stop_gradient(linear_state), throw=False)
-        k, S = state.step, state.steps
-        norms2 = jnp.sum(S * S, axis=1)
-        safe2 = jnp.where(norms2 > 0, norms2, 1.0)
-
-        def update(j, z):  # z += s_{j+1} (s_j . z) / |s_j|^2 for j <= k - 2
-            return jnp.where(j <= k - 2, z + S[j + 1] * (jnp.dot(S[j], z) / safe2[j]), z)
-
-        z = jax.lax.fori_loop(0, self.history - 1, update, -sol.value)
-        last = jnp.maximum(k - 1, 0)
-        s = jnp.where(k >= 1, z / (1.0 - jnp.dot(S[last], z) / safe2[last]), z)
+        k = state.step
+        s = secant_step(state.steps, k, -sol.value)
         new_state = _BroydenState(
             f=fx,
             diff=-s,
             linear_state=state.linear_state,
-            steps=S.at[jnp.minimum(k, self.history - 1)].set(s),
+            steps=state.steps.at[jnp.minimum(k, state.steps.shape[0] - 1)].set(s),
             step=k + 1,
             result=optx.RESULTS.promote(sol.result),
         )

@@ -1,15 +1,22 @@
-r"""Correctors of a continuation step: Newton or chord on the bordered system
-`[F(x); n^T (x - a)] = 0` (as `optimistix.Newton` and `optimistix.Chord`: two final
-classes over one abstract class, told apart by a class variable).
+r"""Correctors of a continuation step: Newton, chord or Broyden on the bordered system
+`[F(x); n^T (x - a)] = 0` (final classes over one abstract class, told apart by class
+variables, as `optimistix.Newton` and `optimistix.Chord`).
 
 With `n = W t` and `a = x_prev + ds t` this is the pseudo-arclength corrector; with
 `n = e_p` it solves at fixed `p` (landing on a bound); with any other `n` it solves on a
 hyperplane (a start point, a switched point, a probe of a fold or branch-point search).
+
+Every corrector is one `optimistix` root find (`solvers.ChordOrNewton`, with the route's
+linear algebra): Newton's steps, or the fixed first matrix `[J; n^T]` (chord, Broyden's
+secant updates), chosen by a traced flag, and after the step that meets the Cauchy
+criterion one more evaluation of the residual with its Jacobian at the root, which the
+step's tangent, acceptance and next corrector use. The step's program so holds the residual's integration once and the
+residual with its variational equations once (two copies of each with a root find per
+method and the tangent's linearisation apart, ``docs/profile.md``).
 """
 
 import abc
-import functools
-from typing import ClassVar
+from typing import ClassVar, NamedTuple
 
 import equinox as eqx
 import jax
@@ -17,23 +24,8 @@ import jax.numpy as jnp
 import optimistix as optx
 from equinox import AbstractClassVar
 
-from ._broyden import Broyden
+from ..solvers._chord_or_newton import ChordOrNewton
 from ._problem import all_finite
-
-
-def _root_find(fn, y0, newton, method, max_steps, linear_solver):
-    """`method` (`optimistix.Newton`, `optimistix.Chord` or `Broyden`, called with
-    `rtol`, `atol` and `linear_solver`) on `fn(y) = 0` from `y0` with the tolerances of
-    `newton` (a `NewtonSettings`) and the `lineax` `linear_solver` of the problem's route,
-    without a check of its own.
-
-    **Returns:** `(y, num_steps, converged)`: `converged` is optimistix's verdict (a small
-    step and a small residual at the *previous* iterate) and a finite `y`.
-    """
-    solver = method(rtol=newton.rtol, atol=newton.atol, linear_solver=linear_solver)
-    sol = optx.root_find(lambda y, _: fn(y), solver, y0, None, max_steps=max_steps, throw=False)
-    y = sol.value
-    return y, sol.stats["num_steps"], (sol.result == optx.RESULTS.successful) & all_finite(y)
 
 
 def _bordered(F, normal, anchor):
@@ -43,47 +35,40 @@ def _bordered(F, normal, anchor):
     return G
 
 
-def with_fixed_jacobian(F, J, mv=jnp.matmul):
-    """`F` whose derivative is replaced by the fixed matrix `J` (`F` itself is unchanged):
-    optimistix's Chord then iterates with `J` instead of forming a Jacobian of its own.
+class Correction(NamedTuple):
+    """A corrector's outcome: `x`, `num_steps`, `converged` (the root find's verdict and a
+    finite `x`), and where it converged the Jacobian `jacobian` (`J = [F_u F_p]` in the
+    route's form), the residual `residual` and the factorisation `factorisation` of the
+    bordered `[[J], [normal^T]]` at `x` (the root find's last evaluation)."""
 
-    `F: R^{N+1} -> R^N`, `J` `(N, N + 1)` (or any form with `mv(J, dx) = J dx`: the blocks
-    of `BlockJacobian`). Used by the chord corrector with `J` the Jacobian at the last
-    point of the branch, which the tangent already computed."""
-
-    @jax.custom_jvp
-    def G(x, J):
-        return F(x)
-
-    @G.defjvp
-    def _jvp(primals, tangents):
-        x, J = primals
-        dx, _ = tangents
-        return F(x), mv(J, dx)
-
-    return lambda x: G(x, J)
+    x: jax.Array
+    num_steps: jax.Array
+    converged: jax.Array
+    jacobian: object
+    residual: jax.Array
+    factorisation: object
 
 
-def newton_correct(problem, newton, x0, normal, anchor):
-    """`optimistix.Newton` (at most `newton.max_steps` steps) on the bordered system from
-    `x0`. No final check (:func:`problem.accepted`).
+def bordered_correct(problem, newton, x0, normal, anchor, J, use_newton, max_steps: int, secant: bool = True,
+                     always_newton: bool = False):
+    """One `solvers.ChordOrNewton` root find on `[F(x); normal^T (x - anchor)] = 0`
+    from `x0`, with the tolerances of `newton` (a `NewtonSettings`) and the route of
+    `problem.linear_algebra`; `J` the fixed matrix's Jacobian (the previous point's, or
+    zeros where Newton's steps are taken), `use_newton` traced. No final check
+    (`problem.accepted`).
 
-    **Returns:** `(x, num_steps, converged)`.
-    """
-    return _root_find(_bordered(problem.F, normal, anchor), x0, newton, optx.Newton, newton.max_steps,
-                      problem.linear_algebra.linear_solver())
-
-
-def fixed_matrix_correct(problem, newton, x0, normal, anchor, J, max_steps, method):
-    """`method` (`optimistix.Chord` or `Broyden`) with the fixed bordered matrix
-    `[J; normal]` (one factorisation, no new Jacobian), `J` a Jacobian `[F_u F_p]` near
-    `x0` in the form of the problem's route, at most `max_steps` steps. No final check.
-
-    **Returns:** `(x, num_steps, converged)`.
+    **Returns:** a :class:`Correction`.
     """
     la = problem.linear_algebra
-    F = with_fixed_jacobian(problem.F, J, la.mv)
-    return _root_find(_bordered(F, normal, anchor), x0, newton, method, max_steps, la.linear_solver())
+    solver = ChordOrNewton(rtol=newton.rtol, atol=newton.atol, max_steps=max_steps, newton_max_steps=newton.max_steps,
+                           linear_algebra=la, secant=secant, always_newton=always_newton)
+    G = _bordered(problem.F, normal, anchor)
+    sol = optx.root_find(lambda y, _: G(y), solver, x0, None,
+                         options=dict(newton=use_newton, matrix=la.border(J, normal)),
+                         max_steps=max(max_steps, newton.max_steps) + 1, throw=False)
+    x, state = sol.value, sol.state
+    converged = (sol.result == optx.RESULTS.successful) & all_finite(x)
+    return Correction(x, state.step, converged, la.unborder(state.matrix), state.f[:-1], state.factorisation)
 
 
 class AbstractCorrector(eqx.Module):
@@ -105,25 +90,27 @@ class AbstractCorrector(eqx.Module):
         the Jacobian at the previous point, or zeros), `use_jacobian` (traced bool: iterate
         with `J`; otherwise Newton).
 
-        **Returns:** `(x, num_steps, converged)`.
+        **Returns:** a :class:`Correction` (:func:`bordered_correct`).
         """
 
 
 class NewtonCorrector(AbstractCorrector):
-    """`optimistix.Newton` on the bordered system: one Jacobian per step, quadratic
-    convergence (`NewtonSettings.max_steps` steps at most). `J` is not used."""
+    """Newton's method (as `optimistix.Newton`) on the bordered system: one Jacobian per
+    step, quadratic convergence (`NewtonSettings.max_steps` steps at most). `J` is not
+    used."""
 
     reuses_jacobian: ClassVar[bool] = False
 
     def correct(self, problem, newton, x0, normal, anchor, J, use_jacobian):
-        return newton_correct(problem, newton, x0, normal, anchor)
+        return bordered_correct(problem, newton, x0, normal, anchor, J, jnp.array(True), newton.max_steps,
+                                secant=False, always_newton=True)
 
 
 class _AbstractFixedMatrixCorrector(AbstractCorrector):
     """A corrector that iterates from the previous point's Jacobian `J` (one residual and
-    one triangular solve a step, no new Jacobian) with the root finder of `_method`, and
-    falls back on `optimistix.Newton` where `use_jacobian` is false (a start solve, and
-    the step's fallback). `max_steps` (static, >= 1) bounds its steps.
+    one triangular solve a step, no new Jacobian; Broyden's secant updates where `secant`),
+    and takes Newton's steps where `use_jacobian` is false (a start solve, and the step's
+    fallback), in the same root find. `max_steps` (static, >= 1) bounds its steps.
 
     **Raises:** `ValueError` if `max_steps < 1`.
     """
@@ -135,32 +122,19 @@ class _AbstractFixedMatrixCorrector(AbstractCorrector):
         if not self.max_steps >= 1:
             raise ValueError(f"{type(self).__name__}: max_steps must be >= 1, got {self.max_steps!r}.")
 
-    @abc.abstractmethod
-    def _method(self):
-        """The root finder class (or a partial of it) called with `rtol`, `atol` and
-        `linear_solver`."""
+    #: Broyden's secant updates of the fixed matrix (else the chord method)
+    secant: AbstractClassVar[bool]
 
     def correct(self, problem, newton, x0, normal, anchor, J, use_jacobian):
-        int_dtype = jnp.asarray(0).dtype
-        method = self._method()
-
-        def fixed(J):
-            x, steps, converged = fixed_matrix_correct(problem, newton, x0, normal, anchor, J, self.max_steps,
-                                                       method)
-            return x, jnp.asarray(steps, dtype=int_dtype), converged
-
-        def newton_(J):
-            x, steps, converged = newton_correct(problem, newton, x0, normal, anchor)
-            return x, jnp.asarray(steps, dtype=int_dtype), converged
-
-        return jax.lax.cond(use_jacobian, fixed, newton_, J)
+        return bordered_correct(problem, newton, x0, normal, anchor, J, ~jnp.asarray(use_jacobian, dtype=bool),
+                                self.max_steps, secant=self.secant)
 
 
 class ChordCorrector(_AbstractFixedMatrixCorrector):
-    """`optimistix.Chord` with the previous point's Jacobian: one residual and one
-    triangular solve per step instead of one Jacobian, at the price of linear convergence
-    (more, cheap, steps).  Where `use_jacobian` is false, `optimistix.Newton` (a start
-    solve, and the step's fallback).
+    """The chord method (as `optimistix.Chord`) with the previous point's Jacobian: one
+    residual and one triangular solve per step instead of one Jacobian, at the price of
+    linear convergence (more, cheap, steps).  Where `use_jacobian` is false, Newton's
+    steps (a start solve, and the step's fallback).
 
     **Arguments:** `max_steps`: chord steps per corrector (static, >= 1).
 
@@ -168,17 +142,15 @@ class ChordCorrector(_AbstractFixedMatrixCorrector):
     """
 
     max_steps: int = eqx.field(default=40, static=True)
-
-    def _method(self):
-        return optx.Chord
+    secant: ClassVar[bool] = False
 
 
 class BroydenCorrector(_AbstractFixedMatrixCorrector):
     """Broyden's good method (`Broyden`, module `broyden`) from the previous point's
     Jacobian: as `ChordCorrector` (one residual and one triangular solve a step, no new
     Jacobian), plus a rank-one secant update of the matrix after every step, which makes
-    the convergence superlinear instead of linear. Where `use_jacobian` is false,
-    `optimistix.Newton` (a start solve, and the step's fallback).
+    the convergence superlinear instead of linear. Where `use_jacobian` is false, Newton's
+    steps (a start solve, and the step's fallback).
 
     **Arguments:** `max_steps`: Broyden steps per corrector (static, >= 1).
 
@@ -186,6 +158,4 @@ class BroydenCorrector(_AbstractFixedMatrixCorrector):
     """
 
     max_steps: int = eqx.field(default=40, static=True)
-
-    def _method(self):
-        return functools.partial(Broyden, history=self.max_steps)
+    secant: ClassVar[bool] = True

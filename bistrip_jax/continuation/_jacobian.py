@@ -31,6 +31,7 @@ import lineax as lx
 
 from ..solvers._block_linear import (BlockLayout, BlockShooting, BlockSystem, TransposedFactorisation,
                                      blocks_from_linear_map, factorise, largest_singular, smallest_singular)
+from ..solvers._chord_or_newton import DenseLU
 
 
 class DenseJacobian(eqx.Module):
@@ -43,6 +44,9 @@ class DenseJacobian(eqx.Module):
     def linearise(self, F, x):
         """`(J, F(x))` from one forward-mode pass."""
         return jax.jacfwd(lambda y: (F(y),) * 2, has_aux=True)(x)
+
+    #: `(B, G(x))` of a square (bordered) residual `G(x) = [F(x); normal^T (x - a)]`: the same pass
+    linearise_square = linearise
 
     def zeros(self, n1: int, dtype):
         """A `J` of zeros (a point with no Jacobian yet)."""
@@ -57,12 +61,28 @@ class DenseJacobian(eqx.Module):
 
     def bordered_solve(self, J, normal, rhs):
         """`y` with `[[J], [normal^T]] y = rhs`."""
-        return jnp.linalg.solve(jnp.concatenate([J, normal[None, :]], axis=0), rhs)
+        return jnp.linalg.solve(self.border(J, normal), rhs)
+
+    def border(self, J, normal):
+        """The square `[[J], [normal^T]]`, `(N + 1, N + 1)`."""
+        return jnp.concatenate([J, normal[None, :]], axis=0)
+
+    def unborder(self, B):
+        """`J` from a bordered `B = [[J], [normal^T]]`."""
+        return B[:-1]
 
     def bordered_sign(self, J, normal):
         """The sign of `det [[J], [normal^T]]` (`slogdet`: the magnitude can over/underflow)."""
-        sign, _ = jnp.linalg.slogdet(jnp.concatenate([J, normal[None, :]], axis=0))
+        sign, _ = jnp.linalg.slogdet(self.border(J, normal))
         return sign.astype(J.dtype)
+
+    def factorise(self, B):
+        """The LU factorisation of a bordered matrix (:class:`solvers.DenseLU`)."""
+        return DenseLU().factorise(B)
+
+    def solve(self, factorisation, rhs):
+        """`B^{-1} rhs` with a :meth:`factorise` of `B`."""
+        return DenseLU().solve(factorisation, rhs)
 
     def null_direction(self, J, t_ref, w):
         """A null vector of `J` where the bordered tangent solve failed (exactly at a branch
@@ -135,6 +155,30 @@ class BlockJacobian(eqx.Module):
 
     def bordered_solve(self, J, normal, rhs):
         return factorise(self.bordered(J, normal)).solve(rhs)
+
+    def linearise_square(self, G, x):
+        """`(B, G(x))` of a square (bordered) residual `G(x) = [F(x); normal^T (x - a)]`: `B` the
+        :class:`BlockSystem` of its linearisation, the border its last dense row (as
+        :meth:`linearise`)."""
+        Gx, lin = jax.linearize(G, x)
+        lin_t = jax.linear_transpose(lin, x)
+        return blocks_from_linear_map(lin, lambda r: lin_t(r)[0], self.layout(x.shape[0]), x.dtype), Gx
+
+    def border(self, J, normal):
+        """`[[J], [normal^T]]`: :meth:`bordered`."""
+        return self.bordered(J, normal)
+
+    def unborder(self, B):
+        """`J` (its border zero) from a bordered `B`."""
+        return self.bordered(B, jnp.zeros(B.layout.size, B.D0.dtype))
+
+    def factorise(self, B):
+        """The structured QR of a bordered system (:func:`solvers.block_linear.factorise`)."""
+        return factorise(B)
+
+    def solve(self, factorisation, rhs):
+        """`B^{-1} rhs` with a :meth:`factorise` of `B`."""
+        return factorisation.solve(rhs)
 
     def null_direction(self, J, t_ref, w):
         """The bordered solve again with the border `w` (all unknowns at once) where the one

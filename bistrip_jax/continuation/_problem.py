@@ -129,14 +129,19 @@ def tangent(problem, x, t_ref, w):
     **Returns:** `(t, J, F(x))` (`F` from the same forward-mode pass as `J`; `J` in the
     route's form).
     """
+    J, Fx = problem.linear_algebra.linearise(problem.F, x)
+    return tangent_from_jacobian(problem, J, t_ref, w), J, Fx
+
+
+def tangent_from_jacobian(problem, J, t_ref, w, t_lu=None):
+    """:func:`tangent` from the Jacobian `J` at the point (the route's form), and the
+    bordered solve `t_lu` where the caller has it (a factorisation of that matrix)."""
     la = problem.linear_algebra
-    J, Fx = la.linearise(problem.F, x)
-    n1 = x.shape[0]
-    rhs = jnp.zeros(n1, dtype=x.dtype).at[-1].set(1.0)
-    t_lu = la.bordered_solve(J, w * t_ref, rhs)
+    if t_lu is None:
+        rhs = jnp.zeros(t_ref.shape[0], dtype=t_ref.dtype).at[-1].set(1.0)
+        t_lu = la.bordered_solve(J, w * t_ref, rhs)
     t = jax.lax.cond(all_finite(t_lu), lambda: t_lu, lambda: la.null_direction(J, t_ref, w))
-    t = t / wnorm(w, t)
-    return t, J, Fx
+    return t / wnorm(w, t)
 
 
 def branch_test_functions(problem, J, t, w, enabled: bool):

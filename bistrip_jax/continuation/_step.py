@@ -22,8 +22,8 @@ The weighted norm is the fix for unknowns of very different scales (`DESIGN.md`:
 `dLambda_+/dbeta_n ~ -600`): with weights `w_i ~ 1/scale_i^2` a step of length `ds`
 moves every scaled unknown by `O(ds)`.
 
-Only forward-mode AD is used (`jax.jacfwd` or `jax.linearize`, and `jax.linearize` inside
-`optimistix.Newton`), with the transpose of the linearisation on the block route.
+Only forward-mode AD is used (`jax.jacfwd` or `jax.linearize`, inside the corrector's root
+find), with the transpose of the linearisation on the block route.
 """
 
 import equinox as eqx
@@ -33,7 +33,7 @@ from jaxtyping import Array, Bool, Float, Int, PyTree
 
 from .._export_cache import export_jit
 from ._branch import RESULTS
-from ._problem import accepted, all_finite, branch_test_functions, tangent, wnorm
+from ._problem import accepted, all_finite, branch_test_functions, tangent_from_jacobian, wnorm
 
 
 class StepMode(eqx.Enumeration):
@@ -150,15 +150,19 @@ def _step(problem, alg, x, t, ds, bounds, start, normal0, J, kappa, start_with_j
         x_pred = jnp.where(is_arc, x + ds * t, jnp.where(mode == StepMode.landing, x_land, x))
         normal = jnp.where(is_arc, w * t, jnp.where(mode == StepMode.landing, e_p, normal0))
         x_guess = x_pred + jnp.where(is_arc, 0.5 * ds**2, 0.0) * kappa if quadratic else x_pred
-        xn, steps, converged = alg.corrector.correct(problem, alg.newton, x_guess, normal, x_pred, J,
-                                                     use_jacobian)
-        # the residual at xn comes with the tangent's Jacobian (one forward pass); a corrector
-        # that did not converge is rejected whatever its residual, so it pays for neither (no
-        # Jacobian, the step's costliest piece, and no residual: one copy of the residual's
-        # integration less in the step's program, docs/numerics.md)
-        tn, Jn, Fn = jax.lax.cond(
-            converged, lambda xn: tangent(problem, xn, t, w),
-            lambda xn: (t, problem.linear_algebra.zeros(n1, x.dtype), jnp.full(n1 - 1, jnp.inf, x.dtype)), xn)
+        # the corrector ends with the residual and Jacobian at its root (its last evaluation,
+        # the tangent's Jacobian); one that did not converge is rejected whatever its residual
+        c = alg.corrector.correct(problem, alg.newton, x_guess, normal, x_pred, J, use_jacobian)
+        xn, steps, converged, Jn = c.x, c.num_steps, c.converged, c.jacobian
+        # a step's tangent solves with the corrector's last bordered matrix, [J; (W t)^T]
+        # (its factorisation at xn); a start's or a landing's borders it with W t itself
+        e_last = jnp.zeros(n1, x.dtype).at[-1].set(1.0)
+        tn = jax.lax.cond(
+            converged, lambda: tangent_from_jacobian(problem, Jn, t, w, t_lu=jax.lax.cond(
+                is_arc, lambda: problem.linear_algebra.solve(c.factorisation, e_last),
+                lambda: problem.linear_algebra.bordered_solve(Jn, w * t, e_last))),
+            lambda: t)
+        Fn = jnp.where(converged, c.residual, jnp.inf)
         res, ok = accepted(alg.newton, xn, Fn, normal, x_pred, converged)
         ok = ok & all_finite(tn)
         arc_ok = (jnp.sum(w * tn * t) >= sc.min_tangent_cos) & (

@@ -4,7 +4,7 @@ From a branch point `x_bp = (u_bp, p_bp)` and a right null vector `v` of `F_u`
 (`SpecialPoint.right_null_vectors[:, k]`), the direction `d = (v, 0)` lies in the null
 space of `J = [F_u F_p]` (as does the old tangent). `d` is made `W`-orthogonal to the old
 branch's tangent (when given) and unit. The first point of the new branch solves, by
-`optimistix.Newton`,
+the step's corrector in start mode (Newton's steps),
 
     F(x) = 0,    d^T W (x - (x_bp + amplitude d)) = 0,
 
