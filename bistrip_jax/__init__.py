@@ -165,6 +165,7 @@ from .continuation import (  # noqa: E402
     BroydenCorrector as BroydenCorrector,
     ChordCorrector as ChordCorrector,
     ContinuationProblem as ContinuationProblem,
+    Correction as Correction,
     DenseJacobian as DenseJacobian,
     Detection as Detection,
     FoldPoint as FoldPoint,
