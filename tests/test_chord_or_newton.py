@@ -138,3 +138,27 @@ def test_broyden_mode_iterates_as_the_broyden_root_finder():
                        options=dict(newton=jnp.array(False), matrix=matrix), max_steps=3, throw=False)
     assert c.result == optx.RESULTS.nonlinear_max_steps_reached and int(c.state.step) == 2
     assert not bool(c.state.final)
+
+
+def test_frozen_takes_no_step_in_the_same_program():
+    # `frozen` (traced, the same compiled program as the solves above): the root is `y0`
+    # itself, with no step counted, and the residual and Jacobian returned are those at
+    # `y0` (closed-form derivative); `accept` is asked as for a root found: the true root
+    # passed as `y0` is accepted, a point that is not a root is refused by both attempts
+    # (the caller sees the fallback flag).
+    accept = lambda y, F: jnp.all(jnp.abs(F) < 1e-9)
+    traces = []
+
+    @jax.jit
+    def run(y0, frozen):
+        traces.append(1)
+        return chord_then_newton(system, y0, 0.3, 1e-11, 1e-11, 60, accept, frozen)
+
+    root = run(jnp.zeros(4), jnp.asarray(False))[0]
+    for y0, accepted in ((root, True), (jnp.asarray(np.full(4, 0.1)), False)):
+        y, F, J, steps, newton = run(y0, jnp.asarray(True))
+        np.testing.assert_array_equal(np.asarray(y), np.asarray(y0))
+        assert int(steps) == 0 and bool(newton) is not accepted
+        np.testing.assert_allclose(np.asarray(F), np.asarray(system(y0, 0.3)), rtol=0, atol=1e-15)
+        np.testing.assert_allclose(np.asarray(J), jacobian(y0, 0.3), rtol=0, atol=1e-14)
+    assert len(traces) == 1

@@ -92,6 +92,27 @@ def test_closure_detects_an_open_ring():
     assert float(jnp.max(jnp.abs(en.closure(x, p, g)))) > 1e-2
 
 
+def test_circle_spectrum_through_the_points_program_equals_the_chain_hessian_route():
+    """`circle_spectrum` runs the points' polish program without a step (`frozen`), the
+    Hessian from the KKT system's `jax.jacfwd`; the other route is `second_variation` of
+    the circle with its own Hessian from the chain structure (`lagrangian_derivatives`,
+    an independent derivative).  The same counts, and the lowest eigenvalues equal to
+    1e-11 of the largest (round-off of two Hessians of a 64 x 64 system; measured 3e-13
+    at N = 32 and 128), on both sides of both thresholds and on the triply covered circle."""
+    g = en.EnergyGrid(32)
+    chain = jax.jit(lambda p, c: (lambda sv: (sv.num_unstable, sv.eigenvalues[:6]))(
+        kkt.second_variation(en.circle_unknowns(p, g, c), p, g)))
+    for covering, betas in ((1, (0.1, RIDGE, 0.3, B0, CTL, 0.7)), (3, (1.25, 1.3))):
+        for b in betas:
+            p = RingParameters(K, B0, b)
+            n_ref, ev_ref = chain(p, jnp.asarray(float(covering)))
+            n, ev = eq.circle_spectrum(p, g, 6, covering)
+            assert n == int(n_ref), (covering, b)
+            np.testing.assert_allclose(ev, np.asarray(ev_ref), rtol=0, atol=1e-11 * np.max(np.abs(ev_ref)))
+    with pytest.raises(ValueError, match="covering"):
+        eq.circle_spectrum(RingParameters(K, B0, 0.3), g, 6, covering=0)
+
+
 def test_circle_stability_changes_at_the_closed_form_thresholds_with_rate_h2(capsys):
     """The discrete circle is stable on an interval of beta_n found from its lowest
     eigenvalue alone; its ends converge to the closed forms (eq:RidgeModeCriterion,

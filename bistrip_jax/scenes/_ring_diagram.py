@@ -17,9 +17,10 @@ The branches are independent: each one, then its stability, runs on a worker thr
 (`workers`, 0: one per CPU, at most one per branch); a worker done with its own branch
 takes part of another branch's stability (its points on the other discretisation).  A
 side thread compiles (or loads) the continuation step while the calling thread finds the
-circle's bifurcation points in step 1, then finds the circle's stable interval; the
-calling thread meanwhile compiles the stability's polish.  JAX runs compiled code outside the GIL, so on 2 cores
-two branches take about as long as the longer one, and the results are the same bit for
+circle's bifurcation points in step 1, then finds the circle's stable interval with the
+stability's polish program (the circle's spectrum is that program without a step); the
+calling thread, once the first branch has its first point, compiles that program or waits
+for it.  JAX runs compiled code outside the GIL, so on 2 cores two branches take about as long as the longer one, and the results are the same bit for
 bit as with one worker.  A `KeyboardInterrupt` (Ctrl-C) stops every worker at its next
 point.
 
@@ -53,15 +54,15 @@ from typing import Protocol
 
 import diffrax
 import equinox as eqx
+import jax.numpy as jnp
 import numpy as np
 
 from .._validation import check_n
 from ..base_state import RingParameters, transition_beta_n
 from ..solvers import MeshAdaptation, Shooting
 from ..stability import branch_stability, circle_stable_interval
-from .._export_cache import export_jit
-from ..stability._energy import EnergyGrid, circle_unknowns
-from ..stability._equilibrium import branch_points_stability, dense_point_states
+from ..stability._energy import EnergyGrid
+from ..stability._equilibrium import _circle_state, branch_points_stability, dense_point_states
 from ._criticality import circle_criticality
 from ._ring import (
     MU_REFINE,
@@ -76,10 +77,6 @@ from ._ring import (
 )
 
 FAMILIES = ("ridge", "centerline")
-
-#: the circle on the energy grid as one program (the stability warm-up's starting point;
-#: op by op it would load ~25 small programs in a new process)
-_circle_unknowns = export_jit(circle_unknowns)
 
 #: the ODE solvers of the segments, by name
 DIAGRAM_SOLVERS = {"tsit5": diffrax.Tsit5, "dopri8": diffrax.Dopri8}
@@ -664,12 +661,16 @@ class _Job:
         compiled): one polish of the circle at `beta0` through the route of the branches'
         stability, so that they find the program compiled when they finish (the polish's
         tracing and compilation take ~11 s, which two workers would wait for after their
-        first branch; ``docs/numerics.md``)."""
+        first branch; ``docs/numerics.md``).  Where the side thread finds the circle's
+        interval it usually compiles the program first (the same program): this thread
+        then waits for it, and the warm-up is one polish."""
         self.warmed.wait()
         if self.cancel.is_set():
             return
         grid = self.settings.grid
-        x0 = np.asarray(_circle_unknowns(self.params, grid))[None]
+        # the circle as one program, that of the circle's spectrum (op by op it would load
+        # ~25 small programs in a new process)
+        x0 = np.asarray(_circle_state(self.params, grid, jnp.asarray(1.0)))[None]
         branch_points_stability(x0, self.params, np.asarray([float(self.params.beta_n)]), grid, k=STABILITY_K,
                                 mode="beta_n")
 
@@ -684,7 +685,7 @@ class _Job:
             return tuple(float(x) for x in found[0]["interval"])
         try:
             interval = tuple(float(x) for x in circle_stable_interval(self.params.Kr_bar, self.params.beta0,
-                                                                      self.settings.grid))
+                                                                      self.settings.grid, k=STABILITY_K))
         except ValueError as e:
             self.log(f"circle: no stable interval around beta0 ({e})")
             return None

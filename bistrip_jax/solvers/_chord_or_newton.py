@@ -15,7 +15,10 @@ holds the residual once and the residual with its Jacobian once:
   with `secant`, Broyden's rank-one updates of that matrix (`continuation.Broyden`);
 - Newton: a new Jacobian and factorisation at every iterate;
 - then one more evaluation of the residual with its Jacobian at the last iterate, which
-  does not move it: the root find's `state` holds `f` and `matrix` there.
+  does not move it: the root find's `state` holds `f` and `matrix` there;
+- where `options["frozen"]` (a traced bool) is true, that evaluation alone, at `y0`: no
+  step (a point known to be a root, e.g. the stability's exact circle, goes through the
+  same program as the points to polish).
 
 The Jacobian comes from `linear_algebra` (:class:`DenseLU`: `jax.jacfwd` of the residual,
 its primal from the same pass, and `lineax.LU`, as optimistix's `Chord` and `Newton` use
@@ -94,7 +97,9 @@ class ChordOrNewton(optx.AbstractRootFinder):
     `optimistix.max_norm`).
 
     **Options:** `newton`; `matrix` (optional: the chord's first matrix in the form of
-    `linear_algebra`; without it the chord's first iterate evaluates the Jacobian).
+    `linear_algebra`; without it the chord's first iterate evaluates the Jacobian);
+    `frozen` (optional, traced: no step, the evaluation at `y0` alone; the result is then
+    `nonlinear_max_steps_reached`: nothing was solved).
     """
 
     rtol: float
@@ -129,7 +134,8 @@ class ChordOrNewton(optx.AbstractRootFinder):
         false = jnp.array(False)
         return _State(f=jnp.full(f_struct.shape, jnp.inf, f_struct.dtype), diff=jnp.full_like(y, jnp.inf),
                       matrix=B0, factorisation=fac0, steps=jnp.zeros((history,) + y.shape, y.dtype),
-                      step=jnp.array(0), pending=false, converged=false, final=false,
+                      step=jnp.array(0), pending=jnp.asarray(options.get("frozen", False), dtype=bool),
+                      converged=false, final=false,
                       result=optx.RESULTS.successful)
 
     def _limit(self, options):
@@ -188,12 +194,13 @@ class ChordOrNewton(optx.AbstractRootFinder):
         return y, aux, {}
 
 
-def chord_then_newton(fn, y0, args, rtol: float, atol: float, max_steps: int, accept):
+def chord_then_newton(fn, y0, args, rtol: float, atol: float, max_steps: int, accept, frozen=False):
     """The chord method on `fn(y, args) = 0` (`fn` returns the residual, `y` 1-D) from `y0`,
     and where its root is not accepted, Newton's from `y0`: both as one `ChordOrNewton`
     root find in a loop of at most two attempts (one copy of `fn` and one of `fn` with its
     Jacobian in the program). `accept(y, F) -> bool` judges an attempt's last iterate `y`
-    by its residual `F`.
+    by its residual `F`. `frozen` (a traced bool): no step, `y0` taken for the root (its
+    residual and Jacobian evaluated, `accept` asked as for a root found).
 
     **Returns:** `(y, F, J, num_steps, newton)`: the last attempt's root, the residual and
     Jacobian there (the root find's final evaluation; NaN where the iterate is not
@@ -204,7 +211,7 @@ def chord_then_newton(fn, y0, args, rtol: float, atol: float, max_steps: int, ac
     int_dtype = jnp.asarray(0).dtype
 
     def attempt(newton):
-        sol = optx.root_find(fn, solver, y0, args, options=dict(newton=newton),
+        sol = optx.root_find(fn, solver, y0, args, options=dict(newton=newton, frozen=frozen),
                              max_steps=max_steps + 1, throw=False)
         st = sol.state
         nan_unless_final = lambda a: jnp.where(st.final, a, jnp.nan)  # noqa: E731

@@ -156,7 +156,7 @@ class PointStability(NamedTuple):
     x: jax.Array
 
 
-def _polish_core(x0, params, grid, k, free_beta_n, a_target):
+def _polish_core(x0, params, grid, k, free_beta_n, a_target, frozen):
     n = 2 * grid.num_cells
     lam0 = multipliers(x0, params, grid)
     kkt0, clo0 = kkt_residual(x0, params, grid, lam0)
@@ -174,8 +174,9 @@ def _polish_core(x0, params, grid, k, free_beta_n, a_target):
     # grid's truncation error of the discrete equilibrium), Newton where it fails: one root
     # find for both, and the KKT Jacobian at the root from the same program's one copy of
     # it (`solvers._chord_or_newton`; ~30 % less compilation, docs/stability.md)
+    # `frozen`: no step (an exact discrete equilibrium, the circle: :func:`circle_spectrum`)
     y, F, Fy, steps, _ = chord_then_newton(_kkt_system, y0, args, POLISH_STEP_TOL, POLISH_STEP_TOL,
-                                           POLISH_MAX_STEPS, accept)
+                                           POLISH_MAX_STEPS, accept, frozen)
     kkt, clo = jnp.max(jnp.abs(F[:n])), jnp.max(jnp.abs(F[n:n + NUM_CLOSURE]))
     ok = accept(y, F)
     x, lam, c, bn = _kkt_unknowns(y, n)
@@ -196,17 +197,18 @@ _polish_and_analyse = export_jit(_polish_core)
 
 
 @export_jit
-def _polish_batch(x0s, params, beta_ns, a_targets, grid, k, free_beta_n):
+def _polish_batch(x0s, params, beta_ns, a_targets, grid, k, free_beta_n, frozen):
     """:func:`_polish_core` of `B` points at once (`jax.vmap`; on the CPU backend
     `jax.lax.map`, one point after the other; `beta_ns`, `a_targets` `(B,)`): one
-    compilation per chunk size, grid, `k` and mode.
+    compilation per chunk size, grid and `k`, for both modes and for the circle's spectrum
+    (`frozen`, traced: no polish).
 
     On CPU the batched program deadlocked (jax 0.10.2, with
     ``--xla_cpu_multi_thread_eigen=false`` set: `dgesdd` and `dgetrf` waiting in XLA's
     pool, :func:`bistrip_jax._config.batched_lapack_safe`).  One point at a time measured
     as fast as a batch (``docs/stability.md``)."""
     one = lambda x0, bn, a: _polish_core(x0, RingParameters(params.Kr_bar, params.beta0, bn), grid, k,
-                                         free_beta_n, a)
+                                         free_beta_n, a, frozen)
     if x0s.shape[0] == 1:  # no vmap: it would turn the `cond` of a new or the kept Jacobian into both
         return jax.tree.map(lambda v: v[None], one(x0s[0], beta_ns[0], a_targets[0]))
     if not batched_lapack_safe():
@@ -241,9 +243,9 @@ def point_stability(x0, params: RingParameters, grid: en.EnergyGrid, k: int = 6,
     a = _amplitude(x0, grid) if amplitude is None else jnp.asarray(amplitude, dtype=float)
     out = None
     if mode in ("auto", "beta_n"):
-        out = _polish_and_analyse(x0, params, grid, k, jnp.asarray(False), a)
+        out = _polish_and_analyse(x0, params, grid, k, jnp.asarray(False), a, jnp.asarray(False))
     if mode == "amplitude" or (mode == "auto" and not bool(out.polished)):
-        out = _polish_and_analyse(x0, params, grid, k, jnp.asarray(True), a)
+        out = _polish_and_analyse(x0, params, grid, k, jnp.asarray(True), a, jnp.asarray(False))
     return PointStability(*(np.asarray(v) for v in out))
 
 
@@ -282,7 +284,7 @@ def _chunked(x0s, params, beta_ns, a_targets, grid, k, free_beta_n, chunk_size, 
     for i in range(0, P, chunk_size):
         idx = np.minimum(np.arange(i, i + chunk_size), P - 1)
         r = _polish_batch(jnp.asarray(x0s[idx]), params, jnp.asarray(beta_ns[idx]), jnp.asarray(a_targets[idx]),
-                          grid, k, jnp.asarray(free_beta_n))  # traced: both modes share one compilation
+                          grid, k, jnp.asarray(free_beta_n), jnp.asarray(False))  # traced: one compilation
         m = min(chunk_size, P - i)
         out.append([np.asarray(v)[:m] for v in r])
         if on_chunk is not None:
@@ -380,28 +382,44 @@ def branch_stability(u, beta_n, params: RingParameters, shooting: Shooting,
 # ---------------------------------------------------------------- the circle
 
 
-@export_jit
-def _circle_spectrum(params, grid, k, covering):
-    x = en.circle_unknowns(params, grid, covering)
-    sv = second_variation(x, params, grid)
-    return sv.num_unstable, sv.eigenvalues[:k]
+#: :func:`energy.circle_unknowns` as one program (`covering` traced)
+_circle_state = export_jit(en.circle_unknowns)
 
 
 def circle_spectrum(params: RingParameters, grid: en.EnergyGrid, k: int = 6, covering: int = 1):
     """`(num_unstable, lowest k eigenvalues)` of the circular state
     (`base_state.circular_state`, an exact discrete equilibrium: no polish), or of the
-    `covering`-times covered circle (`energy.circle_unknowns`)."""
-    n, ev = _circle_spectrum(params, grid, k, jnp.asarray(float(covering)))
-    return int(n), np.asarray(ev)
+    `covering`-times covered circle (`energy.circle_unknowns`).
+
+    The points' program (:func:`_polish_batch`) with no polish step (`frozen`): the
+    second variation of the KKT Jacobian at the circle, equal to that of the chain
+    Hessian to round-off (``tests``), and no program of its own to compile or load beside
+    the branches' stability (the default diagram's circle: ``docs/numerics.md``).
+
+    **Raises:** `ValueError` for a bad `k` or `covering`; `RuntimeError` if the circle's
+    KKT residual is not below :data:`POLISH_TOL` (it is an exact equilibrium of the grid).
+    """
+    if not (isinstance(k, int) and 1 <= k <= 2 * grid.num_cells - 7):
+        raise ValueError(f"k must be an integer in [1, 2 num_cells - 7], got {k!r}.")
+    if not (int(covering) == covering and covering >= 1):
+        raise ValueError(f"covering must be an integer >= 1, got {covering!r}.")
+    x0 = np.asarray(_circle_state(params, grid, jnp.asarray(float(covering))))
+    r = _polish_batch(jnp.asarray(x0[None]), params, jnp.asarray([float(params.beta_n)]), jnp.zeros((1,)), grid, k,
+                      jnp.asarray(False), jnp.asarray(True))
+    if not bool(r.polished[0]):
+        raise RuntimeError(f"the circle (covering {covering}) at beta_n = {float(params.beta_n)} is not a discrete "
+                           f"equilibrium of the grid: KKT residual {float(r.kkt[0]):.2e} >= {POLISH_TOL:g}.")
+    return int(r.num_unstable[0]), np.asarray(r.eigenvalues[0])
 
 
 def circle_stable_interval(Kr_bar, beta0, grid: en.EnergyGrid, step=0.05, xtol=1e-12, covering: int = 1,
-                           start=None):
+                           start=None, k: int = 6):
     r"""The interval of $\beta_n$ around `start` (default $\beta_0$) where the discrete
     circle (or the `covering`-times covered circle) is stable: from `start` the lowest
     eigenvalue is followed outwards in steps of `step` until it changes sign, and each end
     is refined by Brent's method.  No closed form is used.  An end beyond
-    $|\beta_n| = \pi/2$ is `nan`.
+    $|\beta_n| = \pi/2$ is `nan`.  Each evaluation is :func:`circle_spectrum` with `k`
+    eigenvalues (the lowest is used; the `k` of the points' stability shares its program).
 
     **Returns:** `(lower, upper)`; compare with `analysis.ridge_threshold` (lower) and
     `analysis.centerline_threshold` (upper) for `n = 2`.
@@ -412,8 +430,7 @@ def circle_stable_interval(Kr_bar, beta0, grid: en.EnergyGrid, step=0.05, xtol=1
     check_beta0(beta0)
     start = float(beta0) if start is None else float(start)
     base = RingParameters(Kr_bar, beta0, start)
-    cov = jnp.asarray(float(covering))
-    lowest = lambda b: float(_circle_spectrum(base.replace(beta_n=b), grid, 1, cov)[1][0])
+    lowest = lambda b: float(circle_spectrum(base.replace(beta_n=b), grid, k, covering)[1][0])
     if lowest(start) <= 0:
         raise ValueError(f"the circle (covering {covering}) is not stable at beta_n = start = {start} on this grid.")
     ends = []
