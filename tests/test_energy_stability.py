@@ -6,6 +6,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
+from scipy.optimize import brentq
 
 from bistrip_jax import analysis
 from bistrip_jax.base_state import RingParameters
@@ -133,6 +134,34 @@ def test_circle_stability_changes_at_the_closed_form_thresholds_with_rate_h2(cap
     assert np.all(errs[0] < 3e-4)
     ratio = errs[0] / errs[1]
     assert np.all(np.abs(ratio - 4.0) < 0.4), ratio
+
+
+def test_circle_stable_interval_evaluates_each_beta_n_once(monkeypatch):
+    """The interval's search asks for the lowest eigenvalue at the start, the scan's
+    points and Brent's iterates; Brent's method asks again for its bracket's ends, which
+    the scan has evaluated: each `beta_n` is evaluated once, and the interval is the one
+    found with every evaluation made (the same floats: the same Brent iterates)."""
+    g = en.EnergyGrid(32)
+    calls = []
+    spectrum = eq.circle_spectrum
+
+    def counted(params, grid, k=6, covering=1):
+        calls.append(float(params.beta_n))
+        return spectrum(params, grid, k, covering)
+
+    monkeypatch.setattr(eq, "circle_spectrum", counted)
+    lo, hi = eq.circle_stable_interval(K, B0, g)
+    assert len(calls) == len(set(calls)) and len(calls) > 10, calls
+    # the same search without the memo: Brent on the scan's brackets from scratch
+    low = lambda b: spectrum(RingParameters(K, B0, b), g, 6)[1][0]
+
+    def bracket(sign):  # the function's scan: steps of 0.05 added one after the other
+        a = B0
+        while low(a + sign * 0.05) >= 0:
+            a = a + sign * 0.05
+        return min(a, a + sign * 0.05), max(a, a + sign * 0.05)
+
+    assert lo == brentq(low, *bracket(-1.0), xtol=1e-12) and hi == brentq(low, *bracket(1.0), xtol=1e-12)
 
 
 def test_triply_covered_circle_changes_stability_at_its_closed_form_threshold():

@@ -430,7 +430,13 @@ def circle_stable_interval(Kr_bar, beta0, grid: en.EnergyGrid, step=0.05, xtol=1
     check_beta0(beta0)
     start = float(beta0) if start is None else float(start)
     base = RingParameters(Kr_bar, beta0, start)
-    lowest = lambda b: float(circle_spectrum(base.replace(beta_n=b), grid, k, covering)[1][0])
+    values = {}  # beta_n -> lowest eigenvalue: Brent's method asks again for the bracket's ends
+
+    def lowest(b):
+        if b not in values:
+            values[b] = float(circle_spectrum(base.replace(beta_n=b), grid, k, covering)[1][0])
+        return values[b]
+
     if lowest(start) <= 0:
         raise ValueError(f"the circle (covering {covering}) is not stable at beta_n = start = {start} on this grid.")
     ends = []
