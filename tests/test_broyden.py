@@ -16,6 +16,7 @@ import pytest
 from bistrip_jax.continuation import (
     Broyden,
     BroydenCorrector,
+    ChordCorrector,
     ContinuationProblem,
     NewtonCorrector,
     NewtonSettings,
@@ -153,6 +154,30 @@ def test_the_quadratic_guess_is_third_order_and_kappa_is_the_curvature():
     assert 3.5 < t1 / t2 < 4.5, errors
     assert 6.0 < q1 / q2 < 10.0, errors
     assert q2 < 0.1 * t2, errors
+
+
+@pytest.mark.parametrize("corrector", [NewtonCorrector(), ChordCorrector(), BroydenCorrector()],
+                         ids=["newton", "chord", "broyden"])
+def test_a_correction_ends_with_the_jacobian_and_residual_at_its_root(corrector):
+    # Every corrector's root find ends with the residual and Jacobian at its root, which the
+    # step's tangent uses: equal to `jax.jacfwd` of F there (an independent evaluation; the
+    # same pass, so to round-off of this 2 x 3 system) and to F itself; the factorisation
+    # solves with the bordered [J; n^T].
+    problem = ContinuationProblem(circle_2d)
+    x_prev = jnp.array([1.0, 0.0, 0.0])
+    J0 = problem.jacobian(x_prev)
+    t = jnp.array([0.0, 1.0, 1.0]) / jnp.sqrt(2.0)
+    anchor = x_prev + 0.1 * t
+    c = corrector.correct(problem, NEWTON, anchor, t, anchor, J0, jnp.array(True))
+    assert bool(c.converged)
+    x = c.x
+    np.testing.assert_allclose(np.asarray(c.jacobian), np.asarray(problem.jacobian(x)), rtol=0, atol=1e-14)
+    np.testing.assert_allclose(np.asarray(c.residual), np.asarray(problem.F(x)), rtol=0, atol=1e-15)
+    assert np.max(np.abs(np.asarray(problem.F(x)))) < 1e-11 and abs(float(jnp.dot(t, x - anchor))) < 1e-11
+    rhs = jnp.array([0.3, -0.2, 0.5])
+    bordered = np.vstack([np.asarray(c.jacobian), np.asarray(t)[None]])
+    y = problem.linear_algebra.solve(c.factorisation, rhs)
+    np.testing.assert_allclose(bordered @ np.asarray(y), np.asarray(rhs), rtol=0, atol=1e-13)
 
 
 def test_bad_settings_are_refused():

@@ -138,6 +138,8 @@ def test_broyden_mode_iterates_as_the_broyden_root_finder():
                        options=dict(newton=jnp.array(False), matrix=matrix), max_steps=3, throw=False)
     assert c.result == optx.RESULTS.nonlinear_max_steps_reached and int(c.state.step) == 2
     assert not bool(c.state.final)
+    with pytest.raises(ValueError, match="max_steps"):
+        ChordOrNewton(rtol=1e-11, atol=1e-11, secant=True)
 
 
 def test_frozen_takes_no_step_in_the_same_program():

@@ -90,8 +90,8 @@ class ChordOrNewton(optx.AbstractRootFinder):
     **Arguments:** `rtol`, `atol` (as `optimistix.Chord`'s and `Newton`'s Cauchy
     termination); `max_steps`, `newton_max_steps` (static: the steps of each method, or
     `None`: the root find's `max_steps` alone; give the root find one more, for the final
-    evaluation); `linear_algebra` (default
-    :class:`DenseLU`); `secant`, `always_newton` (static); `evaluate_unconverged`
+    evaluation); `linear_algebra` (default :class:`DenseLU`); `secant` (static; needs
+    `max_steps`, the steps kept), `always_newton` (static); `evaluate_unconverged`
     (static: the final evaluation also after `max_steps` steps without convergence, for a
     caller that judges the last iterate by its residual); `norm` (default
     `optimistix.max_norm`).
@@ -112,6 +112,10 @@ class ChordOrNewton(optx.AbstractRootFinder):
     evaluate_unconverged: bool = eqx.field(static=True, default=False)
     norm: Any = optx.max_norm
 
+    def __check_init__(self):
+        if self.secant and self.max_steps is None:
+            raise ValueError("ChordOrNewton: secant updates need max_steps (the steps kept).")
+
     def _newton(self, options):
         return jnp.array(True) if self.always_newton else jnp.asarray(options.get("newton", False), dtype=bool)
 
@@ -128,8 +132,6 @@ class ChordOrNewton(optx.AbstractRootFinder):
             fac0 = zeros(B0)
         else:
             fac0 = jax.lax.cond(self._newton(options), zeros, la.factorise, B0)
-        if self.secant and self.max_steps is None:
-            raise ValueError("ChordOrNewton: secant updates need max_steps (the steps kept).")
         history = self.max_steps if self.secant and not self.always_newton else 1
         false = jnp.array(False)
         return _State(f=jnp.full(f_struct.shape, jnp.inf, f_struct.dtype), diff=jnp.full_like(y, jnp.inf),
