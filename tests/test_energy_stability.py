@@ -6,6 +6,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
+from scipy.optimize import brentq
 
 from bistrip_jax import analysis
 from bistrip_jax.base_state import RingParameters
@@ -92,6 +93,27 @@ def test_closure_detects_an_open_ring():
     assert float(jnp.max(jnp.abs(en.closure(x, p, g)))) > 1e-2
 
 
+def test_circle_spectrum_through_the_points_program_equals_the_chain_hessian_route():
+    """`circle_spectrum` runs the points' polish program without a step (`frozen`), the
+    Hessian from the KKT system's `jax.jacfwd`; the other route is `second_variation` of
+    the circle with its own Hessian from the chain structure (`lagrangian_derivatives`,
+    an independent derivative).  The same counts, and the lowest eigenvalues equal to
+    1e-11 of the largest (round-off of two Hessians of a 64 x 64 system; measured 3e-13
+    at N = 32 and 128), on both sides of both thresholds and on the triply covered circle."""
+    g = en.EnergyGrid(32)
+    chain = jax.jit(lambda p, c: (lambda sv: (sv.num_unstable, sv.eigenvalues[:6]))(
+        kkt.second_variation(en.circle_unknowns(p, g, c), p, g)))
+    for covering, betas in ((1, (0.1, RIDGE, 0.3, B0, CTL, 0.7)), (3, (1.25, 1.3))):
+        for b in betas:
+            p = RingParameters(K, B0, b)
+            n_ref, ev_ref = chain(p, jnp.asarray(float(covering)))
+            n, ev = eq.circle_spectrum(p, g, 6, covering)
+            assert n == int(n_ref), (covering, b)
+            np.testing.assert_allclose(ev, np.asarray(ev_ref), rtol=0, atol=1e-11 * np.max(np.abs(ev_ref)))
+    with pytest.raises(ValueError, match="covering"):
+        eq.circle_spectrum(RingParameters(K, B0, 0.3), g, 6, covering=0)
+
+
 def test_circle_stability_changes_at_the_closed_form_thresholds_with_rate_h2(capsys):
     """The discrete circle is stable on an interval of beta_n found from its lowest
     eigenvalue alone; its ends converge to the closed forms (eq:RidgeModeCriterion,
@@ -112,6 +134,34 @@ def test_circle_stability_changes_at_the_closed_form_thresholds_with_rate_h2(cap
     assert np.all(errs[0] < 3e-4)
     ratio = errs[0] / errs[1]
     assert np.all(np.abs(ratio - 4.0) < 0.4), ratio
+
+
+def test_circle_stable_interval_evaluates_each_beta_n_once(monkeypatch):
+    """The interval's search asks for the lowest eigenvalue at the start, the scan's
+    points and Brent's iterates; Brent's method asks again for its bracket's ends, which
+    the scan has evaluated: each `beta_n` is evaluated once, and the interval is the one
+    found with every evaluation made (the same floats: the same Brent iterates)."""
+    g = en.EnergyGrid(32)
+    calls = []
+    spectrum = eq.circle_spectrum
+
+    def counted(params, grid, k=6, covering=1):
+        calls.append(float(params.beta_n))
+        return spectrum(params, grid, k, covering)
+
+    monkeypatch.setattr(eq, "circle_spectrum", counted)
+    lo, hi = eq.circle_stable_interval(K, B0, g)
+    assert len(calls) == len(set(calls)) and len(calls) > 10, calls
+    # the same search without the memo: Brent on the scan's brackets from scratch
+    low = lambda b: spectrum(RingParameters(K, B0, b), g, 6)[1][0]
+
+    def bracket(sign):  # the function's scan: steps of 0.05 added one after the other
+        a = B0
+        while low(a + sign * 0.05) >= 0:
+            a = a + sign * 0.05
+        return min(a, a + sign * 0.05), max(a, a + sign * 0.05)
+
+    assert lo == brentq(low, *bracket(-1.0), xtol=1e-12) and hi == brentq(low, *bracket(1.0), xtol=1e-12)
 
 
 def test_triply_covered_circle_changes_stability_at_its_closed_form_threshold():
