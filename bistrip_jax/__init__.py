@@ -180,6 +180,7 @@ from .continuation import (  # noqa: E402
     find_special_points as find_special_points,
     first_fold as first_fold,
     fold_mask as fold_mask,
+    jacobian_at as jacobian_at,
     locate_fold as locate_fold,
     switch_branch as switch_branch,
 )

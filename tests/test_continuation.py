@@ -29,6 +29,7 @@ from bistrip_jax.continuation import (
     continue_branch_fixed,
     count_sign_changes,
     first_fold,
+    jacobian_at,
     switch_branch,
 )
 
@@ -618,3 +619,18 @@ def test_a_fold_search_cut_short_accepts_its_best_probe_only_when_p_is_pinned():
     assert not ok and x[0] == b
     x, ok = sp._best_probe({a: pt(a), near: pt(near)}, a, b, np.array([b, 1.0]))
     assert not ok
+
+
+@pytest.mark.parametrize("corrector", [NewtonCorrector(), BroydenCorrector()], ids=["newton", "broyden"])
+def test_jacobian_at_is_the_jacobian_where_no_solve_is_possible(corrector):
+    # `jacobian_at`: the step's program in its evaluate mode, no step. At the pitchfork of
+    # o2_pitchfork (u = 0, p = 0) F_u = 0 and every bordered system of a start solve is
+    # singular; the Jacobian it returns is jax.jacfwd's there and elsewhere (the same
+    # forward pass, compiled inside another program: equal to round-off, entries O(1)),
+    # whatever the corrector.
+    problem = ContinuationProblem(o2_pitchfork)
+    alg = _alg(10, corrector)
+    for x in (jnp.array([0.0, 0.0, 0.0]), jnp.array([0.3, -0.2, 0.15])):
+        J = jacobian_at(problem, alg, x)
+        np.testing.assert_allclose(np.asarray(J), np.asarray(problem.jacobian(x)), rtol=0, atol=1e-15)
+        assert np.all(np.isfinite(np.asarray(J)))

@@ -22,6 +22,7 @@ from ._correctors import AbstractCorrector, BroydenCorrector, ChordCorrector, Co
 from ._jacobian import BlockJacobian, DenseJacobian
 from ._problem import ContinuationProblem
 from ._pseudo_arclength import continue_branch, continue_branch_fixed
+from ._step import jacobian_at
 from ._special_points import FoldPoint, find_special_points, first_fold, locate_fold
 from ._switching import switch_branch
 
@@ -49,6 +50,7 @@ __all__ = [
     "find_special_points",
     "first_fold",
     "fold_mask",
+    "jacobian_at",
     "locate_fold",
     "switch_branch",
 ]

@@ -50,11 +50,12 @@ class Correction(NamedTuple):
 
 
 def bordered_correct(problem, newton, x0, normal, anchor, J, use_newton, max_steps: int, secant: bool = True,
-                     always_newton: bool = False):
+                     always_newton: bool = False, frozen=False):
     """One `solvers.ChordOrNewton` root find on `[F(x); normal^T (x - anchor)] = 0`
     from `x0`, with the tolerances of `newton` (a `NewtonSettings`) and the route of
     `problem.linear_algebra`; `J` the fixed matrix's Jacobian (the previous point's, or
-    zeros where Newton's steps are taken), `use_newton` traced. No final check
+    zeros where Newton's steps are taken), `use_newton` traced; `frozen` (traced): no step,
+    the evaluation at `x0` alone (its Jacobian; not converged). No final check
     (`problem.accepted`).
 
     **Returns:** a :class:`Correction`.
@@ -64,7 +65,7 @@ def bordered_correct(problem, newton, x0, normal, anchor, J, use_newton, max_ste
                            linear_algebra=la, secant=secant, always_newton=always_newton)
     G = _bordered(problem.F, normal, anchor)
     sol = optx.root_find(lambda y, _: G(y), solver, x0, None,
-                         options=dict(newton=use_newton, matrix=la.border(J, normal)),
+                         options=dict(newton=use_newton, matrix=la.border(J, normal), frozen=frozen),
                          max_steps=max(max_steps, newton.max_steps) + 1, throw=False)
     x, state = sol.value, sol.state
     converged = (sol.result == optx.RESULTS.successful) & all_finite(x)
@@ -82,13 +83,14 @@ class AbstractCorrector(eqx.Module):
     reuses_jacobian: AbstractClassVar[bool]
 
     @abc.abstractmethod
-    def correct(self, problem, newton, x0, normal, anchor, J, use_jacobian):
+    def correct(self, problem, newton, x0, normal, anchor, J, use_jacobian, frozen=False):
         """Solve the bordered system from `x0` (no final check).
 
         **Arguments:** `problem` (a `ContinuationProblem`), `newton` (a
         `NewtonSettings`), `x0`, `normal`, `anchor` (shape `(N + 1,)`), `J` (`(N, N + 1)`,
         the Jacobian at the previous point, or zeros), `use_jacobian` (traced bool: iterate
-        with `J`; otherwise Newton).
+        with `J`; otherwise Newton), `frozen` (traced bool: no step, only the residual and
+        Jacobian at `x0`, the step's `evaluate` mode).
 
         **Returns:** a :class:`Correction` (:func:`bordered_correct`).
         """
@@ -101,9 +103,9 @@ class NewtonCorrector(AbstractCorrector):
 
     reuses_jacobian: ClassVar[bool] = False
 
-    def correct(self, problem, newton, x0, normal, anchor, J, use_jacobian):
+    def correct(self, problem, newton, x0, normal, anchor, J, use_jacobian, frozen=False):
         return bordered_correct(problem, newton, x0, normal, anchor, J, jnp.array(True), newton.max_steps,
-                                secant=False, always_newton=True)
+                                secant=False, always_newton=True, frozen=frozen)
 
 
 class _AbstractFixedMatrixCorrector(AbstractCorrector):
@@ -125,9 +127,9 @@ class _AbstractFixedMatrixCorrector(AbstractCorrector):
     #: Broyden's secant updates of the fixed matrix (else the chord method)
     secant: AbstractClassVar[bool]
 
-    def correct(self, problem, newton, x0, normal, anchor, J, use_jacobian):
+    def correct(self, problem, newton, x0, normal, anchor, J, use_jacobian, frozen=False):
         return bordered_correct(problem, newton, x0, normal, anchor, J, ~jnp.asarray(use_jacobian, dtype=bool),
-                                self.max_steps, secant=self.secant)
+                                self.max_steps, secant=self.secant, frozen=frozen)
 
 
 class ChordCorrector(_AbstractFixedMatrixCorrector):

@@ -254,7 +254,7 @@ def continue_branch_fixed(
 
         def go(pt):
             return _step(problem, algorithm, pt.x, pt.t, pt.ds_next, bounds, first, normal, pt.J, pt.kappa,
-                         jnp.array(False))
+                         jnp.array(False), jnp.array(False))
 
         def frozen(pt):
             return eqx.tree_at(lambda q: (q.record, q.stop), pt, (jnp.array(False), stop))

@@ -104,7 +104,7 @@ def fold_probe(problem, algorithm, xa, ta, s):
     ds0 = jnp.asarray(algorithm.steps.ds, dtype=xa.dtype)
     free = jnp.asarray([-jnp.inf, jnp.inf], dtype=xa.dtype)
     return _step(problem, algorithm, x0, ta, ds0, free, jnp.array(True), w * ta, no_jacobian(problem, x0),
-                 jnp.zeros_like(x0), jnp.array(False))
+                 jnp.zeros_like(x0), jnp.array(False), jnp.array(False))
 
 
 def locate_fold(problem, algorithm, xa, ta, xb, tb, *, atol, max_steps):

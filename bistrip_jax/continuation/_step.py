@@ -108,7 +108,7 @@ class Point(eqx.Module):
     kappa: Float[Array, " N1"]
 
 
-def _step(problem, alg, x, t, ds, bounds, start, normal0, J, kappa, start_with_jacobian):
+def _step(problem, alg, x, t, ds, bounds, start, normal0, J, kappa, start_with_jacobian, evaluate):
     """One point of a branch: the single jitted function of a continuation.
 
     - `start = False`: one accepted pseudo-arclength step from `(x, t)` with step
@@ -119,6 +119,9 @@ def _step(problem, alg, x, t, ds, bounds, start, normal0, J, kappa, start_with_j
       points).  With `start_with_jacobian` (traced), a corrector that reuses the
       Jacobian first iterates with `J` (a Jacobian at `x` of a nearby problem, e.g. a
       coarser discretisation of the same unknowns) and falls back to Newton.
+    - `evaluate` (traced, with `start`): no step; the point's `J` is the Jacobian at `x`
+      (the corrector's evaluation at its first iterate, :func:`jacobian_at`), the rest
+      is that of a failed start.
 
     Every mode is one `while_loop` around one corrector, so a whole branch compiles a
     single Newton solve. `start` is traced: starting does not retrace.
@@ -138,7 +141,8 @@ def _step(problem, alg, x, t, ds, bounds, start, normal0, J, kappa, start_with_j
     w = alg.weights_for(n1, x.dtype)
     e_p = jnp.zeros(n1, dtype=x.dtype).at[-1].set(1.0)
     p_lo, p_hi = bounds[0], bounds[1]
-    start = jnp.asarray(start, dtype=bool)
+    evaluate = jnp.asarray(evaluate, dtype=bool)
+    start = jnp.asarray(start, dtype=bool) | evaluate
     sc = alg.steps
     reuse = alg.corrector.reuses_jacobian
     quadratic = sc.predictor == "quadratic"
@@ -152,7 +156,7 @@ def _step(problem, alg, x, t, ds, bounds, start, normal0, J, kappa, start_with_j
         x_guess = x_pred + jnp.where(is_arc, 0.5 * ds**2, 0.0) * kappa if quadratic else x_pred
         # the corrector ends with the residual and Jacobian at its root (its last evaluation,
         # the tangent's Jacobian); one that did not converge is rejected whatever its residual
-        c = alg.corrector.correct(problem, alg.newton, x_guess, normal, x_pred, J, use_jacobian)
+        c = alg.corrector.correct(problem, alg.newton, x_guess, normal, x_pred, J, use_jacobian, evaluate)
         xn, steps, converged, Jn = c.x, c.num_steps, c.converged, c.jacobian
         # a step's tangent solves with the corrector's last bordered matrix, [J; (W t)^T]
         # (its factorisation at xn); a start's or a landing's borders it with W t itself
@@ -239,7 +243,7 @@ def _step(problem, alg, x, t, ds, bounds, start, normal0, J, kappa, start_with_j
     return Point(
         x=jnp.where(record, xn, x),
         t=jnp.where(record, tn, t),
-        J=jax.tree.map(lambda a, b: jnp.where(record, a, b), a.J, J_x),
+        J=jax.tree.map(lambda a, b: jnp.where(record | evaluate, a, b), a.J, J_x),
         ds_next=ds_next,
         ds_used=jnp.where(start, 0.0, ds_ok),
         newton_steps=a.steps,
@@ -278,7 +282,22 @@ def step(problem, alg, x, t, ds, bounds, start, normal0, J=None, kappa=None) -> 
     start_with_jacobian = jnp.asarray(J is not None)
     J = no_jacobian(problem, x) if J is None else J
     kappa = jnp.zeros_like(x) if kappa is None else kappa
-    return _step_compiled(problem, alg, x, t, ds, bounds, start, normal0, J, kappa, start_with_jacobian)
+    return _step_compiled(problem, alg, x, t, ds, bounds, start, normal0, J, kappa, start_with_jacobian,
+                          jnp.array(False))
+
+
+def jacobian_at(problem, alg, x):
+    """`J = [F_u F_p]` at `x` in the form of `problem.linear_algebra` (dense: `(N, N + 1)`),
+    from the jitted step in `evaluate` mode (its corrector's one evaluation at `x`, no
+    step): the Jacobian of a point where no solve is wanted (e.g. a branch point, whose
+    bordered systems are singular) with the continuation's own program, not one of its
+    own."""
+    n1 = x.shape[0]
+    zeros = jnp.zeros(n1, x.dtype)
+    pt = _step_compiled(problem, alg, x, zeros, jnp.asarray(alg.steps.ds, dtype=x.dtype),
+                        jnp.asarray([-jnp.inf, jnp.inf]), jnp.array(True), zeros.at[-1].set(1.0),
+                        no_jacobian(problem, x), zeros, jnp.array(False), jnp.array(True))
+    return pt.J
 
 
 def hyperplane_solve(problem, alg, x0, t_ref, normal) -> Point:

@@ -31,6 +31,7 @@ import numpy as np
 from .._export_cache import export_jit
 from ..base_state._params import RingParameters
 from ..continuation import (
+    jacobian_at,
     RESULTS,
     AbstractCorrector,
     BlockJacobian,
@@ -258,13 +259,27 @@ def _on_blocks(linear_solver: str, shooting: Shooting) -> bool:
     return linear_route(linear_solver, shooting.num_segments) == "block"
 
 
-def _circle_null_space(beta_n, params, shooting, k=2, linear_solver="auto"):
+def _dense_svd(u, p, shooting, family, algorithm):
+    """`(S, Vt)` of the dense shooting Jacobian `F_u` at `u` for `family`: from the
+    continuation step's program (:func:`continuation._step.jacobian_at` with `algorithm`,
+    the SVD in NumPy) where an `algorithm` is given, so that a job that continues
+    branches compiles or loads no program for it; else the program of
+    :func:`solvers.shooting.jacobian_svd`."""
+    if algorithm is None:
+        return tuple(np.asarray(a) for a in _jacobian_svd(jnp.asarray(u), p, shooting, family_code(family)))
+    x = jnp.concatenate([jnp.asarray(u), jnp.asarray(p.beta_n, dtype=float)[None]])
+    J = np.asarray(jacobian_at(ring_problem(p, shooting, family, linear_solver="dense"), algorithm, x))
+    _, S, Vt = np.linalg.svd(J[:, :-1])
+    return S, Vt
+
+
+def _circle_null_space(beta_n, params, shooting, k=2, linear_solver="auto", algorithm=None):
     p = params.replace(beta_n=beta_n)
     z, _ = _circle_unknowns(p, shooting)
     if _on_blocks(linear_solver, shooting):
         S, V = _block_null_space(z, p, shooting, family_code("none"), k)
         return np.asarray(z), np.asarray(S), np.asarray(V)
-    S, Vt = (np.asarray(a) for a in _jacobian_svd(z, p, shooting, family_code("none")))
+    S, Vt = _dense_svd(z, p, shooting, "none", algorithm)
     return np.asarray(z), S / S[0], Vt[-k:].T
 
 
@@ -294,7 +309,8 @@ def circle_tangent(params: RingParameters, shooting: Shooting, beta_n):
 
 
 def circle_bifurcations(params: RingParameters, shooting: Shooting, beta_n_bounds, ns=(2,),
-                        families=("ridge", "centerline"), null_tol=1e-6, linear_solver: str = "auto"):
+                        families=("ridge", "centerline"), null_tol=1e-6, linear_solver: str = "auto",
+                        algorithm=None):
     r"""Bifurcation points of the circular branch within `beta_n_bounds`, without the
     closed forms: detected and located from the exact Jacobian of the ODE in the frame
     co-rotating with the circle, one wavenumber at a time
@@ -304,33 +320,49 @@ def circle_bifurcations(params: RingParameters, shooting: Shooting, beta_n_bound
     `linear_solver` (as for :func:`ring_problem`): the null space from the SVD of the
     dense Jacobian, or by inverse iteration with its structured QR
     (:func:`solvers.block_linear.shooting_null_space`: the three smallest singular values).
+    `algorithm`: the `PseudoArclength` the branches will be continued with; given, the
+    dense Jacobian comes from the continuation step's program (compiled or loaded for
+    the branches anyway) and its SVD from NumPy, instead of a program of its own.
 
     **Returns:** list of :class:`BranchPointInfo` sorted by `beta_n`.
     """
+    return circle_branch_points(circle_thresholds(params, beta_n_bounds, ns, families), params, shooting, null_tol,
+                                linear_solver, algorithm)
+
+
+def circle_thresholds(params: RingParameters, beta_n_bounds, ns=(2,), families=("ridge", "centerline")):
+    """The first half of :func:`circle_bifurcations`: `[(beta_n, family, n)]` of the
+    circle's bifurcation points from the co-rotating Jacobian (no shooting)."""
+    return [(bn, fam, int(n)) for n in ns for bn, fam in numeric_thresholds(params.Kr_bar, params.beta0, n, beta_n_bounds)
+            if fam in families]
+
+
+def circle_branch_points(thresholds, params: RingParameters, shooting: Shooting, null_tol=1e-6,
+                         linear_solver: str = "auto", algorithm=None):
+    """The second half of :func:`circle_bifurcations`: each of `thresholds`
+    (:func:`circle_thresholds`) checked in the shooting discretisation, as a
+    :class:`BranchPointInfo`, sorted by `beta_n`."""
     found = []
-    for n in ns:
-        for bn, fam in numeric_thresholds(params.Kr_bar, params.beta0, n, beta_n_bounds):
-            if fam not in families:
-                continue
-            z, S, V = _circle_null_space(bn, params, shooting, linear_solver=linear_solver)
-            found.append(BranchPointInfo(bn, fam, int(n), int(np.sum(S < null_tol)), z,
-                                         circle_tangent(params, shooting, bn), V))
+    for bn, fam, n in thresholds:
+        z, S, V = _circle_null_space(bn, params, shooting, linear_solver=linear_solver, algorithm=algorithm)
+        found.append(BranchPointInfo(bn, fam, n, int(np.sum(S < null_tol)), z, circle_tangent(params, shooting, bn), V))
     found.sort(key=lambda b: b.beta_n)
     return found
 
 
 def augmented_null_vector(bp: BranchPointInfo, params: RingParameters, shooting: Shooting, family: str,
-                          linear_solver: str = "auto"):
+                          linear_solver: str = "auto", algorithm=None):
     """The null vector of the phase-conditioned Jacobian at a circle branch point (the
     copy of the mode that satisfies the phase condition), `(N,)`, and singular values
     (dense route: all, descending; block route: the two smallest over the largest,
-    :func:`solvers.block_linear.shooting_null_space`)."""
+    :func:`solvers.block_linear.shooting_null_space`); `algorithm` as for
+    :func:`circle_bifurcations`."""
     u, p = jnp.asarray(bp.u), params.replace(beta_n=bp.beta_n)
     if _on_blocks(linear_solver, shooting):
         S, V = _block_null_space(u, p, shooting, family_code(family), 1)
         return np.asarray(V[:, -1]), np.asarray(S)
-    S, Vt = _jacobian_svd(u, p, shooting, family_code(family))
-    return np.asarray(Vt)[-1], np.asarray(S)
+    S, Vt = _dense_svd(u, p, shooting, family, algorithm)
+    return Vt[-1], S
 
 
 #: branch_observables works in chunks of this many points (the last one padded), so that
@@ -615,7 +647,10 @@ def follow_branch(bp: BranchPointInfo, params: RingParameters, shooting: Shootin
         raise ValueError(f"refine must have the same num_segments as shooting ({shooting.num_segments}), "
                          f"got {refine.num_segments}.")
     algorithm = algorithm or default_algorithm(shooting, detection=dict(branch_points=False))
-    v, _ = augmented_null_vector(bp, params, shooting, bp.family, linear_solver)
+    # on the uniform mesh the step's program gives the switch's Jacobian (the adaptive mesh
+    # continues on meshes of its own)
+    v, _ = augmented_null_vector(bp, params, shooting, bp.family, linear_solver,
+                                 algorithm=algorithm if mesh is None else None)
     amplitude = switch_amplitude(v, bp, params, shooting, amplitude)
     if mesh is not None:
         return _follow_adaptive(bp, params, shooting, refine, algorithm, v, amplitude, beta_n_bounds, callback, mesh,

@@ -70,7 +70,8 @@ from ._ring import (
     RingBranch,
     _branch_name,
     _frozen,
-    circle_bifurcations,
+    circle_branch_points,
+    circle_thresholds,
     default_algorithm,
     follow_branch,
     prepare_continuation,
@@ -717,7 +718,15 @@ class _Job:
                 self.pool = None  # a worker still running shares with nobody
 
 
-def _side_work(job: "_Job", store):
+def _continues(job: "_Job", store) -> bool:
+    """Whether the diagram continues a branch on the uniform mesh (not every branch is in
+    the store, no adaptive mesh): then it runs the continuation step."""
+    names = [_branch_name(family, n) for n in job.settings.ns for family in job.settings.families]
+    return job.settings.mesh is None and not (store is not None and all(
+        store.load(name, job.record) is not None for name in names))
+
+
+def _side_work(job: "_Job", store, continued: bool):
     """A thread that, while the calling thread finds the circle's bifurcation points (on
     one core), compiles (or loads) the branches' continuation step
     (:func:`prepare_continuation`; not where every branch is in the store, nor on the
@@ -725,9 +734,6 @@ def _side_work(job: "_Job", store):
     branches, which then compile the step themselves), then finds the circle's stable
     interval (:meth:`_Job.circle_interval`), which the diagram reports at its end."""
     params, settings = job.params, job.settings
-    names = [_branch_name(family, n) for n in settings.ns for family in settings.families]
-    continued = settings.mesh is None and not (store is not None and all(
-        store.load(name, job.record) is not None for name in names))
     out = {}
 
     def run():
@@ -791,9 +797,13 @@ def ring_diagram(params: RingParameters, settings: DiagramSettings, *, store: Di
     algorithm = default_algorithm(settings.shooting, detection=dict(branch_points=False), max_points=settings.max_points)
     timings = {}
     job = _Job(params, settings, algorithm, store, progress, log, timings, on_branch)
-    interval = _side_work(job, store)
+    continued = _continues(job, store)
+    interval = _side_work(job, store, continued)
     log(f"circle: bifurcation points for n = {list(ns)} in beta_n {bounds}")
-    bps = circle_bifurcations(params, settings.shooting, bounds, ns=ns, families=settings.families)
+    thresholds = circle_thresholds(params, bounds, ns=ns, families=settings.families)
+    if continued:  # the null spaces from the branches' step, once the side thread has it
+        job.prepared.wait()
+    bps = circle_branch_points(thresholds, params, settings.shooting, algorithm=algorithm if continued else None)
     timings["circle"] = time.time() - t0
     for bp in bps:
         log(f"  {bp.family} n={bp.n} at beta_n = {bp.beta_n:.10f} (null dim {bp.null_dim})")
