@@ -3,8 +3,8 @@
 `continuation/` sees a residual, not strips, and is tested on `x**3 - p*x`.
 Pseudo-arclength with a weighted norm, its correctors (Newton, chord, Broyden; objects)
 each one optimistix root find that ends with the Jacobian at its root
-(`solvers._chord_or_newton.ChordOrNewton`), Broyden's method as an optimistix root finder, a tangent or
-quadratic predictor, adaptive steps, clean stops (`RESULTS`), fold and branch-point
+(`solvers._chord_or_newton.ChordOrNewton`), Broyden's method as an optimistix root
+finder, a tangent or quadratic predictor, adaptive steps, clean stops (`RESULTS`), fold and branch-point
 detection and location (singular values, null vectors, null-space dimension), branch
 switching, and a fixed-shape `lax.scan` variant for `jax.vmap`. Forward-mode autodiff only.
 

@@ -10,9 +10,10 @@ Every corrector is one `optimistix` root find (`solvers.ChordOrNewton`, with the
 linear algebra): Newton's steps, or the fixed first matrix `[J; n^T]` (chord, Broyden's
 secant updates), chosen by a traced flag, and after the step that meets the Cauchy
 criterion one more evaluation of the residual with its Jacobian at the root, which the
-step's tangent, acceptance and next corrector use. The step's program so holds the residual's integration once and the
-residual with its variational equations once (two copies of each with a root find per
-method and the tangent's linearisation apart, ``docs/profile.md``).
+step's tangent, acceptance and next corrector use. The step's program so holds the
+residual's integration once and the residual with its variational equations once (two
+copies of each with a root find per method and the tangent's linearisation apart,
+``docs/profile.md``).
 """
 
 import abc
@@ -65,7 +66,7 @@ def bordered_correct(problem, newton, x0, normal, anchor, J, use_newton, max_ste
                            linear_algebra=la, secant=secant, always_newton=always_newton)
     G = _bordered(problem.F, normal, anchor)
     sol = optx.root_find(lambda y, _: G(y), solver, x0, None,
-                         options=dict(newton=use_newton, matrix=la.border(J, normal), frozen=frozen),
+                         options=dict(newton=use_newton, matrix=la.bordered(J, normal), frozen=frozen),
                          max_steps=max(max_steps, newton.max_steps) + 1, throw=False)
     x, state = sol.value, sol.state
     converged = (sol.result == optx.RESULTS.successful) & all_finite(x)

@@ -27,9 +27,8 @@ branch-point test `det [[J], [(W t)^T]]`. A route holds `J` in the form it solve
 import equinox as eqx
 import jax
 import jax.numpy as jnp
-import lineax as lx
 
-from ..solvers._block_linear import (BlockLayout, BlockShooting, BlockSystem, TransposedFactorisation,
+from ..solvers._block_linear import (BlockLayout, BlockSystem, TransposedFactorisation,
                                      blocks_from_linear_map, factorise, largest_singular, smallest_singular)
 from ..solvers._chord_or_newton import DenseLU
 
@@ -52,18 +51,11 @@ class DenseJacobian(eqx.Module):
         """A `J` of zeros (a point with no Jacobian yet)."""
         return jnp.zeros((n1 - 1, n1), dtype)
 
-    def mv(self, J, v):
-        return J @ v
-
-    def linear_solver(self):
-        """The `lineax` solver of the bordered corrector systems."""
-        return lx.LU()
-
     def bordered_solve(self, J, normal, rhs):
         """`y` with `[[J], [normal^T]] y = rhs`."""
-        return jnp.linalg.solve(self.border(J, normal), rhs)
+        return jnp.linalg.solve(self.bordered(J, normal), rhs)
 
-    def border(self, J, normal):
+    def bordered(self, J, normal):
         """The square `[[J], [normal^T]]`, `(N + 1, N + 1)`."""
         return jnp.concatenate([J, normal[None, :]], axis=0)
 
@@ -73,7 +65,7 @@ class DenseJacobian(eqx.Module):
 
     def bordered_sign(self, J, normal):
         """The sign of `det [[J], [normal^T]]` (`slogdet`: the magnitude can over/underflow)."""
-        sign, _ = jnp.linalg.slogdet(self.border(J, normal))
+        sign, _ = jnp.linalg.slogdet(self.bordered(J, normal))
         return sign.astype(J.dtype)
 
     def factorise(self, B):
@@ -124,12 +116,9 @@ class BlockJacobian(eqx.Module):
         """`(J, F(x))`: `J` a :class:`BlockSystem` of the bordered layout whose border (the
         last dense row) is zero, from `jax.linearize` of `F` and its transpose
         (`2 block + head + tail` products and `head + tail` transposed ones)."""
-        Fx, lin = jax.linearize(F, x)
-        lin_t = jax.linear_transpose(lin, x)
         zero = jnp.zeros(1, x.dtype)
-        system = blocks_from_linear_map(lambda v: jnp.concatenate([lin(v), zero]),
-                                        lambda r: lin_t(r[:-1])[0], self.layout(x.shape[0]), x.dtype)
-        return system, Fx
+        system, Gx = self.linearise_square(lambda y: jnp.concatenate([F(y), zero]), x)
+        return system, Gx[:-1]
 
     def zeros(self, n1: int, dtype):
         L = self.layout(n1)
@@ -137,12 +126,6 @@ class BlockJacobian(eqx.Module):
         z = lambda *shape: jnp.zeros(shape, dtype)
         return BlockSystem(z(m, h), z(M - 2, m, m), z(M - 1, m, m), z(M - 1, m, nb), z(q, h), z(M - 1, q, m),
                            z(q, nb), L)
-
-    def mv(self, J: BlockSystem, v):
-        return J.mv(v)[:-1]
-
-    def linear_solver(self):
-        return BlockShooting(self.num_segments, self.head, self.block)
 
     def bordered(self, J: BlockSystem, normal) -> BlockSystem:
         """`J` with `normal` as its last dense row."""
@@ -158,15 +141,11 @@ class BlockJacobian(eqx.Module):
 
     def linearise_square(self, G, x):
         """`(B, G(x))` of a square (bordered) residual `G(x) = [F(x); normal^T (x - a)]`: `B` the
-        :class:`BlockSystem` of its linearisation, the border its last dense row (as
-        :meth:`linearise`)."""
+        :class:`BlockSystem` of its linearisation (from `jax.linearize` and its transpose), the
+        border its last dense row."""
         Gx, lin = jax.linearize(G, x)
         lin_t = jax.linear_transpose(lin, x)
         return blocks_from_linear_map(lin, lambda r: lin_t(r)[0], self.layout(x.shape[0]), x.dtype), Gx
-
-    def border(self, J, normal):
-        """`[[J], [normal^T]]`: :meth:`bordered`."""
-        return self.bordered(J, normal)
 
     def unborder(self, B):
         """`J` (its border zero) from a bordered `B`."""

@@ -160,11 +160,10 @@ def _step(problem, alg, x, t, ds, bounds, start, normal0, J, kappa, start_with_j
         xn, steps, converged, Jn = c.x, c.num_steps, c.converged, c.jacobian
         # a step's tangent solves with the corrector's last bordered matrix, [J; (W t)^T]
         # (its factorisation at xn); a start's or a landing's borders it with W t itself
-        e_last = jnp.zeros(n1, x.dtype).at[-1].set(1.0)
         tn = jax.lax.cond(
             converged, lambda: tangent_from_jacobian(problem, Jn, t, w, t_lu=jax.lax.cond(
-                is_arc, lambda: problem.linear_algebra.solve(c.factorisation, e_last),
-                lambda: problem.linear_algebra.bordered_solve(Jn, w * t, e_last))),
+                is_arc, lambda: problem.linear_algebra.solve(c.factorisation, e_p),
+                lambda: problem.linear_algebra.bordered_solve(Jn, w * t, e_p))),
             lambda: t)
         Fn = jnp.where(converged, c.residual, jnp.inf)
         res, ok = accepted(alg.newton, xn, Fn, normal, x_pred, converged)
@@ -275,15 +274,16 @@ def no_jacobian(problem, x):
     return problem.linear_algebra.zeros(x.shape[0], x.dtype)
 
 
-def step(problem, alg, x, t, ds, bounds, start, normal0, J=None, kappa=None) -> Point:
+def step(problem, alg, x, t, ds, bounds, start, normal0, J=None, kappa=None, evaluate=False) -> Point:
     """The jitted :func:`_step` (exported and cached); `J`: the Jacobian at `x` for a
     corrector that reuses it, or `None` (zeros; same compiled code either way).  A start
-    solve (`start` true) given `J` iterates with it first (:func:`_step`)."""
+    solve (`start` true) given `J` iterates with it first; `evaluate`: no step, the
+    Jacobian at `x` (:func:`_step`; the same compiled code)."""
     start_with_jacobian = jnp.asarray(J is not None)
     J = no_jacobian(problem, x) if J is None else J
     kappa = jnp.zeros_like(x) if kappa is None else kappa
     return _step_compiled(problem, alg, x, t, ds, bounds, start, normal0, J, kappa, start_with_jacobian,
-                          jnp.array(False))
+                          jnp.asarray(evaluate))
 
 
 def jacobian_at(problem, alg, x):
@@ -292,12 +292,9 @@ def jacobian_at(problem, alg, x):
     step): the Jacobian of a point where no solve is wanted (e.g. a branch point, whose
     bordered systems are singular) with the continuation's own program, not one of its
     own."""
-    n1 = x.shape[0]
-    zeros = jnp.zeros(n1, x.dtype)
-    pt = _step_compiled(problem, alg, x, zeros, jnp.asarray(alg.steps.ds, dtype=x.dtype),
-                        jnp.asarray([-jnp.inf, jnp.inf]), jnp.array(True), zeros.at[-1].set(1.0),
-                        no_jacobian(problem, x), zeros, jnp.array(False), jnp.array(True))
-    return pt.J
+    zeros = jnp.zeros_like(x)
+    return step(problem, alg, x, zeros, jnp.asarray(alg.steps.ds, dtype=x.dtype), jnp.asarray([-jnp.inf, jnp.inf]),
+                jnp.array(True), zeros.at[-1].set(1.0), evaluate=True).J
 
 
 def hyperplane_solve(problem, alg, x0, t_ref, normal) -> Point:

@@ -31,7 +31,6 @@ import numpy as np
 from .._export_cache import export_jit
 from ..base_state._params import RingParameters
 from ..continuation import (
-    jacobian_at,
     RESULTS,
     AbstractCorrector,
     BlockJacobian,
@@ -44,6 +43,7 @@ from ..continuation import (
     PseudoArclength,
     StepControl,
     continue_branch,
+    jacobian_at,
     switch_branch,
 )
 from ..model import state as st

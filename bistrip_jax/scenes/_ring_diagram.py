@@ -20,9 +20,9 @@ side thread compiles (or loads) the continuation step while the calling thread f
 circle's bifurcation points in step 1, then finds the circle's stable interval with the
 stability's polish program (the circle's spectrum is that program without a step); the
 calling thread, once the first branch has its first point, compiles that program or waits
-for it.  JAX runs compiled code outside the GIL, so on 2 cores two branches take about as long as the longer one, and the results are the same bit for
-bit as with one worker.  A `KeyboardInterrupt` (Ctrl-C) stops every worker at its next
-point.
+for it.  JAX runs compiled code outside the GIL, so on 2 cores two branches take about as
+long as the longer one, and the results are the same bit for bit as with one worker.  A
+`KeyboardInterrupt` (Ctrl-C) stops every worker at its next point.
 
 This module touches no file and prints nothing.  Finished pieces (a branch, a branch's
 stability) go to an optional `store` as soon as they are finished, and a rerun with the
@@ -718,21 +718,21 @@ class _Job:
                 self.pool = None  # a worker still running shares with nobody
 
 
-def _continues(job: "_Job", store) -> bool:
+def _continues(job: "_Job") -> bool:
     """Whether the diagram continues a branch on the uniform mesh (not every branch is in
-    the store, no adaptive mesh): then it runs the continuation step."""
+    the store, no adaptive mesh, whose steps run on meshes of their own): then it runs the
+    continuation step."""
     names = [_branch_name(family, n) for n in job.settings.ns for family in job.settings.families]
-    return job.settings.mesh is None and not (store is not None and all(
-        store.load(name, job.record) is not None for name in names))
+    return job.settings.mesh is None and not (job.store is not None and all(
+        job.store.load(name, job.record) is not None for name in names))
 
 
-def _side_work(job: "_Job", store, continued: bool):
+def _side_work(job: "_Job", continued: bool):
     """A thread that, while the calling thread finds the circle's bifurcation points (on
     one core), compiles (or loads) the branches' continuation step
-    (:func:`prepare_continuation`; not where every branch is in the store, nor on the
-    adaptive mesh, whose steps run on meshes of their own; a failure there is left to the
-    branches, which then compile the step themselves), then finds the circle's stable
-    interval (:meth:`_Job.circle_interval`), which the diagram reports at its end."""
+    (:func:`prepare_continuation`, where `continued`, :func:`_continues`; a failure there
+    is left to the branches, which then compile the step themselves), then finds the
+    circle's stable interval (:meth:`_Job.circle_interval`), which the diagram reports at its end."""
     params, settings = job.params, job.settings
     out = {}
 
@@ -797,8 +797,8 @@ def ring_diagram(params: RingParameters, settings: DiagramSettings, *, store: Di
     algorithm = default_algorithm(settings.shooting, detection=dict(branch_points=False), max_points=settings.max_points)
     timings = {}
     job = _Job(params, settings, algorithm, store, progress, log, timings, on_branch)
-    continued = _continues(job, store)
-    interval = _side_work(job, store, continued)
+    continued = _continues(job)
+    interval = _side_work(job, continued)
     log(f"circle: bifurcation points for n = {list(ns)} in beta_n {bounds}")
     thresholds = circle_thresholds(params, bounds, ns=ns, families=settings.families)
     if continued:  # the null spaces from the branches' step, once the side thread has it
