@@ -190,7 +190,10 @@ def main():
         export_cache={k: _export_cache.STATS[k] - export0.get(k, 0) for k in _export_cache.STATS})
     with tempfile.TemporaryDirectory() as tmp:
         t = time.perf_counter()
-        cli_diagram._plots(Path(tmp), d)
+        drawer = cli_diagram._Drawer(Path(tmp), params, settings)  # the CLI's pictures, on its thread
+        for b in d.branches:
+            drawer.branch(b)
+        drawer.finish(d)
         plots = time.perf_counter() - t
     patterns = {
         "follow_branch": "ring.py:follow_branch",

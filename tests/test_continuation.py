@@ -185,6 +185,49 @@ def test_circle_folds_and_turning_back():
     assert np.max(branch.p) <= 1.0 and np.max(np.abs(branch.u[:, 0] ** 2 + branch.p**2 - 1)) < 1e-12
 
 
+def test_a_folds_tangent_and_null_count_need_no_svd_of_j():
+    """The dense route's fold data on the host (`_special_points._host_info` at a fold):
+    the tangent from the bordered solve `[[J], [(W t_ref)^T]] t = e_{N+1}` is the null
+    vector of `J` that its SVD gives (to round-off: ~1e-13 here, where J's smallest
+    singular value is ~1e-3 of its largest), and the scale of `F_u`'s null-space count,
+    taken between bounds of `J`'s largest singular value, counts what that value counts,
+    also where a singular value lies between the bounds (the exact value then)."""
+    from bistrip_jax.continuation._special_points import _bordered_tangent, _largest_singular_value_for
+
+    rng = np.random.default_rng(3)
+    n = 40
+    w = rng.uniform(0.5, 2.0, n + 1)
+    for _ in range(5):
+        J = rng.standard_normal((n, n + 1))
+        _, _, Vt = np.linalg.svd(J)
+        t_svd = Vt[-1]
+        t_ref = t_svd + 0.1 * rng.standard_normal(n + 1)
+        t = _bordered_tangent(J, t_ref, w)
+        assert np.sum(w * t * t_ref) > 0
+        t, t_svd = t / np.linalg.norm(t), t_svd * np.sign(t_svd @ t)
+        assert np.max(np.abs(t - t_svd)) < 1e-10
+        assert np.max(np.abs(J @ t)) < 1e-12 * np.linalg.norm(J, 2)
+    # a rank-deficient bordered matrix (the border in the row space of J): no tangent
+    J = rng.standard_normal((n, n + 1))
+    assert _bordered_tangent(J, J[0] / w, w) is None
+    # F_u with singular values spread over 12 decades, J its columns plus F_p
+    U, _ = np.linalg.qr(rng.standard_normal((n, n)))
+    V, _ = np.linalg.qr(rng.standard_normal((n, n)))
+    S = np.logspace(0, -12, n)
+    Fu = U @ np.diag(S) @ V.T
+    for fp_scale in (0.1, 3.0):
+        J = np.column_stack([Fu, fp_scale * rng.standard_normal(n)])
+        exact = np.linalg.svd(J, compute_uv=False)[0]
+        for rtol in (1e-4, 1e-6, 1e-9):
+            scale = _largest_singular_value_for(J, S, rtol)
+            assert np.sum(S <= rtol * scale) == np.sum(S <= rtol * exact)
+        # a singular value between rtol times the two bounds: the exact value decides
+        lo, hi = max(S[0], np.linalg.norm(J[:, -1])), math.hypot(S[0], np.linalg.norm(J[:, -1]))
+        S2 = S.copy()
+        S2[n // 2] = 1e-4 * 0.5 * (lo + hi)
+        assert lo < hi and _largest_singular_value_for(J, S2, 1e-4) == exact
+
+
 def test_s_curve_folds_and_bound():
     problem = ContinuationProblem(s_curve, args=jnp.array(1.0))
     alg = _alg(200, ds=0.1, ds_max=0.2)

@@ -177,3 +177,23 @@ def test_cli_supercritical_family_exit_2(tmp_path, capsys):
     assert main(["fold-curve", "--family", "centerline", "--vary", "beta0", "--to", "0.5", "--out", str(out)]) == 2
     assert "has no fold" in capsys.readouterr().err
     assert not out.exists()
+
+
+@pytest.mark.slow
+def test_a_fold_at_fixed_amplitude_is_accepted_by_its_residual(default_start):
+    """`solve_fold_at_amplitude` takes a root by its residual where Newton's step
+    criterion has not triggered (next to the degenerate point, `p` is ill-determined and
+    its iterates jitter above the criterion; the curve in Kr_bar of the test above ran out
+    of steps there at a residual of 2e-15): from a solved fold, one step (the criterion
+    needs two) is a root; from the branch's fold, one step at another amplitude is not
+    (its residual is the step's linearisation error)."""
+    _, (y0, args) = default_start
+    args = fc_mod.FoldArgs(params=args.params, family=args.family, shooting=args.shooting, border_b=args.border_b,
+                           border_c=args.border_c, parameter="Kr_bar", n=args.n)
+    A = float(fc_mod.fold_amplitude(jnp.asarray(y0), args.theta(KR), args))
+    y1, p1, ok1 = fc_mod.solve_fold_at_amplitude(0.9 * A, jnp.asarray(y0), KR, args)
+    assert bool(ok1) and abs(float(p1) - KR) > 1e-3  # the fold moved along the curve
+    y2, p2, ok2 = fc_mod.solve_fold_at_amplitude(0.9 * A, y1, p1, args, max_steps=1)
+    assert bool(ok2) and np.max(np.abs(np.asarray(y2) - np.asarray(y1))) < 1e-9
+    _, _, ok3 = fc_mod.solve_fold_at_amplitude(0.5 * A, jnp.asarray(y0), KR, args, max_steps=1)
+    assert not bool(ok3)

@@ -12,6 +12,7 @@ from typing import Any
 import equinox as eqx
 import jax
 import jax.numpy as jnp
+import numpy as np
 from jaxtyping import Array, Float, PyTree
 
 from ._jacobian import JACOBIAN_ROUTES, BlockJacobian, DenseJacobian
@@ -99,6 +100,16 @@ def wdot(w, a, b):
 
 def wnorm(w, a):
     return jnp.sqrt(wdot(w, a, a))
+
+
+def host_wdot(w, a, b) -> float:
+    """:func:`wdot` of NumPy arrays, in NumPy (host code: eager `jnp` stages small programs)."""
+    return float(np.sum(w * a * b))
+
+
+def host_wnorm(w, a) -> float:
+    """:func:`wnorm` of NumPy arrays, in NumPy."""
+    return float(np.sqrt(host_wdot(w, a, a)))
 
 
 def all_finite(*xs):

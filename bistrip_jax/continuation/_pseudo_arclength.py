@@ -29,15 +29,14 @@ def _prepare(problem, u0, p0, alg, direction, p_bounds, tangent0):
         dt = jnp.result_type(v)
         if jnp.issubdtype(dt, jnp.floating) and dt != jnp.float64:
             raise ValueError(f"{name} must be float64 (got {dt}); the package runs in float64.")
-    u0 = jnp.asarray(u0, dtype=jnp.float64)
-    p0 = jnp.asarray(p0, dtype=jnp.float64)
-    if u0.ndim != 1 or p0.ndim != 0:
+    if np.ndim(u0) != 1 or np.ndim(p0) != 0:
         raise ValueError(
-            f"u0 must have shape (N,) and p0 be a scalar, got shapes {u0.shape} and {p0.shape}."
+            f"u0 must have shape (N,) and p0 be a scalar, got shapes {np.shape(u0)} and {np.shape(p0)}."
         )
-    n = u0.shape[0]
+    n = np.shape(u0)[0]
     if problem.residual_size is None:
-        out = jax.eval_shape(problem.residual, u0, p0, problem.args)
+        out = jax.eval_shape(problem.residual, jax.ShapeDtypeStruct((n,), jnp.float64),
+                             jax.ShapeDtypeStruct((), jnp.float64), problem.args)
         shape = getattr(out, "shape", out)
     else:
         shape = (problem.residual_size,)
@@ -59,22 +58,30 @@ def _prepare(problem, u0, p0, alg, direction, p_bounds, tangent0):
     if not isinstance(lo, jax.core.Tracer) and not isinstance(hi, jax.core.Tracer):
         if not float(lo) < float(hi):
             raise ValueError(f"p_bounds must satisfy pmin < pmax, got {p_bounds!r}.")
-    bounds = jnp.stack([jnp.asarray(lo, jnp.float64), jnp.asarray(hi, jnp.float64)])
-    x0 = jnp.concatenate([u0, p0[None]])
-    e_p = jnp.zeros(n + 1, dtype=jnp.float64).at[-1].set(1.0)
-    if tangent0 is None:
-        t_ref = direction * e_p
-        normal = e_p
+        bounds = np.array([lo, hi], dtype=np.float64)
     else:
-        t_ref = jnp.asarray(tangent0, dtype=jnp.float64)
-        if t_ref.shape != (n + 1,):
+        bounds = jnp.stack([jnp.asarray(lo, jnp.float64), jnp.asarray(hi, jnp.float64)])
+    w = None
+    if tangent0 is not None:
+        if np.shape(tangent0) != (n + 1,):
             raise ValueError(
-                f"tangent0 must have shape (N + 1,) = ({n + 1},) (du/ds then dp/ds), got {t_ref.shape}."
+                f"tangent0 must have shape (N + 1,) = ({n + 1},) (du/ds then dp/ds), got {np.shape(tangent0)}."
             )
-        t_ref = direction * t_ref
         w = alg.weights_for(n + 1, jnp.float64)
-        normal = w * t_ref
-    return x0, t_ref, normal, bounds
+    return _start_arrays(u0, p0, bounds, direction, tangent0, w)
+
+
+@eqx.filter_jit
+def _start_arrays(u0, p0, bounds, direction, tangent0, w):
+    """`(x0, t_ref, normal, bounds)` of :func:`_prepare` as one program (op by op, ~12
+    small programs to compile in a new process, or to load from the persistent cache)."""
+    u0, p0 = jnp.asarray(u0, dtype=jnp.float64), jnp.asarray(p0, dtype=jnp.float64)
+    x0 = jnp.concatenate([u0, p0[None]])
+    e_p = jnp.zeros(x0.shape[0], dtype=jnp.float64).at[-1].set(1.0)
+    if tangent0 is None:
+        return x0, direction * e_p, e_p, jnp.asarray(bounds)
+    t_ref = direction * jnp.asarray(tangent0, dtype=jnp.float64)
+    return x0, t_ref, w * t_ref, jnp.asarray(bounds)
 
 
 def continue_branch(

@@ -70,7 +70,7 @@ from jaxtyping import Array, Bool, Float, Int
 from .._export_cache import export_jit
 from ._algorithm import PseudoArclength
 from ._branch import Branch, SpecialPoint, fold_mask
-from ._problem import ContinuationProblem, tangent, wdot
+from ._problem import ContinuationProblem, host_wdot, host_wnorm, tangent, wdot
 from ._step import _step, hyperplane_solve, no_jacobian
 
 
@@ -156,34 +156,76 @@ def _fold_vectors(problem, x, t_ref, w):
     return t, v[:, None], problem.linear_algebra.left_null_vector(J, w * t)[:, None]
 
 
-def _host_info(problem, x, t_ref, w, neighbours, J=None, sigma=True):
+def _host_info(problem, x, t_ref, w, neighbours, J=None, sigma=True, null_rtol=None):
     """Host-side SVD data at `x` (`J`: the Jacobian there if known, else computed):
-    `(t, U, S, Vt, fu_scale, sig_J, sig_scale)` (`sigma=False`: `sig_J`, `sig_scale`
-    `None`, one SVD less at `x` and at each neighbour, 43 ms for `536 x 537`).
+    `(t, U, S, Vt, fu_scale, sig_J, sig_scale)` (`sigma=False`, at a fold: `sig_J`,
+    `sig_scale` `None`, one SVD less at `x` and at each neighbour, 43 ms for `536 x 537`,
+    and the tangent from the bordered solve instead of an SVD of `J`, 7 against 100 ms,
+    one core).
 
     `t`: unit tangent (null vector of `J`, sign along `t_ref`); `U, S, Vt`: SVD of
     `F_u`; `fu_scale`: largest singular value of `F_u` at `x` and `neighbours` (without
     neighbours: of `J` at `x`, which a fold does not make small, where `F_u` may be all
-    null: one unknown); `sig_J`: singular values of `J W^{-1/2}`; `sig_scale`: their
-    largest at `x` and `neighbours`.
+    null: one unknown; with `sigma=False` a value between bounds of it that counts the
+    same singular values of `F_u` below `null_rtol` times it,
+    :func:`_largest_singular_value_for`); `sig_J`: singular values of `J W^{-1/2}`;
+    `sig_scale`: their largest at `x` and `neighbours`.
     """
     sqw = np.sqrt(w)
     J = np.asarray(_jacobian(problem, jnp.asarray(x)) if J is None else J)
     U, S, Vt = np.linalg.svd(J[:, :-1])
-    _, SJ, VJt = np.linalg.svd(J, full_matrices=True)
-    t = VJt[-1]
-    t = -t if np.sum(w * t * t_ref) < 0 else t
-    t = t / np.sqrt(np.sum(w * t * t))
+    t = None if sigma else _bordered_tangent(J, t_ref, w)
+    if t is None:  # at a branch point the bordered matrix is singular: the SVD's null vector
+        _, SJ, VJt = np.linalg.svd(J, full_matrices=True)
+        t = VJt[-1]
+    t = -t if host_wdot(w, t, t_ref) < 0 else t
+    t = t / host_wnorm(w, t)
     sig_J = np.linalg.svd(J / sqw[None, :], compute_uv=False) if sigma else None
     fu_scale, sig_scale = (S[0] if S.size else 0.0), (sig_J[0] if sigma else None)
-    if not neighbours:
+    if not neighbours and sigma:
         fu_scale = max(fu_scale, SJ[0])
+    elif not neighbours:
+        fu_scale = _largest_singular_value_for(J, S, null_rtol)
     for y in neighbours:
         Jy = np.asarray(_jacobian(problem, jnp.asarray(y)))
         fu_scale = max(fu_scale, np.linalg.svd(Jy[:, :-1], compute_uv=False)[0])
         if sigma:
             sig_scale = max(sig_scale, np.linalg.svd(Jy / sqw[None, :], compute_uv=False)[0])
     return t, U, S, Vt, fu_scale, sig_J, sig_scale
+
+
+#: a bordered tangent solve whose solution is longer than this (in the weighted norm, for a
+#: unit `t_ref`) is taken for singular: `t_ref` is then nearly normal to `J`'s null space
+SINGULAR_BORDER = 1e8
+
+
+def _bordered_tangent(J, t_ref, w):
+    """The null vector of `J` `(N, N + 1)` (NumPy) from the bordered solve
+    `[[J], [(W t_ref)^T]] t = e_{N+1}`, as the continuation's tangent (a fold's `J` has
+    full rank, and `t_ref`, a neighbour's tangent, is close to its null vector), or `None`
+    where that matrix is singular or nearly so (`|t|_W > SINGULAR_BORDER |t_ref|_W`)."""
+    rhs = np.zeros(J.shape[1])
+    rhs[-1] = 1.0
+    try:
+        t = np.linalg.solve(np.vstack([J, w * t_ref]), rhs)
+    except np.linalg.LinAlgError:
+        return None
+    length, ref = host_wnorm(w, t), host_wnorm(w, t_ref)
+    return t if np.all(np.isfinite(t)) and length <= SINGULAR_BORDER * ref else None
+
+
+def _largest_singular_value_for(J, S, rtol=None):
+    """A scale for the null-space count of `F_u` (the first `N` columns of `J`, singular
+    values `S`): the largest singular value of `J` lies between `max(S_0, |F_p|)` and
+    `sqrt(S_0^2 + |F_p|^2)`, and where both bounds count the same values of `S` below
+    `rtol` times them, the lower one counts as the exact value would (the count grows with
+    the scale); else (or without `rtol`) that exact value, from the singular values of
+    `J`."""
+    s0, fp = (S[0] if S.size else 0.0), float(np.linalg.norm(J[:, -1]))
+    lo, hi = max(s0, fp), math.hypot(s0, fp)
+    if rtol is not None and np.sum(S <= rtol * lo) == np.sum(S <= rtol * hi):
+        return lo
+    return float(np.linalg.svd(J, compute_uv=False)[0])
 
 
 def _golden(f, a, b, rtol, atol, max_steps):
@@ -214,7 +256,7 @@ def _line_probes(problem, alg, xa, ta, xb, w):
     **Returns:** `(probe, (lo, hi), S)`: `probe(s)` a `Point`; the bracket of `s`, from 0
     to `S = t_a^T W (x_b - x_a)`, where `x_b` lies.
     """
-    S_len = float(np.sum(w * ta * (xb - xa)))
+    S_len = host_wdot(w, ta, xb - xa)
     wt, tj = jnp.asarray(w * ta), jnp.asarray(ta)
 
     def probe(s):
@@ -377,7 +419,7 @@ def _locate_fold_along_branch(problem, alg, xa, ta, xb, w, tb=None):
         pt = probe(s)
         if not bool(pt.record):
             raise _ProbeFailed
-        return float(pt.t[-1])
+        return float(np.asarray(pt.t)[-1])  # on the host: indexing the device array is a program
 
     d = alg.detection
     try:
@@ -495,7 +537,8 @@ def find_special_points(
                 # the located probe's own Jacobian (no program of its own to compile, no
                 # Jacobians of the neighbours: the scale of F_u then comes from J at the fold)
                 neighbours = () if J is not None else (X[i], X[i + 1])
-                t, U, S, Vt, scale, _, _ = _host_info(problem, x, T[i], w, neighbours, J, sigma=False)
+                t, U, S, Vt, scale, _, _ = _host_info(problem, x, T[i], w, neighbours, J, sigma=False,
+                                                      null_rtol=det.null_rtol)
                 null_dim, right, left = _null_info(U, S, Vt, scale, det.null_rtol)
             else:
                 t, right, left = (np.asarray(a) for a in _fold_vectors(problem, jnp.asarray(x), jnp.asarray(T[i]),
@@ -531,7 +574,7 @@ def find_special_points(
             if found_here is None:
                 continue
             x, t, S, null_dim, right, left, test_values = found_here
-            dup = [k for k, y in enumerate(found) if np.sqrt(np.sum(w * (x - y) ** 2)) <= 1e-6]
+            dup = [k for k, y in enumerate(found) if host_wnorm(w, x - y) <= 1e-6]
             if dup:
                 k = dup[0]
                 if how not in bps[k].detected_by:

@@ -19,7 +19,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from ._branch import Branch
-from ._problem import ContinuationProblem
+from ._problem import ContinuationProblem, host_wdot, host_wnorm
 from ._algorithm import PseudoArclength
 from ._pseudo_arclength import continue_branch
 
@@ -78,8 +78,8 @@ def switch_branch(
         to = np.asarray(tangent_old, dtype=np.float64)
         if to.shape != (n + 1,):
             raise ValueError(f"tangent_old must have shape ({n + 1},), got {to.shape}.")
-        d = d - np.sum(w * d * to) / np.sum(w * to * to) * to
-    nd = float(np.sqrt(np.sum(w * d * d)))
+        d = d - host_wdot(w, d, to) / host_wdot(w, to, to) * to
+    nd = host_wnorm(w, d)
     if not np.isfinite(nd) or nd == 0:
         raise ValueError(
             "the switching direction is zero (null_vector parallel to tangent_old, or zero)."

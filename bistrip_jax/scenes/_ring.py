@@ -21,6 +21,8 @@ moves $\beta$ and leaves $\Omega_{III} = 0$, a centerline mode the reverse (sec.
 
 import dataclasses
 import math
+import os
+from concurrent.futures import ThreadPoolExecutor
 from typing import NamedTuple
 
 import equinox as eqx
@@ -46,6 +48,7 @@ from ..continuation import (
     jacobian_at,
     switch_branch,
 )
+from ..continuation._problem import host_wnorm
 from ..model import state as st
 from ..solvers import _postprocess as postprocess
 from ..solvers._mesh import (
@@ -267,7 +270,7 @@ def _dense_svd(u, p, shooting, family, algorithm):
     :func:`solvers.shooting.jacobian_svd`."""
     if algorithm is None:
         return tuple(np.asarray(a) for a in _jacobian_svd(jnp.asarray(u), p, shooting, family_code(family)))
-    x = jnp.concatenate([jnp.asarray(u), jnp.asarray(p.beta_n, dtype=float)[None]])
+    x = jnp.asarray(np.concatenate([np.asarray(u, dtype=float), [float(p.beta_n)]]))
     J = np.asarray(jacobian_at(ring_problem(p, shooting, family, linear_solver="dense"), algorithm, x))
     _, S, Vt = np.linalg.svd(J[:, :-1])
     return S, Vt
@@ -341,11 +344,21 @@ def circle_branch_points(thresholds, params: RingParameters, shooting: Shooting,
                          linear_solver: str = "auto", algorithm=None):
     """The second half of :func:`circle_bifurcations`: each of `thresholds`
     (:func:`circle_thresholds`) checked in the shooting discretisation, as a
-    :class:`BranchPointInfo`, sorted by `beta_n`."""
-    found = []
-    for bn, fam, n in thresholds:
+    :class:`BranchPointInfo`, sorted by `beta_n`.  The thresholds on threads of their own
+    (their dense SVDs, ~0.1 s each for `536 x 536` on one core, run in LAPACK without the
+    GIL): the same points as one after the other."""
+
+    def point(threshold):
+        bn, fam, n = threshold
         z, S, V = _circle_null_space(bn, params, shooting, linear_solver=linear_solver, algorithm=algorithm)
-        found.append(BranchPointInfo(bn, fam, n, int(np.sum(S < null_tol)), z, circle_tangent(params, shooting, bn), V))
+        return BranchPointInfo(bn, fam, n, int(np.sum(S < null_tol)), z, circle_tangent(params, shooting, bn), V)
+
+    if len(thresholds) > 1:
+        with ThreadPoolExecutor(max_workers=min(len(thresholds), os.cpu_count() or 1),
+                                thread_name_prefix="circle") as pool:
+            found = list(pool.map(point, thresholds))
+    else:
+        found = [point(th) for th in thresholds]
     found.sort(key=lambda b: b.beta_n)
     return found
 
@@ -771,7 +784,7 @@ def _follow_adaptive(bp, params, shooting, refine, algorithm, v, amplitude, beta
                 u, du = transfer_point(u, jnp.asarray(p), jnp.asarray(t0[:-1]), jnp.asarray(t0[-1]),
                                        problem.args.params, problem.args.parameter, old, new)
                 t = np.concatenate([np.asarray(du), t0[-1:]])
-                t = t / np.sqrt(np.sum(w * t * t))
+                t = t / host_wnorm(w, t)
             current = [None if c is None else with_lengths(c, ell) for c in current]
             problem_next = problem_for()
             nxt = continue_branch(problem_next, np.asarray(u), p, algorithm, p_bounds=beta_n_bounds, tangent0=t,

@@ -54,6 +54,7 @@ from typing import Protocol
 
 import diffrax
 import equinox as eqx
+import jax
 import jax.numpy as jnp
 import numpy as np
 
@@ -332,6 +333,10 @@ def _stability_of_points(branch: RingBranch, params, settings: DiagramSettings, 
     return RingBranchStability(**data)
 
 
+#: :func:`base_state.transition_beta_n` as one program (op by op, four small ones)
+_transition_beta_n = jax.jit(transition_beta_n)
+
+
 def _newton_record(algorithm) -> dict:
     """The Newton tolerances of the continuation, as the summary reports them."""
     return dict(rtol=algorithm.newton.rtol, atol=algorithm.newton.atol, residual_tol=algorithm.newton.residual_tol)
@@ -385,7 +390,7 @@ class RingDiagram(eqx.Module):
     @property
     def transition(self) -> float:
         """The over/undercurved transition `beta_n` (:func:`base_state.transition_beta_n`)."""
-        return float(transition_beta_n(self.params.Kr_bar, self.params.beta0))
+        return float(_transition_beta_n(self.params.Kr_bar, self.params.beta0))
 
     def branch(self, name: str) -> RingBranch:
         """The branch `name` (e.g. `"ridge_n2"`).
@@ -555,12 +560,15 @@ class _Job:
         self.stability_record = settings.stability_record(params)
         self.loaded = []
         #: set once the first branch has its first point (the continuation step is then
-        #: compiled) or is done: the other workers wait for it instead of compiling the
-        #: same step a second time in parallel
+        #: compiled) or is done: where the side thread does not have the step, the other
+        #: workers wait for it instead of compiling the same step a second time in parallel
         self.warmed = threading.Event()
         #: set once the side thread has compiled the continuation step (or will not): the
         #: first worker waits for it, so that no route compiles the step twice at once
         self.prepared = threading.Event()
+        #: the side thread has the continuation step: every worker starts once `prepared`
+        #: is set (their switches' null spaces, one SVD each, then run side by side)
+        self.step_ready = False
         self.cancel = threading.Event()
         self.pool = None
 
@@ -643,7 +651,9 @@ class _Job:
         return stab
 
     def __call__(self, position, bp):
-        self.prepared.wait() if position == 0 else self.warmed.wait()
+        self.prepared.wait()
+        if position > 0 and not self.step_ready:
+            self.warmed.wait()
         self._check()
         name = _branch_name(bp.family, bp.n)
         try:
@@ -740,6 +750,7 @@ def _side_work(job: "_Job", continued: bool):
         try:
             if continued:
                 prepare_continuation(params, settings.shooting, job.algorithm, refine=settings.refine)
+                job.step_ready = True
         except Exception:  # noqa: BLE001 - the branches compile the step themselves
             pass
         finally:

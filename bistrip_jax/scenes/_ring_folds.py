@@ -269,18 +269,32 @@ def solve_fold_at_amplitude(amplitude, y0, p0, args: FoldArgs, max_steps: int = 
     varied parameter, by `optimistix.Newton` from `(y0, p0)` (regular for `amplitude != 0`,
     where the fold curve is; at 0 it meets the circle's curve).
 
+    A root is also one where Newton's step criterion did not trigger but the residual is
+    below :data:`FOLD_NEWTON_TOL`: near the degenerate point `p` is ill-determined
+    (measured on the default scene's curve in `Kr_bar`, at `A = 3.6e-3`: iterates of
+    residual ~2e-15 whose `p` differ by ~1e-9 from one solve to the next, above the step
+    criterion's `1e-11 |p|`, so that the solve ran out of steps at a root).
+
     **Returns:** `(y, p, ok)`.
     """
+    x, ok = _solve_fold_at_amplitude(jnp.asarray(amplitude), jnp.asarray(y0), jnp.asarray(p0, float), args,
+                                     max_steps)
+    return x[:-1], x[-1], ok
+
+
+@eqx.filter_jit
+def _solve_fold_at_amplitude(amplitude, y0, p0, args: FoldArgs, max_steps: int):
     def residual(x, a):
         y, p = x[:-1], x[-1]
         th = args.theta(p)
         return jnp.concatenate([fold_system(y, th, args), (fold_amplitude(y, th, args) - a)[None]])
 
-    x0 = jnp.concatenate([y0, jnp.asarray(p0, float)[None]])
+    x0 = jnp.concatenate([y0, p0[None]])
     sol = optx.root_find(residual, optx.Newton(rtol=FOLD_NEWTON_TOL, atol=FOLD_NEWTON_TOL), x0, args=amplitude,
                          max_steps=max_steps, throw=False)
-    ok = (sol.result == optx.RESULTS.successful) & jnp.all(jnp.isfinite(sol.value))
-    return sol.value[:-1], sol.value[-1], ok
+    finite = jnp.all(jnp.isfinite(sol.value))
+    small = jnp.max(jnp.abs(residual(sol.value, amplitude))) <= FOLD_NEWTON_TOL
+    return sol.value, finite & ((sol.result == optx.RESULTS.successful) | small)
 
 
 def locate_degenerate(y, p, args: FoldArgs):

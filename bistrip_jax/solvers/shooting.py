@@ -456,8 +456,9 @@ class ShootingUnknowns(eqx.Module):
 
     @staticmethod
     def mu_of(z):
-        """`mu` of the vector `z` (or of each row of a stack of them)."""
-        return jnp.asarray(z)[..., MU]
+        """`mu` of the vector `z` (or of each row of a stack of them); NumPy's for a NumPy
+        `z` (host code: indexing a device array is a small program of its own)."""
+        return z[..., MU] if isinstance(z, np.ndarray) else jnp.asarray(z)[..., MU]
 
 
 def split_point(x):

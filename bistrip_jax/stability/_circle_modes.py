@@ -32,8 +32,9 @@ from ..base_state._ring import circular_state
 from ..model import state as st
 from ..solvers._rhs import phi_unchecked
 
-_E_Y = jnp.array([0.0, 1.0, 0.0])
-_CENTRE = jnp.array([0.0, 0.0, -1.0])
+# NumPy constants: a `jnp.array` here would compile (or load) a program at import
+_E_Y = np.array([0.0, 1.0, 0.0])
+_CENTRE = np.array([0.0, 0.0, -1.0])
 
 
 def corotating_rhs(Y, kappa_g, ridge):

@@ -406,6 +406,7 @@ def circle_spectrum(params: RingParameters, grid: en.EnergyGrid, k: int = 6, cov
     x0 = np.asarray(_circle_state(params, grid, jnp.asarray(float(covering))))
     r = _polish_batch(jnp.asarray(x0[None]), params, jnp.asarray([float(params.beta_n)]), jnp.zeros((1,)), grid, k,
                       jnp.asarray(False), jnp.asarray(True))
+    r = jax.device_get(r)  # host arrays: indexing device arrays is a small program each
     if not bool(r.polished[0]):
         raise RuntimeError(f"the circle (covering {covering}) at beta_n = {float(params.beta_n)} is not a discrete "
                            f"equilibrium of the grid: KKT residual {float(r.kkt[0]):.2e} >= {POLISH_TOL:g}.")
