@@ -174,18 +174,18 @@ def _host_info(problem, x, t_ref, w, neighbours, J=None, sigma=True, null_rtol=N
     sqw = np.sqrt(w)
     J = np.asarray(_jacobian(problem, jnp.asarray(x)) if J is None else J)
     U, S, Vt = np.linalg.svd(J[:, :-1])
-    t = None if sigma else _bordered_tangent(J, t_ref, w)
-    if t is None:  # at a branch point the bordered matrix is singular: the SVD's null vector
+    if sigma:  # a branch point: the bordered matrix is singular there, the SVD's null vector
         _, SJ, VJt = np.linalg.svd(J, full_matrices=True)
         t = VJt[-1]
+    else:
+        t = _bordered_tangent(J, t_ref, w)
+        t = np.linalg.svd(J, full_matrices=True)[2][-1] if t is None else t
     t = -t if host_wdot(w, t, t_ref) < 0 else t
     t = t / host_wnorm(w, t)
     sig_J = np.linalg.svd(J / sqw[None, :], compute_uv=False) if sigma else None
     fu_scale, sig_scale = (S[0] if S.size else 0.0), (sig_J[0] if sigma else None)
-    if not neighbours and sigma:
-        fu_scale = max(fu_scale, SJ[0])
-    elif not neighbours:
-        fu_scale = _largest_singular_value_for(J, S, null_rtol)
+    if not neighbours:
+        fu_scale = max(fu_scale, SJ[0]) if sigma else _largest_singular_value_for(J, S, null_rtol)
     for y in neighbours:
         Jy = np.asarray(_jacobian(problem, jnp.asarray(y)))
         fu_scale = max(fu_scale, np.linalg.svd(Jy[:, :-1], compute_uv=False)[0])
