@@ -154,6 +154,18 @@ def test_pitchfork_2d_branch_point_null_vectors():
     assert np.max(np.abs(x**2 - p)) < 1e-10 and np.max(np.abs(y - x**2)) < 1e-11
 
 
+def test_a_switch_takes_its_first_step_at_ds0():
+    """`switch_branch(ds0=...)`: the first arc step after the switched point is `ds0`
+    (the default: `steps.ds`), on the same new branch `x**2 = p`."""
+    problem, alg, _, bp = _branch_point_at_origin(pitchfork_2d)
+    for ds0, first in ((None, alg.steps.ds), (0.08, 0.08)):
+        new = switch_branch(problem, bp.u, bp.p, bp.right_null_vectors[:, 0], alg, 0.1,
+                            tangent_old=bp.tangent, p_bounds=(-0.5, 0.4), max_points=3, ds0=ds0)
+        assert new.num_points == 3 and float(new.ds[1]) == first
+        x, p = new.u[:, 0], new.p
+        assert np.max(np.abs(x**2 - p)) < 1e-10
+
+
 def test_o2_double_branch_point_reports_null_dim_2():
     _, _, branch, bp = _branch_point_at_origin(o2_pitchfork)
     assert bp.null_dim == 2
@@ -662,6 +674,47 @@ def test_a_fold_search_cut_short_accepts_its_best_probe_only_when_p_is_pinned():
     assert not ok and x[0] == b
     x, ok = sp._best_probe({a: pt(a), near: pt(near)}, a, b, np.array([b, 1.0]))
     assert not ok
+
+
+@pytest.mark.parametrize("zone, located_within", [
+    ((0.0425, 1e-3), 1e-15),  # Brent's first probe fails, the turn beside it: the search goes on to it
+    ((0.0500, 2e-5), 1e-10),  # around the turn: the probes beside it pin p (gap <= 9e-12 < FOLD_P_TOL)
+    ((0.0500, 3e-2), None),  # no probe beside it converges within the nudges: not located
+])
+def test_a_fold_search_goes_on_beside_a_probe_that_fails(monkeypatch, zone, located_within):
+    """`_locate_fold_along_branch` on synthetic probes `p(s) = p* - c (s - s*)^2 / 2 -
+    k (s - s*)^3` (the cubic term puts Brent's first, secant probe at 0.0425, off the turn
+    s* = 0.05) whose solves fail within `r` of `s_f` (as next to a branch point on the
+    branch, e.g. the ring's 5-covered circle): a failed probe does not end the search;
+    the nearest probes beside it that converge (:data:`FOLD_NUDGES` of the bracket)
+    re-bracket the turn where the sign change is on one side (then Brent goes on to
+    `locate_atol`), and pin it by the best probe where it lies between them.  Where no
+    probe beside it converges, the fold is not located (`x_b`, as before)."""
+    from types import SimpleNamespace
+
+    from bistrip_jax.continuation import _special_points as sp
+
+    c, k, s_star, p_star = 2e-2, 2e-2, 0.05, 1.0
+    s_f, r = zone
+    probes = []
+
+    def line(s):
+        probes.append(s)
+        e = s - s_star
+        return SimpleNamespace(record=np.bool_(abs(s - s_f) >= r), t=np.array([0.0, -c * e - 3 * k * e**2]),
+                               x=np.array([s, p_star - c * e**2 / 2 - k * e**3]))
+
+    b = 0.1
+    monkeypatch.setattr(sp, "_line_probes", lambda *args: (line, (0.0, b), b))
+    xa, xb, ta, tb = line(0.0).x, line(b).x, line(0.0).t, line(b).t  # the branch's own points
+    alg = _alg(10)  # locate_atol 1e-14, locate_ptol 0: Brent to the turn
+    x, ok, _ = sp._locate_fold_along_branch(None, alg, xa, ta, xb, np.ones(2), tb)
+    assert any(abs(s - s_f) < r for s in probes)  # a probe failed
+    if located_within is None:
+        assert not ok and np.array_equal(x, xb)
+    else:
+        assert ok and p_star - x[1] < located_within, (x, probes)
+        assert len(probes) < 40
 
 
 @pytest.mark.parametrize("corrector", [NewtonCorrector(), BroydenCorrector()], ids=["newton", "broyden"])

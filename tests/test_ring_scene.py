@@ -107,7 +107,7 @@ def test_appendix_B_symmetry_maps_a_solution_to_a_solution():
 
 
 @pytest.mark.slow  # two discretisations compiled and continued: ~50 s on 2 cores
-def test_refinement_hands_the_branch_over_where_mu_grows():
+def test_refinement_hands_the_branch_over_where_mu_grows(monkeypatch):
     """`follow_branch(refine=...)`: the ridge branch on 32 x 4 Tsit5 steps, whose |mu|
     passes MU_REFINE a few points after the switch, continues on 32 x 8.  The refined
     points are a contiguous tail; every coarse point has |mu| <= MU_REFINE; each point is
@@ -123,7 +123,20 @@ def test_refinement_hands_the_branch_over_where_mu_grows():
     p, bps = _bps(DEFAULT_SCENE, ns=(2,))
     bp = next(b for b in bps if b.family == "ridge")
     alg = ring.default_algorithm(SH, detection=dict(branch_points=False), max_points=12)
+    pieces = []  # (first step asked, the piece) of the coarse piece (the switch) and the refined one
+
+    def spy(run):
+        def call(*args, **kwargs):
+            pieces.append((kwargs.get("ds0"), run(*args, **kwargs)))
+            return pieces[-1][1]
+        return call
+
+    monkeypatch.setattr(ring, "switch_branch", spy(ring.switch_branch))
+    monkeypatch.setattr(ring, "continue_branch", spy(ring.continue_branch))
     br = ring.follow_branch(bp, p, coarse, alg, amplitude=0.05, refine=SH)
+    (first, coarse_piece), (ds0, fine_piece) = pieces
+    assert first == 0.05  # as long as the switch
+    assert ds0 == float(coarse_piece.ds[-1]) > alg.steps.ds and float(fine_piece.ds[1]) <= ds0
     r = np.asarray(br.refined)
     assert r.shape == br.beta_n.shape and r.any() and not r[0], (r, br.mu)
     k = int(np.argmax(r))
@@ -189,6 +202,47 @@ def test_a_switch_outside_its_basin_is_retried_at_the_basin_amplitude():
     reason = ring._switch_failure(failed, [2.0, 0.05], p)
     assert "switching amplitude 2, then 0.05 at Kr_bar = 155" in reason and "pass a smaller amplitude" in reason
     assert reason.startswith("Non-finite values"), reason
+
+
+@pytest.mark.parametrize("scene", [DEFAULT_SCENE, OTHER_SCENE])
+def test_the_family_null_vector_from_the_plain_null_space_is_the_svds(scene):
+    """`family_null_vector` (no Jacobian, no SVD: the plain double null space and the
+    phase condition) is the null vector of the family's Jacobian that its SVD gives
+    (`augmented_null_vector`), up to sign, to 1e-8, and as nearly a null vector: `|J v|`
+    within 10 times the SVD's own `|J w| = S_min` (or 1e-13 `S_0`).  At the closed-form
+    threshold the discrete Jacobians are singular only to the discretisation's error
+    (`S_min / S_0` 2e-16 - 1.3e-12 here), so both vectors are approximate null vectors
+    that differ by ~`S_min / S_{-2}`: measured 5e-11 - 5.7e-10 apart, `|J v| / S_min` up to
+    8.  Where the null space does not fix it (one direction, or both satisfying the phase
+    condition) it is `None`."""
+    from bistrip_jax.solvers.shooting import shooting_jacobian
+
+    p, bps = _bps(scene)
+    for bp in bps:
+        v = ring.family_null_vector(bp, p, SH)
+        w, S = ring.augmented_null_vector(bp, p, SH, bp.family)
+        assert min(np.linalg.norm(v - w), np.linalg.norm(v + w)) < 1e-8, (bp.family, bp.n)
+        J = np.asarray(shooting_jacobian(bp.u, p.replace(beta_n=bp.beta_n), SH, bp.family))
+        assert np.linalg.norm(J @ v) < max(10 * S[-1], 1e-13 * S[0]), (bp.family, bp.n)
+    assert ring.family_null_vector(bp._replace(null_vectors=np.stack([v, v], axis=1)), p, SH) is None
+    assert ring.family_null_vector(bp._replace(null_dim=1), p, SH) is None
+
+
+def test_a_switched_branch_steps_first_as_far_as_the_switch():
+    """`follow_branch`: the first step after the switched point is `|amplitude|` long
+    (within `[ds, ds_max]`), not `steps.ds`: the chord from the first point to the second
+    in the weighted norm is that step (on the hyperplane `ds` along the tangent: at least
+    `ds`, and within a few per cent of it for this curvature)."""
+    p, bps = _bps(DEFAULT_SCENE, ns=(2,))
+    bp = next(b for b in bps if b.family == "ridge")
+    alg = ring.default_algorithm(SH, max_points=2, steps=dict(ds=0.01), detection=dict(branch_points=False))
+    w = np.asarray(alg.weights)
+    for amplitude, step in ((0.05, 0.05), (0.004, 0.01)):
+        br = ring.follow_branch(bp, p, SH, alg, amplitude=amplitude)
+        assert len(br.beta_n) == 2
+        dx = np.concatenate([br.u[1] - br.u[0], [br.beta_n[1] - br.beta_n[0]]])
+        chord = float(np.sqrt(np.sum(w * dx**2)))
+        assert step <= chord * (1 + 1e-9) and chord < 1.05 * step, (amplitude, chord)
 
 
 def test_switch_puts_a_maximum_of_beta_at_s0():

@@ -304,7 +304,7 @@ def _locate_branch_point_by_sign(problem, alg, xa, ta, xb, w):
     def sign(s):
         pt = probe(s)
         if not bool(pt.record):
-            raise _ProbeFailed
+            raise _ProbeFailed(s)
         return float(pt.det_sign)
 
     d = alg.detection
@@ -398,6 +398,12 @@ def _locate_fold_along_branch(problem, alg, xa, ta, xb, w, tb=None):
     tangent `tb` (oriented along `ta`, as a probe's is) when given, so they are not solved
     again (two Newton solves saved per fold).
 
+    A probe that does not converge (next to a branch point on the branch, where the turn
+    of a covered circle lies) ends the search only where the best probe so far pins the
+    turn (:func:`_best_probe`); else the search goes on in the part of the bracket beside
+    it that holds the sign change (:func:`_bracket_beside`), at most
+    :data:`FOLD_RESTARTS` times.
+
     **Returns:** `(x, ok, J)`: `J` the Jacobian `[F_u F_p]` at `x` that the step computed
     there, or `None` where `x` is not a probe's (the fallback of :func:`_best_probe`).
     """
@@ -418,30 +424,79 @@ def _locate_fold_along_branch(problem, alg, xa, ta, xb, w, tb=None):
     def tp(s):
         pt = probe(s)
         if not bool(pt.record):
-            raise _ProbeFailed
+            raise _ProbeFailed(s)
         return float(np.asarray(pt.t)[-1])  # on the host: indexing the device array is a program
 
     d = alg.detection
     try:
         fa, fb = tp(a), tp(b)
-        if fa * fb > 0:
-            return np.asarray(xb), False, None
-        curvature = _turn_curvature(fa, fb, a, b)
+    except _ProbeFailed:
+        return (*_best_probe(cache, a, b, xb), None)
+    if fa * fb > 0:
+        return np.asarray(xb), False, None
+    curvature = _turn_curvature(fa, fb, a, b)
 
-        def tp_or_pinned(s):
-            slope = tp(s)
-            if d.locate_ptol > 0 and _turn_gap(slope, curvature) <= d.locate_ptol:
-                raise _Pinned(s)
-            return slope
+    def tp_or_pinned(s):
+        slope = tp(s)
+        if d.locate_ptol > 0 and _turn_gap(slope, curvature) <= d.locate_ptol:
+            raise _Pinned(s)
+        return slope
 
+    lo, hi = a, b
+    for _ in range(1 + FOLD_RESTARTS):
         try:
-            root = brentq(tp_or_pinned, a, b, xtol=d.locate_atol, rtol=_host_rtol(d), maxiter=d.locate_max_steps)
+            root = brentq(tp_or_pinned, lo, hi, xtol=d.locate_atol, rtol=_host_rtol(d), maxiter=d.locate_max_steps)
         except _Pinned as pinned:
             root = pinned.s
+        except _ProbeFailed as failed:  # the search goes on beside the probe that failed
+            x, ok = _best_probe(cache, a, b, xb)
+            bracket = None if ok else _bracket_beside(tp, failed.s, lo, hi)
+            if bracket is None:  # judged with the probes beside it
+                return (x, ok, None) if ok else (*_best_probe(cache, a, b, xb), None)
+            lo, hi = bracket
+            continue
+        except (RuntimeError, ValueError):
+            break
         pt = probe(root)
         return np.asarray(pt.x), True, getattr(pt, "J", None)
-    except (_ProbeFailed, RuntimeError, ValueError):
-        return (*_best_probe(cache, a, b, xb), None)
+    return (*_best_probe(cache, a, b, xb), None)
+
+
+#: a fold search whose probe did not converge goes on beside it this many times
+FOLD_RESTARTS = 3
+#: where a probe of the fold search did not converge, the probes beside it: the first that
+#: converges on either side at these fractions of the bracket.  Next to a branch point on
+#: the branch (the ring's 5-covered circle at `Kr_bar = 400`, `beta0 = 0.8`, `n = 3`, the
+#: turn 7e-5 in `s` from it) Newton failed within 5e-5 - 5e-4 of the bracket (0.21) and
+#: converged beyond.
+FOLD_NUDGES = (1e-4, 3e-4, 1e-3, 3e-3, 1e-2, 3e-2)
+
+
+def _bracket_beside(tp, s, lo, hi):
+    """A bracket of the turn inside `(lo, hi)` that keeps off `s`, where a probe did not
+    converge: on each side of `s` the nearest probe at `s -+ f (hi - lo)`, `f` in
+    :data:`FOLD_NUDGES`, that converges; `[lo, left]` or `[right, hi]`, whichever holds the
+    sign change of `tp`, or `None` (no probe converged on the side of the sign change, or
+    the turn lies between the two: then :func:`_best_probe` judges the probes)."""
+    f_lo, f_hi = tp(lo), tp(hi)
+
+    def nearest(side):
+        for f in FOLD_NUDGES:
+            x = s + side * f * (hi - lo)
+            if not lo < x < hi:
+                return None
+            try:
+                return x, tp(x)
+            except _ProbeFailed:
+                continue
+        return None
+
+    left, right = nearest(-1), nearest(+1)
+    if left is not None and f_lo * left[1] <= 0:
+        return lo, left[0]
+    if right is not None and right[1] * f_hi <= 0:
+        return right[0], hi
+    return None
 
 
 class _Pinned(Exception):
@@ -497,7 +552,11 @@ def _best_probe(cache, a, b, xb):
 
 
 class _ProbeFailed(Exception):
-    pass
+    """A probe at `s` did not converge."""
+
+    def __init__(self, s):
+        super().__init__(s)
+        self.s = s
 
 
 def _null_info(U, S, Vt, scale, rtol):

@@ -35,6 +35,7 @@ def switch_branch(
     p_bounds=None,
     callback=None,
     max_points: int | None = None,
+    ds0=None,
 ) -> Branch:
     """Start a new branch at a branch point along a null vector, and continue it.
 
@@ -50,7 +51,8 @@ def switch_branch(
       reported by the returned branch, and the first point lies near `(u_bp, p_bp)`).
     - `tangent_old`: optional tangent of the old branch at the branch point
       (`SpecialPoint.tangent`); `d` is made orthogonal to it.
-    - `p_bounds`, `callback`, `max_points`: as for `continue_branch`.
+    - `p_bounds`, `callback`, `max_points`, `ds0`: as for `continue_branch` (`ds0`: the
+      first step after the switched point; `None`: `algorithm.steps.ds`).
 
     **Returns:** the new `Branch` (its first point is the switched point). If the first
     Newton fails, an empty branch with `result = RESULTS.initial_point_failed`. Check that
@@ -99,4 +101,5 @@ def switch_branch(
         tangent0=t0,
         callback=callback,
         max_points=max_points,
+        ds0=ds0,
     )

@@ -363,6 +363,46 @@ def circle_branch_points(thresholds, params: RingParameters, shooting: Shooting,
     return found
 
 
+#: below this, both plain null vectors (unit) satisfy the phase condition to round-off, which
+#: then picks no direction of the mode (:func:`family_null_vector`)
+PHASE_DEGENERATE = 1e-8
+
+
+def family_null_vector(bp: BranchPointInfo, params: RingParameters, shooting: Shooting):
+    r"""The null vector of the phase-conditioned Jacobian at a circle branch point, `(N,)`
+    unit, from the plain BVP's null space `bp.null_vectors` (:func:`circle_branch_points`)
+    without a Jacobian or an SVD, or `None` where that space does not determine it.
+
+    The family's residual differs from the plain one only in two rows (module docstring):
+    the relaxed periodicity condition `g - mu` (plain: `g`) and the phase condition
+    $eta'(0) + \Omega_{III}(0)$ (plain: `mu`).  A plain null vector has `dmu = 0` and
+    `g' v = 0`, so it is a null vector of the family's Jacobian exactly where it satisfies
+    the linearised phase condition: in the two-dimensional null space `(v_1, v_2)` of the
+    O(2) double point that is $v = \phi(v_2) v_1 - \phi(v_1) v_2$, with $\phi(v)$ the
+    phase condition of the direction `v` (the same vector as :func:`augmented_null_vector`'s
+    SVD to 1e-13 - 6e-11 on the diagram's Dopri8 32 x 8 at the default scene's branch
+    points for `n = 2, 3` and at `Kr_bar = 1000` and `50`; both are null vectors only to
+    the discretisation's error at the closed-form threshold, ``tests``).  `None` where the
+    plain null space has fewer than
+    two directions or where both satisfy the phase condition (below
+    :data:`PHASE_DEGENERATE`): then the family's null space is not one direction of it.
+    """
+    V = np.asarray(bp.null_vectors, dtype=float)
+    if bp.null_dim < 2 or V.ndim != 2 or V.shape[1] < 2:
+        return None
+    p = params.replace(beta_n=bp.beta_n)
+
+    def phase(v):  # the phase condition's linearisation: its unknowns are linear in z
+        node0 = np.asarray(_nodes(shooting, jnp.asarray(v), p))[0]
+        return float(node0[st.BETA_P] + node0[st.OMEGA_III])
+
+    f1, f2 = phase(V[:, -2]), phase(V[:, -1])
+    if math.hypot(f1, f2) < PHASE_DEGENERATE:
+        return None
+    v = f2 * V[:, -2] - f1 * V[:, -1]
+    return v / np.linalg.norm(v)
+
+
 def augmented_null_vector(bp: BranchPointInfo, params: RingParameters, shooting: Shooting, family: str,
                           linear_solver: str = "auto", algorithm=None):
     """The null vector of the phase-conditioned Jacobian at a circle branch point (the
@@ -604,13 +644,23 @@ def _switch(problem, bp: BranchPointInfo, v, algorithm, amplitude: float, params
     where the first solve did not start the branch (no convergence, or a non-finite
     guess) and that amplitude is smaller.
 
+    The first step after the switched point is as long as the switch (`|amplitude|`,
+    within the algorithm's `[ds, ds_max]`): the corrector has just converged over that
+    distance, and the steps need not grow again from `steps.ds` (default diagram: 50
+    points in 619 corrector steps against 56 in 646, with the refined piece's first step
+    below; the same folds, covered circle and stability changes, ``docs/numerics.md``).
+
     **Returns:** `(branch, amplitudes tried)`."""
-    br = switch_branch(problem, bp.u, bp.beta_n, v, algorithm, amplitude, tangent_old=bp.tangent, **kwargs)
+    steps = algorithm.steps
+    first = lambda a: min(float(steps.ds_max), max(float(steps.ds), abs(float(a))))
+    br = switch_branch(problem, bp.u, bp.beta_n, v, algorithm, amplitude, tangent_old=bp.tangent,
+                       ds0=first(amplitude), **kwargs)
     tried = [amplitude]
     smaller = basin_amplitude(params.Kr_bar)
     if br.num_points == 0 and _did_not_start(br) and smaller < abs(amplitude):
         tried.append(math.copysign(smaller, amplitude))
-        br = switch_branch(problem, bp.u, bp.beta_n, v, algorithm, tried[-1], tangent_old=bp.tangent, **kwargs)
+        br = switch_branch(problem, bp.u, bp.beta_n, v, algorithm, tried[-1], tangent_old=bp.tangent,
+                           ds0=first(tried[-1]), **kwargs)
     return br, tried
 
 
@@ -636,7 +686,7 @@ def follow_branch(bp: BranchPointInfo, params: RingParameters, shooting: Shootin
     first point past it with `refine` (its start solve corrects that point onto the finer
     discretisation, on the hyperplane normal to its tangent, by the algorithm's corrector
     from the coarse Jacobian at that point, `Branch.last_jacobian`, with Newton as the
-    fallback), to the usual stops.  The
+    fallback; its first step the coarse piece's last), to the usual stops.  The
     ridge branch needs fine steps only where `beta` localises towards 0 after its fold
     (``docs/numerics.md``).  `RingBranch.refined` marks the points computed with `refine`;
     `max_points` counts all points.
@@ -651,8 +701,9 @@ def follow_branch(bp: BranchPointInfo, params: RingParameters, shooting: Shootin
     instead of :data:`BETA_STOP`, or another stop; `RingBranch.lengths` holds each
     point's mesh.
 
-    `linear_solver`: the route of every linear solve (:func:`ring_problem`; the switching
-    direction from :func:`augmented_null_vector` on the same route).
+    `linear_solver`: the route of every linear solve (:func:`ring_problem`).  The
+    switching direction is :func:`family_null_vector` (from `bp`'s null space, no solve),
+    or where that is `None` :func:`augmented_null_vector` on the same route.
 
     **Raises:** `ValueError` if `refine` has another segment count.
     """
@@ -662,8 +713,10 @@ def follow_branch(bp: BranchPointInfo, params: RingParameters, shooting: Shootin
     algorithm = algorithm or default_algorithm(shooting, detection=dict(branch_points=False))
     # on the uniform mesh the step's program gives the switch's Jacobian (the adaptive mesh
     # continues on meshes of its own)
-    v, _ = augmented_null_vector(bp, params, shooting, bp.family, linear_solver,
-                                 algorithm=algorithm if mesh is None else None)
+    v = family_null_vector(bp, params, shooting)
+    if v is None:
+        v, _ = augmented_null_vector(bp, params, shooting, bp.family, linear_solver,
+                                     algorithm=algorithm if mesh is None else None)
     amplitude = switch_amplitude(v, bp, params, shooting, amplitude)
     if mesh is not None:
         return _follow_adaptive(bp, params, shooting, refine, algorithm, v, amplitude, beta_n_bounds, callback, mesh,
@@ -681,7 +734,7 @@ def follow_branch(bp: BranchPointInfo, params: RingParameters, shooting: Shootin
         tick = None if callback is None else (lambda i, u, p: callback(offset + i, u, p))
         br_fine = continue_branch(fine, br.u[-1], br.p[-1], algorithm, p_bounds=beta_n_bounds,
                                   tangent0=br.tangents[-1], callback=tick, max_points=room,
-                                  jacobian0=br.last_jacobian)
+                                  ds0=float(br.ds[-1]), jacobian0=br.last_jacobian)
         if br_fine.num_points:
             pieces = [(problem, _drop_last(br)), (fine, br_fine)]
     return _ring_branch(bp, [(prob, b, i > 0) for i, (prob, b) in enumerate(pieces)])
