@@ -87,7 +87,7 @@ def test_n3_ridge_branch_changes_stability_only_at_its_fold():
     b, s = d.branches[0], d.stability[0]
     summary = s.summary(b.beta_n)
     raw_flips = int(np.sum(np.diff(s.num_unstable) != 0))
-    assert raw_flips >= 5, raw_flips  # the symptom is there
+    assert raw_flips >= 3, raw_flips  # the symptom is there: two changes or more besides the fold's
     assert np.all(s.abs_mu[s.resolved] <= STABILITY_MU_TOL)
     assert not np.any(s.resolved & ~s.polished)
     assert len(summary["changes"]) == 1, summary["changes"]

@@ -375,7 +375,7 @@ def family_null_vector(bp: BranchPointInfo, params: RingParameters, shooting: Sh
 
     The family's residual differs from the plain one only in two rows (module docstring):
     the relaxed periodicity condition `g - mu` (plain: `g`) and the phase condition
-    $eta'(0) + \Omega_{III}(0)$ (plain: `mu`).  A plain null vector has `dmu = 0` and
+    $\beta'(0) + \Omega_{III}(0)$ (plain: `mu`).  A plain null vector has `dmu = 0` and
     `g' v = 0`, so it is a null vector of the family's Jacobian exactly where it satisfies
     the linearised phase condition: in the two-dimensional null space `(v_1, v_2)` of the
     O(2) double point that is $v = \phi(v_2) v_1 - \phi(v_1) v_2$, with $\phi(v)$ the
@@ -383,9 +383,9 @@ def family_null_vector(bp: BranchPointInfo, params: RingParameters, shooting: Sh
     SVD to 1e-13 - 6e-11 on the diagram's Dopri8 32 x 8 at the default scene's branch
     points for `n = 2, 3` and at `Kr_bar = 1000` and `50`; both are null vectors only to
     the discretisation's error at the closed-form threshold, ``tests``).  `None` where the
-    plain null space has fewer than
-    two directions or where both satisfy the phase condition (below
-    :data:`PHASE_DEGENERATE`): then the family's null space is not one direction of it.
+    plain null space has fewer than two directions or where both satisfy the phase
+    condition (below :data:`PHASE_DEGENERATE`): then the family's null space is not one
+    direction of it.
     """
     V = np.asarray(bp.null_vectors, dtype=float)
     if bp.null_dim < 2 or V.ndim != 2 or V.shape[1] < 2:
@@ -639,20 +639,22 @@ def basin_amplitude(Kr_bar) -> float:
     return BASIN_AMPLITUDE * min(1.0, BASIN_KR_BAR / float(Kr_bar))
 
 
-def _switch(problem, bp: BranchPointInfo, v, algorithm, amplitude: float, params: RingParameters, **kwargs):
+def _switch(problem, bp: BranchPointInfo, v, algorithm, amplitude: float, params: RingParameters,
+            long_first_step: bool = True, **kwargs):
     """`switch_branch` at `amplitude`, and again at :func:`basin_amplitude` (same sign)
     where the first solve did not start the branch (no convergence, or a non-finite
     guess) and that amplitude is smaller.
 
-    The first step after the switched point is as long as the switch (`|amplitude|`,
-    within the algorithm's `[ds, ds_max]`): the corrector has just converged over that
-    distance, and the steps need not grow again from `steps.ds` (default diagram: 50
-    points in 619 corrector steps against 56 in 646, with the refined piece's first step
-    below; the same folds, covered circle and stability changes, ``docs/numerics.md``).
+    With `long_first_step`, the first step after the switched point is as long as the
+    switch (`|amplitude|`, within the algorithm's `[ds, ds_max]`): the corrector has just
+    converged over that distance, and the steps need not grow again from `steps.ds`
+    (default diagram: 50 points in 619 corrector steps against 56 in 646, with the refined
+    piece's first step below; the same folds, covered circle and stability changes,
+    ``docs/numerics.md``); else `steps.ds`.
 
     **Returns:** `(branch, amplitudes tried)`."""
     steps = algorithm.steps
-    first = lambda a: min(float(steps.ds_max), max(float(steps.ds), abs(float(a))))
+    first = lambda a: min(float(steps.ds_max), max(float(steps.ds), abs(float(a)) if long_first_step else 0.0))
     br = switch_branch(problem, bp.u, bp.beta_n, v, algorithm, amplitude, tangent_old=bp.tangent,
                        ds0=first(amplitude), **kwargs)
     tried = [amplitude]
@@ -696,14 +698,16 @@ def follow_branch(bp: BranchPointInfo, params: RingParameters, shooting: Shootin
     points at a time; after each stretch the segment lengths are equidistributed from its
     last point, which is carried over to the new mesh with its tangent (when some length
     changes by more than `mesh.min_change`) and continued from there (its first point
-    corrects the carried-over one; each stretch starts from the algorithm's `steps.ds`).
+    corrects the carried-over one; each stretch, the first included, starts from the
+    algorithm's `steps.ds`).
     The branch then runs until a node's `beta` falls below `BETA_EDGE` (the model's edge)
     instead of :data:`BETA_STOP`, or another stop; `RingBranch.lengths` holds each
     point's mesh.
 
     `linear_solver`: the route of every linear solve (:func:`ring_problem`).  The
-    switching direction is :func:`family_null_vector` (from `bp`'s null space, no solve),
-    or where that is `None` :func:`augmented_null_vector` on the same route.
+    switching direction is :func:`family_null_vector` (from `bp`'s null space, no solve)
+    on the uniform mesh, else, or where that is `None`, :func:`augmented_null_vector` on
+    the same route.
 
     **Raises:** `ValueError` if `refine` has another segment count.
     """
@@ -713,7 +717,9 @@ def follow_branch(bp: BranchPointInfo, params: RingParameters, shooting: Shootin
     algorithm = algorithm or default_algorithm(shooting, detection=dict(branch_points=False))
     # on the uniform mesh the step's program gives the switch's Jacobian (the adaptive mesh
     # continues on meshes of its own)
-    v = family_null_vector(bp, params, shooting)
+    # the adaptive mesh's re-meshing takes other paths at round-off: with this direction
+    # (1e-13 from the SVD's) one point of the n = 3 ridge branch ended unpolished
+    v = family_null_vector(bp, params, shooting) if mesh is None else None
     if v is None:
         v, _ = augmented_null_vector(bp, params, shooting, bp.family, linear_solver,
                                      algorithm=algorithm if mesh is None else None)
@@ -803,8 +809,11 @@ def _follow_adaptive(bp, params, shooting, refine, algorithm, v, amplitude, beta
         return None if callback is None else (lambda i, u, p: callback(offset + i, u, p))
 
     problem = problem_for()
-    br, tried = _switch(problem, bp, v, algorithm, amplitude, params, p_bounds=beta_n_bounds, callback=tick(),
-                        max_points=min(chunk, algorithm.max_points))
+    # every stretch from `steps.ds`, the first one included: it decides where the mesh is
+    # first adapted, and with the switch's step (0.05) the points before the fold on the
+    # adapted meshes agreed with a solve on the uniform mesh to 2.8e-8 in I_r, against 1e-8
+    br, tried = _switch(problem, bp, v, algorithm, amplitude, params, long_first_step=False,
+                        p_bounds=beta_n_bounds, callback=tick(), max_points=min(chunk, algorithm.max_points))
     if br.num_points == 0:
         return _empty_branch(bp, _switch_failure(br, tried, params))
     while True:
