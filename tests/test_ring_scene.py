@@ -1,5 +1,7 @@
 """The ring scene: circle bifurcations, branch switching, buckled branches (sec. 7)."""
 
+import math
+
 import numpy as np
 import pytest
 
@@ -136,7 +138,9 @@ def test_refinement_hands_the_branch_over_where_mu_grows(monkeypatch):
     br = ring.follow_branch(bp, p, coarse, alg, amplitude=0.05, refine=SH)
     (first, coarse_piece), (ds0, fine_piece) = pieces
     assert first == 0.05  # as long as the switch
-    assert ds0 == float(coarse_piece.ds[-1]) > alg.steps.ds and float(fine_piece.ds[1]) <= ds0
+    assert ds0 == float(coarse_piece.ds[-1]) > alg.steps.ds
+    halvings = math.log2(ds0 / float(fine_piece.ds[1]))  # the first step: ds0, or halved from it
+    assert halvings >= 0 and abs(halvings - round(halvings)) < 1e-9, (ds0, fine_piece.ds[:3])
     r = np.asarray(br.refined)
     assert r.shape == br.beta_n.shape and r.any() and not r[0], (r, br.mu)
     k = int(np.argmax(r))
@@ -224,7 +228,11 @@ def test_the_family_null_vector_from_the_plain_null_space_is_the_svds(scene):
         assert min(np.linalg.norm(v - w), np.linalg.norm(v + w)) < 1e-8, (bp.family, bp.n)
         J = np.asarray(shooting_jacobian(bp.u, p.replace(beta_n=bp.beta_n), SH, bp.family))
         assert np.linalg.norm(J @ v) < max(10 * S[-1], 1e-13 * S[0]), (bp.family, bp.n)
-    assert ring.family_null_vector(bp._replace(null_vectors=np.stack([v, v], axis=1)), p, SH) is None
+    bp = bps[0]
+    v = ring.family_null_vector(bp, p, SH)
+    assert ring.family_null_vector(bp._replace(null_vectors=np.stack([v, v], axis=1)), p, SH) is None  # phase 0
+    V = np.asarray(bp.null_vectors)
+    assert ring.family_null_vector(bp._replace(null_vectors=np.stack([V[:, 0], V[:, 0]], axis=1)), p, SH) is None
     assert ring.family_null_vector(bp._replace(null_dim=1), p, SH) is None
 
 

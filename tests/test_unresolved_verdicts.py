@@ -78,8 +78,9 @@ def test_plot_marks_the_unresolved_points():
 @pytest.mark.slow  # the n = 3 ridge branch and its stability: ~80 s on 2 cores (592 s at load average ~18)
 def test_n3_ridge_branch_changes_stability_only_at_its_fold():
     """`bistrip diagram --n 3` on the default scene: past its fold the ridge n = 3 branch
-    runs with |mu| up to ~5e-5 and its raw counts flip 2 -> 0 -> 2 -> 1 -> 0 -> 2 between
-    neighbouring points (unpolished points, polishes that land elsewhere).  Every such
+    runs with |mu| up to ~5e-5 and its raw counts flip between neighbouring points
+    (unpolished points, polishes that land elsewhere; measured 2 -> 0 -> 2 -> 1 -> 0 -> 2 at
+    acf72ed, four flips on 20 points from the switch's first step, docs/numerics.md).  Every such
     point is unresolved; among the resolved ones the count changes once, 3 -> 2, at the
     fold (one eigenvalue through zero, as on the n = 2 branch: 1 -> 0 at its fold)."""
     params = RingParameters(155.0, 0.535, 0.535)

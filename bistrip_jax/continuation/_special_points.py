@@ -399,10 +399,11 @@ def _locate_fold_along_branch(problem, alg, xa, ta, xb, w, tb=None):
     again (two Newton solves saved per fold).
 
     A probe that does not converge (next to a branch point on the branch, where the turn
-    of a covered circle lies) ends the search only where the best probe so far pins the
-    turn (:func:`_best_probe`); else the search goes on in the part of the bracket beside
-    it that holds the sign change (:func:`_bracket_beside`), at most
-    :data:`FOLD_RESTARTS` times.
+    of a covered circle lies) ends the search where the best probe so far pins the turn
+    (:func:`_best_probe`); else the search goes on in the part of the bracket beside it
+    that holds the sign change (:func:`_bracket_beside`), at most :data:`FOLD_RESTARTS`
+    times, and the turn is not located where no such part is found (unless the probes
+    beside the failed one pin it) or the restarts run out.
 
     **Returns:** `(x, ok, J)`: `J` the Jacobian `[F_u F_p]` at `x` that the step computed
     there, or `None` where `x` is not a probe's (the fallback of :func:`_best_probe`).
@@ -450,9 +451,11 @@ def _locate_fold_along_branch(problem, alg, xa, ta, xb, w, tb=None):
             root = pinned.s
         except _ProbeFailed as failed:  # the search goes on beside the probe that failed
             x, ok = _best_probe(cache, a, b, xb)
-            bracket = None if ok else _bracket_beside(tp, failed.s, lo, hi)
-            if bracket is None:  # judged with the probes beside it
-                return (x, ok, None) if ok else (*_best_probe(cache, a, b, xb), None)
+            if ok:
+                return x, True, None
+            bracket = _bracket_beside(tp, failed.s, lo, hi)
+            if bracket is None:  # the probes beside it judged too
+                return (*_best_probe(cache, a, b, xb), None)
             lo, hi = bracket
             continue
         except (RuntimeError, ValueError):
@@ -467,8 +470,8 @@ FOLD_RESTARTS = 3
 #: where a probe of the fold search did not converge, the probes beside it: the first that
 #: converges on either side at these fractions of the bracket.  Next to a branch point on
 #: the branch (the ring's 5-covered circle at `Kr_bar = 400`, `beta0 = 0.8`, `n = 3`, the
-#: turn 7e-5 in `s` from it) Newton failed within 5e-5 - 5e-4 of the bracket (0.21) and
-#: converged beyond.
+#: turn 7e-5 in `s` from it, the bracket 0.21) Newton failed at every probe within 1e-5
+#: in `s` (5e-5 of the bracket) of the branch point and at none 1e-4 (5e-4) away.
 FOLD_NUDGES = (1e-4, 3e-4, 1e-3, 3e-3, 1e-2, 3e-2)
 
 
@@ -491,9 +494,10 @@ def _bracket_beside(tp, s, lo, hi):
                 continue
         return None
 
-    left, right = nearest(-1), nearest(+1)
+    left = nearest(-1)
     if left is not None and f_lo * left[1] <= 0:
         return lo, left[0]
+    right = nearest(+1)  # the sign change lies to the right of `left`
     if right is not None and right[1] * f_hi <= 0:
         return right[0], hi
     return None

@@ -363,8 +363,8 @@ def circle_branch_points(thresholds, params: RingParameters, shooting: Shooting,
     return found
 
 
-#: below this, both plain null vectors (unit) satisfy the phase condition to round-off, which
-#: then picks no direction of the mode (:func:`family_null_vector`)
+#: below this, the phase condition picks no direction of the plain null space (both of its
+#: unit vectors satisfy it to round-off, or they are parallel: :func:`family_null_vector`)
 PHASE_DEGENERATE = 1e-8
 
 
@@ -383,24 +383,25 @@ def family_null_vector(bp: BranchPointInfo, params: RingParameters, shooting: Sh
     SVD to 1e-13 - 6e-11 on the diagram's Dopri8 32 x 8 at the default scene's branch
     points for `n = 2, 3` and at `Kr_bar = 1000` and `50`; both are null vectors only to
     the discretisation's error at the closed-form threshold, ``tests``).  `None` where the
-    plain null space has fewer than two directions or where both satisfy the phase
-    condition (below :data:`PHASE_DEGENERATE`): then the family's null space is not one
-    direction of it.
+    plain null space has fewer than two directions, or where the combination is below
+    :data:`PHASE_DEGENERATE` (both satisfy the phase condition, or they are parallel):
+    then the family's null space is not one direction of it.
     """
     V = np.asarray(bp.null_vectors, dtype=float)
     if bp.null_dim < 2 or V.ndim != 2 or V.shape[1] < 2:
         return None
     p = params.replace(beta_n=bp.beta_n)
 
-    def phase(v):  # the phase condition's linearisation: its unknowns are linear in z
+    def phase(v):  # beta' and Omega_III of node 0 are free, unscaled unknowns: linear in z
         node0 = np.asarray(_nodes(shooting, jnp.asarray(v), p))[0]
         return float(node0[st.BETA_P] + node0[st.OMEGA_III])
 
     f1, f2 = phase(V[:, -2]), phase(V[:, -1])
-    if math.hypot(f1, f2) < PHASE_DEGENERATE:
-        return None
     v = f2 * V[:, -2] - f1 * V[:, -1]
-    return v / np.linalg.norm(v)
+    size = float(np.linalg.norm(v))  # hypot(f1, f2) for orthonormal null vectors
+    if not size >= PHASE_DEGENERATE:
+        return None
+    return v / size
 
 
 def augmented_null_vector(bp: BranchPointInfo, params: RingParameters, shooting: Shooting, family: str,
@@ -648,13 +649,16 @@ def _switch(problem, bp: BranchPointInfo, v, algorithm, amplitude: float, params
     With `long_first_step`, the first step after the switched point is as long as the
     switch (`|amplitude|`, within the algorithm's `[ds, ds_max]`): the corrector has just
     converged over that distance, and the steps need not grow again from `steps.ds`
-    (default diagram: 50 points in 619 corrector steps against 56 in 646, with the refined
-    piece's first step below; the same folds, covered circle and stability changes,
-    ``docs/numerics.md``); else `steps.ds`.
+    (default diagram, with the refined piece started from the coarse piece's last step:
+    50 points in 619 corrector steps against 56 in 646, the same folds, covered circle and
+    stability changes, ``docs/numerics.md``); else `steps.ds`.
 
     **Returns:** `(branch, amplitudes tried)`."""
     steps = algorithm.steps
-    first = lambda a: min(float(steps.ds_max), max(float(steps.ds), abs(float(a)) if long_first_step else 0.0))
+
+    def first(a):
+        return min(float(steps.ds_max), max(float(steps.ds), abs(float(a)))) if long_first_step else None
+
     br = switch_branch(problem, bp.u, bp.beta_n, v, algorithm, amplitude, tangent_old=bp.tangent,
                        ds0=first(amplitude), **kwargs)
     tried = [amplitude]
@@ -688,7 +692,8 @@ def follow_branch(bp: BranchPointInfo, params: RingParameters, shooting: Shootin
     first point past it with `refine` (its start solve corrects that point onto the finer
     discretisation, on the hyperplane normal to its tangent, by the algorithm's corrector
     from the coarse Jacobian at that point, `Branch.last_jacobian`, with Newton as the
-    fallback; its first step the coarse piece's last), to the usual stops.  The
+    fallback; its first step the coarse piece's last on the uniform mesh), to the usual
+    stops.  The
     ridge branch needs fine steps only where `beta` localises towards 0 after its fold
     (``docs/numerics.md``).  `RingBranch.refined` marks the points computed with `refine`;
     `max_points` counts all points.
@@ -715,12 +720,12 @@ def follow_branch(bp: BranchPointInfo, params: RingParameters, shooting: Shootin
         raise ValueError(f"refine must have the same num_segments as shooting ({shooting.num_segments}), "
                          f"got {refine.num_segments}.")
     algorithm = algorithm or default_algorithm(shooting, detection=dict(branch_points=False))
-    # on the uniform mesh the step's program gives the switch's Jacobian (the adaptive mesh
-    # continues on meshes of its own)
     # the adaptive mesh's re-meshing takes other paths at round-off: with this direction
     # (1e-13 from the SVD's) one point of the n = 3 ridge branch ended unpolished
     v = family_null_vector(bp, params, shooting) if mesh is None else None
     if v is None:
+        # on the uniform mesh the step's program gives the Jacobian (the adaptive mesh
+        # continues on meshes of its own)
         v, _ = augmented_null_vector(bp, params, shooting, bp.family, linear_solver,
                                      algorithm=algorithm if mesh is None else None)
     amplitude = switch_amplitude(v, bp, params, shooting, amplitude)
@@ -740,10 +745,17 @@ def follow_branch(bp: BranchPointInfo, params: RingParameters, shooting: Shootin
         tick = None if callback is None else (lambda i, u, p: callback(offset + i, u, p))
         br_fine = continue_branch(fine, br.u[-1], br.p[-1], algorithm, p_bounds=beta_n_bounds,
                                   tangent0=br.tangents[-1], callback=tick, max_points=room,
-                                  ds0=float(br.ds[-1]), jacobian0=br.last_jacobian)
+                                  ds0=_last_step(br), jacobian0=br.last_jacobian)
         if br_fine.num_points:
             pieces = [(problem, _drop_last(br)), (fine, br_fine)]
     return _ring_branch(bp, [(prob, b, i > 0) for i, (prob, b) in enumerate(pieces)])
+
+
+def _last_step(br: Branch):
+    """The step that reached `br`'s last point, or `None` (`steps.ds`) where that is the
+    start point (step 0: a piece of one point)."""
+    ds = float(br.ds[-1])
+    return ds if ds > 0 else None
 
 
 def _first_piece_problem(params, shooting, family, refine, linear_solver):
