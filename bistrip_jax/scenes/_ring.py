@@ -363,6 +363,47 @@ def circle_branch_points(thresholds, params: RingParameters, shooting: Shooting,
     return found
 
 
+#: below this, the phase condition picks no direction of the plain null space (both of its
+#: unit vectors satisfy it to round-off, or they are parallel: :func:`family_null_vector`)
+PHASE_DEGENERATE = 1e-8
+
+
+def family_null_vector(bp: BranchPointInfo, params: RingParameters, shooting: Shooting):
+    r"""The null vector of the phase-conditioned Jacobian at a circle branch point, `(N,)`
+    unit, from the plain BVP's null space `bp.null_vectors` (:func:`circle_branch_points`)
+    without a Jacobian or an SVD, or `None` where that space does not determine it.
+
+    The family's residual differs from the plain one only in two rows (module docstring):
+    the relaxed periodicity condition `g - mu` (plain: `g`) and the phase condition
+    $\beta'(0) + \Omega_{III}(0)$ (plain: `mu`).  A plain null vector has `dmu = 0` and
+    `g' v = 0`, so it is a null vector of the family's Jacobian exactly where it satisfies
+    the linearised phase condition: in the two-dimensional null space `(v_1, v_2)` of the
+    O(2) double point that is $v = \phi(v_2) v_1 - \phi(v_1) v_2$, with $\phi(v)$ the
+    phase condition of the direction `v` (the same vector as :func:`augmented_null_vector`'s
+    SVD to 1e-13 - 6e-11 on the diagram's Dopri8 32 x 8 at the default scene's branch
+    points for `n = 2, 3` and at `Kr_bar = 1000` and `50`; both are null vectors only to
+    the discretisation's error at the closed-form threshold, ``tests``).  `None` where the
+    plain null space has fewer than two directions, or where the combination is below
+    :data:`PHASE_DEGENERATE` (both satisfy the phase condition, or they are parallel):
+    then the family's null space is not one direction of it.
+    """
+    V = np.asarray(bp.null_vectors, dtype=float)
+    if bp.null_dim < 2 or V.ndim != 2 or V.shape[1] < 2:
+        return None
+    p = params.replace(beta_n=bp.beta_n)
+
+    def phase(v):  # beta' and Omega_III of node 0 are free, unscaled unknowns: linear in z
+        node0 = np.asarray(_nodes(shooting, jnp.asarray(v), p))[0]
+        return float(node0[st.BETA_P] + node0[st.OMEGA_III])
+
+    f1, f2 = phase(V[:, -2]), phase(V[:, -1])
+    v = f2 * V[:, -2] - f1 * V[:, -1]
+    size = float(np.linalg.norm(v))  # hypot(f1, f2) for orthonormal null vectors
+    if not size >= PHASE_DEGENERATE:
+        return None
+    return v / size
+
+
 def augmented_null_vector(bp: BranchPointInfo, params: RingParameters, shooting: Shooting, family: str,
                           linear_solver: str = "auto", algorithm=None):
     """The null vector of the phase-conditioned Jacobian at a circle branch point (the
@@ -599,18 +640,33 @@ def basin_amplitude(Kr_bar) -> float:
     return BASIN_AMPLITUDE * min(1.0, BASIN_KR_BAR / float(Kr_bar))
 
 
-def _switch(problem, bp: BranchPointInfo, v, algorithm, amplitude: float, params: RingParameters, **kwargs):
+def _switch(problem, bp: BranchPointInfo, v, algorithm, amplitude: float, params: RingParameters,
+            long_first_step: bool = True, **kwargs):
     """`switch_branch` at `amplitude`, and again at :func:`basin_amplitude` (same sign)
     where the first solve did not start the branch (no convergence, or a non-finite
     guess) and that amplitude is smaller.
 
+    With `long_first_step`, the first step after the switched point is as long as the
+    switch (`|amplitude|`, within the algorithm's `[ds, ds_max]`): the corrector has just
+    converged over that distance, and the steps need not grow again from `steps.ds`
+    (default diagram, with the refined piece started from the coarse piece's last step:
+    50 points in 619 corrector steps against 56 in 646, the same folds, covered circle and
+    stability changes, ``docs/numerics.md``); else `steps.ds`.
+
     **Returns:** `(branch, amplitudes tried)`."""
-    br = switch_branch(problem, bp.u, bp.beta_n, v, algorithm, amplitude, tangent_old=bp.tangent, **kwargs)
+    steps = algorithm.steps
+
+    def first(a):
+        return min(float(steps.ds_max), max(float(steps.ds), abs(float(a)))) if long_first_step else None
+
+    br = switch_branch(problem, bp.u, bp.beta_n, v, algorithm, amplitude, tangent_old=bp.tangent,
+                       ds0=first(amplitude), **kwargs)
     tried = [amplitude]
     smaller = basin_amplitude(params.Kr_bar)
     if br.num_points == 0 and _did_not_start(br) and smaller < abs(amplitude):
         tried.append(math.copysign(smaller, amplitude))
-        br = switch_branch(problem, bp.u, bp.beta_n, v, algorithm, tried[-1], tangent_old=bp.tangent, **kwargs)
+        br = switch_branch(problem, bp.u, bp.beta_n, v, algorithm, tried[-1], tangent_old=bp.tangent,
+                           ds0=first(tried[-1]), **kwargs)
     return br, tried
 
 
@@ -636,7 +692,8 @@ def follow_branch(bp: BranchPointInfo, params: RingParameters, shooting: Shootin
     first point past it with `refine` (its start solve corrects that point onto the finer
     discretisation, on the hyperplane normal to its tangent, by the algorithm's corrector
     from the coarse Jacobian at that point, `Branch.last_jacobian`, with Newton as the
-    fallback), to the usual stops.  The
+    fallback; its first step the coarse piece's last on the uniform mesh), to the usual
+    stops.  The
     ridge branch needs fine steps only where `beta` localises towards 0 after its fold
     (``docs/numerics.md``).  `RingBranch.refined` marks the points computed with `refine`;
     `max_points` counts all points.
@@ -646,13 +703,16 @@ def follow_branch(bp: BranchPointInfo, params: RingParameters, shooting: Shootin
     points at a time; after each stretch the segment lengths are equidistributed from its
     last point, which is carried over to the new mesh with its tangent (when some length
     changes by more than `mesh.min_change`) and continued from there (its first point
-    corrects the carried-over one; each stretch starts from the algorithm's `steps.ds`).
+    corrects the carried-over one; each stretch, the first included, starts from the
+    algorithm's `steps.ds`).
     The branch then runs until a node's `beta` falls below `BETA_EDGE` (the model's edge)
     instead of :data:`BETA_STOP`, or another stop; `RingBranch.lengths` holds each
     point's mesh.
 
-    `linear_solver`: the route of every linear solve (:func:`ring_problem`; the switching
-    direction from :func:`augmented_null_vector` on the same route).
+    `linear_solver`: the route of every linear solve (:func:`ring_problem`).  The
+    switching direction is :func:`family_null_vector` (from `bp`'s null space, no solve)
+    on the uniform mesh, else, or where that is `None`, :func:`augmented_null_vector` on
+    the same route.
 
     **Raises:** `ValueError` if `refine` has another segment count.
     """
@@ -660,10 +720,14 @@ def follow_branch(bp: BranchPointInfo, params: RingParameters, shooting: Shootin
         raise ValueError(f"refine must have the same num_segments as shooting ({shooting.num_segments}), "
                          f"got {refine.num_segments}.")
     algorithm = algorithm or default_algorithm(shooting, detection=dict(branch_points=False))
-    # on the uniform mesh the step's program gives the switch's Jacobian (the adaptive mesh
-    # continues on meshes of its own)
-    v, _ = augmented_null_vector(bp, params, shooting, bp.family, linear_solver,
-                                 algorithm=algorithm if mesh is None else None)
+    # the adaptive mesh's re-meshing takes other paths at round-off: with this direction
+    # (1e-13 from the SVD's) one point of the n = 3 ridge branch ended unpolished
+    v = family_null_vector(bp, params, shooting) if mesh is None else None
+    if v is None:
+        # on the uniform mesh the step's program gives the Jacobian (the adaptive mesh
+        # continues on meshes of its own)
+        v, _ = augmented_null_vector(bp, params, shooting, bp.family, linear_solver,
+                                     algorithm=algorithm if mesh is None else None)
     amplitude = switch_amplitude(v, bp, params, shooting, amplitude)
     if mesh is not None:
         return _follow_adaptive(bp, params, shooting, refine, algorithm, v, amplitude, beta_n_bounds, callback, mesh,
@@ -681,10 +745,17 @@ def follow_branch(bp: BranchPointInfo, params: RingParameters, shooting: Shootin
         tick = None if callback is None else (lambda i, u, p: callback(offset + i, u, p))
         br_fine = continue_branch(fine, br.u[-1], br.p[-1], algorithm, p_bounds=beta_n_bounds,
                                   tangent0=br.tangents[-1], callback=tick, max_points=room,
-                                  jacobian0=br.last_jacobian)
+                                  ds0=_last_step(br), jacobian0=br.last_jacobian)
         if br_fine.num_points:
             pieces = [(problem, _drop_last(br)), (fine, br_fine)]
     return _ring_branch(bp, [(prob, b, i > 0) for i, (prob, b) in enumerate(pieces)])
+
+
+def _last_step(br: Branch):
+    """The step that reached `br`'s last point, or `None` (`steps.ds`) where that is the
+    start point (step 0: a piece of one point)."""
+    ds = float(br.ds[-1])
+    return ds if ds > 0 else None
 
 
 def _first_piece_problem(params, shooting, family, refine, linear_solver):
@@ -750,8 +821,11 @@ def _follow_adaptive(bp, params, shooting, refine, algorithm, v, amplitude, beta
         return None if callback is None else (lambda i, u, p: callback(offset + i, u, p))
 
     problem = problem_for()
-    br, tried = _switch(problem, bp, v, algorithm, amplitude, params, p_bounds=beta_n_bounds, callback=tick(),
-                        max_points=min(chunk, algorithm.max_points))
+    # every stretch from `steps.ds`, the first one included: it decides where the mesh is
+    # first adapted, and with the switch's step (0.05) the points before the fold on the
+    # adapted meshes agreed with a solve on the uniform mesh to 2.8e-8 in I_r, against 1e-8
+    br, tried = _switch(problem, bp, v, algorithm, amplitude, params, long_first_step=False,
+                        p_bounds=beta_n_bounds, callback=tick(), max_points=min(chunk, algorithm.max_points))
     if br.num_points == 0:
         return _empty_branch(bp, _switch_failure(br, tried, params))
     while True:
