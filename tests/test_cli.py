@@ -17,6 +17,7 @@ import pytest
 from bistrip_jax.analysis import ridge_threshold
 from bistrip_jax.base_state import transition_beta_n
 from bistrip_jax.cli import _common
+from bistrip_jax.cli import main as main_module
 from bistrip_jax.cli.main import COMMAND_MODULES, load_commands, main
 
 # Default scene of sec. 7: Kr_bar = 155, beta0 = 0.535, n = 2.
@@ -239,6 +240,33 @@ def test_command_modules():
     assert set(mods) == {"thresholds", "map"}  # an absent module is skipped
     for m in mods.values():
         assert callable(m.add_parser) and callable(m.run)
+
+
+def test_a_command_imports_only_what_it_uses():
+    """`bistrip <command>` imports that command's module alone, and the layers are imported
+    at first use (`bistrip_jax/__init__.py`): the diagram's job leaves out the fits, the
+    maps, the phase map, the pinch test, the other commands and SciPy's splines (0.3-0.5 s
+    of a process's start, ``docs/profile.md``), which the `fit` command imports."""
+    assert main_module._named_command(["diagram", "--out", "x"]) == ["diagram"]
+    assert main_module._named_command(["fold-curve", "--Kr", "155"]) == ["fold_curve"]
+    for argv in ([], ["--help"], ["--version"], ["no-such-command"]):
+        assert main_module._named_command(argv) is None, argv  # every command: help, argparse's error
+
+    def imported(command):
+        code = ("import json, sys\nfrom bistrip_jax.cli import main\n"
+                f"main.build_parser(main.load_commands(main._named_command([{command!r}])))\n"
+                "print(json.dumps(sorted(sys.modules)))")
+        p = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120,
+                           env={**os.environ, "BISTRIP_JAX_CACHE": "off"}, check=True)
+        return set(json.loads(p.stdout))
+
+    unused = {"bistrip_jax.fitting", "bistrip_jax.maps", "bistrip_jax.scenes._phase_map", "bistrip_jax.scenes._pinch",
+              "bistrip_jax.cli.fit", "bistrip_jax.cli.map", "scipy.interpolate", "matplotlib"}
+    diagram = imported("diagram")
+    assert {"bistrip_jax.cli.diagram", "bistrip_jax.scenes._ring_diagram", "bistrip_jax.stability"} <= diagram
+    assert not unused & diagram, sorted(unused & diagram)
+    fit = imported("fit")  # the check sees a command that uses them
+    assert {"bistrip_jax.fitting", "bistrip_jax.cli.fit"} <= fit and "bistrip_jax.cli.diagram" not in fit
 
 
 def test_value_error_of_any_command_exits_2(capsys, monkeypatch):

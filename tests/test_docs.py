@@ -254,12 +254,16 @@ def test_api_md_names_exist():
 
 
 def _init_exports(init: Path):
-    """What an `__init__.py` exports: `__all__` if it has one, else its relative imports and
-    its public top-level functions and classes."""
+    """What an `__init__.py` exports: `__all__` if it has one (a list, or the names given to
+    `lazy_loader.attach`), else its relative imports and its public top-level functions and
+    classes."""
     tree = ast.parse(init.read_text(encoding="utf-8"))
     names = []
     for node in tree.body:
-        if isinstance(node, ast.Assign) and any(getattr(t, "id", None) == "__all__" for t in node.targets):
+        if isinstance(node, ast.Assign) and any(getattr(t, "id", None) == "__all__" for t in ast.walk(node.targets[0])):
+            if isinstance(node.value, ast.Call) and getattr(node.value.func, "attr", None) == "attach":
+                given = {k.arg: ast.literal_eval(k.value) for k in node.value.keywords}
+                return [*given.get("submodules", ()), *(n for ns in given.get("submod_attrs", {}).values() for n in ns)]
             return list(ast.literal_eval(node.value))
         if isinstance(node, ast.ImportFrom) and node.level >= 1:
             names += [a.asname or a.name for a in node.names]

@@ -41,17 +41,31 @@ def _is_package(name: str) -> bool:
     return MODULES[name][0].name == "__init__.py"
 
 
+def _literal(tree, node):
+    """The value of the literal `node`, or of the module-level name it is (`X = {...}`)."""
+    if isinstance(node, ast.Name):
+        node = next(a.value for a in tree.body if isinstance(a, ast.Assign)
+                    and any(getattr(t, "id", None) == node.id for t in a.targets))
+    return ast.literal_eval(node)
+
+
 def _imports(name: str):
     """`(line, target module)` for every import of a package module in module `name`,
     wherever it stands (module level, functions, classes, branches).
 
     `import a.b` and `from a import b` with `a.b` a module count as `a.b`; `from a import x`
     with `x` not a module counts as `a` (for a package, its `__init__`).  Relative imports
-    are resolved against the module's package.
+    are resolved against the module's package.  A package's lazy imports
+    (`lazy_loader.attach(__name__, submodules=..., submod_attrs=...)`: each module imported
+    at the first use of one of its names) count as imports of the modules they name.
     """
     package = name if _is_package(name) else name.rpartition(".")[0]
     for node in ast.walk(MODULES[name][1]):
-        if isinstance(node, ast.Import):
+        if isinstance(node, ast.Call) and getattr(node.func, "attr", None) == "attach":
+            given = {k.arg: _literal(MODULES[name][1], k.value) for k in node.keywords}
+            for sub in [*given.get("submodules", ()), *given.get("submod_attrs", {})]:
+                yield node.lineno, f"{package}.{sub}"
+        elif isinstance(node, ast.Import):
             for alias in node.names:
                 if alias.name == TOP or alias.name.startswith(TOP + "."):
                     yield node.lineno, alias.name

@@ -68,9 +68,22 @@ def build_parser(modules=None) -> argparse.ArgumentParser:
     return parser
 
 
+def _named_command(argv) -> list | None:
+    """The command module named by `argv`'s first word that is not an option
+    (``fold-curve`` is ``fold_curve``), as a list for :func:`load_commands`; `None`
+    (every command: ``--help``, a misspelt command) where it names none."""
+    words = [a for a in argv if not a.startswith("-")]
+    name = words[0].replace("-", "_") if words else None
+    return [name] if name in COMMAND_MODULES else None
+
+
 def main(argv=None) -> int:
-    """Run ``bistrip`` with `argv` (default ``sys.argv[1:]``); return the exit status."""
-    modules = load_commands()
+    """Run ``bistrip`` with `argv` (default ``sys.argv[1:]``); return the exit status.
+    Only the named command's module is imported (each imports the layers it uses: the
+    diagram neither the fits nor the maps, 0.3-0.7 s of a process's start,
+    ``docs/profile.md``); ``bistrip --help`` imports them all."""
+    argv = sys.argv[1:] if argv is None else list(argv)
+    modules = load_commands(_named_command(argv))
     parser = build_parser(modules)
     try:
         args = parser.parse_args(argv)

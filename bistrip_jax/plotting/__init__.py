@@ -6,10 +6,18 @@ user (``MPLBACKEND``, ``matplotlib.use``, an rc file), the Agg backend is select
 Not imported by ``import bistrip_jax``: ``from bistrip_jax.plotting import ...``.
 """
 
-from ._backend import close_figure, ensure_backend
-from ._diagram import plot_beta_profiles, plot_diagram, plot_ring_diagram
-from ._fold_curve import plot_fold_curve, plot_fold_fit
-from ._phase_map import plot_phase_map
-from ._pinch import plot_pinch_curves, plot_pinch_fit
-from ._surfaces import plot_solution_3d, solution_arrays
-from ._threshold_map import plot_numeric_map, plot_threshold_map, plot_window_map
+import lazy_loader as _lazy
+
+# each module imported at the first use of one of its names
+__getattr__, __dir__, __all__ = _lazy.attach(
+    __name__,
+    submod_attrs={
+        "_backend": ["close_figure", "ensure_backend"],
+        "_diagram": ["plot_beta_profiles", "plot_diagram", "plot_ring_diagram"],
+        "_fold_curve": ["plot_fold_curve", "plot_fold_fit"],
+        "_phase_map": ["plot_phase_map"],
+        "_pinch": ["plot_pinch_curves", "plot_pinch_fit"],
+        "_surfaces": ["plot_solution_3d", "solution_arrays"],
+        "_threshold_map": ["plot_numeric_map", "plot_threshold_map", "plot_window_map"],
+    },
+)

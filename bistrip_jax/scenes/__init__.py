@@ -15,75 +15,28 @@
   surfaces in 3-D (for pictures).
 """
 
-from ._criticality import (
-    Criticality,
-    circle_criticality,
-    default_criticality_shooting,
-    degenerate_point,
-    mode_amplitude,
-)
-from ._ring_folds import (
-    FoldArgs,
-    FoldCurve,
-    default_fold_shooting,
-    fold_amplitude,
-    fold_args,
-    fold_beta_n,
-    fold_curve,
-    fold_residual,
-    fold_system,
-    solve_fold,
-    start_fold,
-)
-from ._phase_map import (
-    FamilyBoundary,
-    PhaseMap,
-    centerline_end,
-    check_phase_map_input,
-    diagram_check,
-    phase_map,
-    region_labels,
-)
-from ._pinch import (
-    PinchShooting,
-    PinchSolution,
-    pinch_curve,
-    pinch_linear_response,
-    pinch_outputs,
-    pinch_shape,
-    solve_pinch,
-)
-from ._ring import (
-    MU_REFINE,
-    MU_STOP,
-    BranchPointInfo,
-    CoveredCircle,
-    RingArgs,
-    RingBranch,
-    basin_amplitude,
-    branch_observables,
-    circle_bifurcations,
-    circle_tangent,
-    covered_circle_multiplicity,
-    default_algorithm,
-    follow_branch,
-    identify_mode,
-    ring_problem,
-    ring_residual,
-    solution_states,
-)
-from ._ring_diagram import (
-    DIAGRAM_SOLVERS,
-    STABILITY_MU_TOL,
-    DiagramSettings,
-    DiagramStore,
-    MemoryStore,
-    RingBranchStability,
-    RingDiagram,
-    branch_point_states,
-    diagram_shootings,
-    resolved_points,
-    ring_diagram,
-)
-from ._ring_geometry import bisecting_frame, curvature_form, flap_rulings, flap_surfaces
+import lazy_loader as _lazy
 
+# each module imported at the first use of one of its names (the diagram's job neither the
+# pinch test's nor the phase map's, ``docs/profile.md``)
+__getattr__, __dir__, __all__ = _lazy.attach(
+    __name__,
+    submod_attrs={
+        "_criticality": ["Criticality", "circle_criticality", "default_criticality_shooting",
+            "degenerate_point", "mode_amplitude"],
+        "_ring_folds": ["FoldArgs", "FoldCurve", "default_fold_shooting", "fold_amplitude", "fold_args",
+            "fold_beta_n", "fold_curve", "fold_residual", "fold_system", "solve_fold", "start_fold"],
+        "_phase_map": ["FamilyBoundary", "PhaseMap", "centerline_end", "check_phase_map_input",
+            "diagram_check", "phase_map", "region_labels"],
+        "_pinch": ["PinchShooting", "PinchSolution", "pinch_curve", "pinch_linear_response", "pinch_outputs",
+            "pinch_shape", "solve_pinch"],
+        "_ring": ["MU_REFINE", "MU_STOP", "BranchPointInfo", "CoveredCircle", "RingArgs", "RingBranch",
+            "basin_amplitude", "branch_observables", "circle_bifurcations", "circle_tangent",
+            "covered_circle_multiplicity", "default_algorithm", "follow_branch", "identify_mode",
+            "ring_problem", "ring_residual", "solution_states"],
+        "_ring_diagram": ["DIAGRAM_SOLVERS", "STABILITY_MU_TOL", "DiagramSettings", "DiagramStore",
+            "MemoryStore", "RingBranchStability", "RingDiagram", "branch_point_states", "diagram_shootings",
+            "resolved_points", "ring_diagram"],
+        "_ring_geometry": ["bisecting_frame", "curvature_form", "flap_rulings", "flap_surfaces"],
+    },
+)
