@@ -46,6 +46,9 @@ CSV_COLUMNS = ("beta_n", "I_r", "I_c", "energy", "beta_min", "mu", "refined")
 #: the columns of ``branches/<name>_stability.csv`` (one row per point of the branch, in its
 #: order; `resolved` 0: the verdict is unresolved, ``docs/stability.md``)
 STABILITY_CSV_COLUMNS = ("num_unstable", "stable", "polished", "resolved", "abs_mu", "lowest_eigenvalue")
+#: zlib level of the pictures (Pillow's default 6): the diagram's picture 0.03 s less to write
+#: for a file ~10 % larger (130 dpi, measured on a 2-core AMD EPYC, ``docs/profile.md``)
+PNG_COMPRESSION = 1
 
 
 def add_parser(subparsers):
@@ -270,7 +273,7 @@ class _Drawer:
 
         path = self.out / f"{name}.png"
         partial = path.with_name(f".{name}.partial.png")
-        fig.savefig(partial, dpi=dpi)
+        fig.savefig(partial, dpi=dpi, pil_kwargs={"compress_level": PNG_COMPRESSION})
         close_figure(fig)
         os.replace(partial, path)
         self.files[name] = str(path)

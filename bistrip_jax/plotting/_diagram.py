@@ -84,7 +84,7 @@ def plot_diagram(branches, thresholds, beta_n_range, transition=None, title=None
     ensure_backend()
     import matplotlib.pyplot as plt
 
-    fig, axes = plt.subplots(1, 2, figsize=(11, 4.2), sharex=True)
+    fig, axes = plt.subplots(1, 2, figsize=(11, 4.2), sharex=True, layout="tight")
     for ax, key, label in zip(axes, ("I_r", "I_c"), (r"$I_r = \langle\beta'^2\rangle^{1/2}$",
                                                     r"$I_c = \langle\Omega_{III}^2\rangle^{1/2}$")):
         _plot_circle(ax, beta_n_range, stability.get("circle"))
@@ -127,7 +127,6 @@ def plot_diagram(branches, thresholds, beta_n_range, transition=None, title=None
     axes[0].legend(fontsize=8, loc="upper right")
     fig.suptitle(title or "bifurcation diagram (o: bifurcation from the circle, x: fold, "
                  "diamond: crossing of a covered circle)")
-    fig.tight_layout()
     return fig
 
 
@@ -163,7 +162,7 @@ def plot_beta_profiles(s, beta, beta_n, count=6, title=None):
     ensure_backend()
     import matplotlib.pyplot as plt
 
-    fig, ax = plt.subplots(figsize=(6, 4))
+    fig, ax = plt.subplots(figsize=(6, 4), layout="tight")
     idx = np.unique(np.linspace(0, len(beta_n) - 1, count).round().astype(int))
     cmap = plt.get_cmap("viridis")
     for k, i in enumerate(idx):
@@ -173,5 +172,4 @@ def plot_beta_profiles(s, beta, beta_n, count=6, title=None):
     ax.axhline(0, color="0.7", lw=0.8)
     ax.legend(fontsize=7)
     ax.set_title(title or r"ridge angle along the ridge branch")
-    fig.tight_layout()
     return fig
