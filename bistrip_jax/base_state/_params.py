@@ -6,6 +6,7 @@ import equinox as eqx
 import jax.numpy as jnp
 from jaxtyping import Array, Float
 
+from .._arrays import to_device
 from .._validation import check_beta0, check_beta_n, check_Kr_bar
 from ..model._ridge import LinearRidge
 
@@ -29,9 +30,9 @@ class RingParameters(eqx.Module):
         check_Kr_bar(Kr_bar)
         check_beta0(beta0)
         check_beta_n(beta_n)
-        self.Kr_bar = jnp.asarray(Kr_bar, dtype=float)
-        self.beta0 = jnp.asarray(beta0, dtype=float)
-        self.beta_n = jnp.asarray(beta_n, dtype=float)
+        self.Kr_bar = to_device(Kr_bar, float)
+        self.beta0 = to_device(beta0, float)
+        self.beta_n = to_device(beta_n, float)
 
     @property
     def kappa_g(self):

@@ -10,6 +10,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from .._arrays import to_device
 from .._config import check_x64
 from ._algorithm import PseudoArclength
 from ._branch import RESULTS, Branch, branch_from_rows
@@ -18,8 +19,9 @@ from ._special_points import find_special_points
 from ._step import Point, _step, no_jacobian, start_result, step
 
 
-def _prepare(problem, u0, p0, alg, direction, p_bounds, tangent0):
-    """Python-level checks and the start arrays (shared by both drivers)."""
+def _prepare(problem, u0, p0, alg, direction, p_bounds, tangent0, on_host=False):
+    """Python-level checks and the start arrays (shared by both drivers); `on_host`: NumPy
+    arrays where no input is traced (:func:`_host_start_arrays`)."""
     check_x64()
     if not isinstance(problem, ContinuationProblem):
         raise ValueError(f"problem must be a ContinuationProblem, got {type(problem).__name__}.")
@@ -68,7 +70,24 @@ def _prepare(problem, u0, p0, alg, direction, p_bounds, tangent0):
                 f"tangent0 must have shape (N + 1,) = ({n + 1},) (du/ds then dp/ds), got {np.shape(tangent0)}."
             )
         w = alg.weights_for(n + 1, jnp.float64)
+    if on_host and not any(isinstance(v, jax.core.Tracer) for v in jax.tree.leaves((u0, p0, bounds, tangent0, w))):
+        return _host_start_arrays(u0, p0, bounds, direction, tangent0, w)
     return _start_arrays(u0, p0, bounds, direction, tangent0, w)
+
+
+def _host_start_arrays(u0, p0, bounds, direction, tangent0, w):
+    """:func:`_start_arrays` in NumPy (the same numbers: a concatenation and exact or
+    elementwise products), for a driver on the host, which hands them to the exported step:
+    no program (the jitted one is lowered and looked up at its first call in a process,
+    ~0.1 s of the default diagram's start for each of its two signatures)."""
+    x0 = np.concatenate([np.asarray(u0, dtype=np.float64), np.asarray(p0, dtype=np.float64)[None]])
+    e_p = np.zeros(x0.shape[0])
+    e_p[-1] = 1.0
+    bounds = np.asarray(bounds, dtype=np.float64)
+    if tangent0 is None:
+        return x0, direction * e_p, e_p, bounds
+    t_ref = direction * np.asarray(tangent0, dtype=np.float64)
+    return x0, t_ref, np.asarray(w) * t_ref, bounds
 
 
 @eqx.filter_jit
@@ -131,12 +150,12 @@ def continue_branch(
     `direction`, `p_bounds`, `weights`, `tangent0` or `jacobian0`.
     """
     x0, t_ref, normal, bounds = _prepare(
-        problem, u0, p0, algorithm, direction, p_bounds, tangent0
+        problem, u0, p0, algorithm, direction, p_bounds, tangent0, on_host=True
     )
     if jacobian0 is not None:
         _check_jacobian(problem, x0, jacobian0)
-    ds0 = jnp.asarray(algorithm.steps.ds if ds0 is None else ds0, dtype=jnp.float64)
-    pt = step(problem, algorithm, x0, t_ref, ds0, bounds, jnp.array(True), normal, J=jacobian0)
+    ds0 = to_device(algorithm.steps.ds if ds0 is None else ds0, jnp.float64)
+    pt = step(problem, algorithm, x0, t_ref, ds0, bounds, to_device(True), normal, J=jacobian0)
     rows = []
 
     def take(pt):
@@ -157,7 +176,7 @@ def continue_branch(
             stop = RESULTS.max_points
             break
         pt = step(
-            problem, algorithm, pt.x, pt.t, pt.ds_next, bounds, jnp.array(False), normal, pt.J, pt.kappa
+            problem, algorithm, pt.x, pt.t, pt.ds_next, bounds, to_device(False), normal, pt.J, pt.kappa
         )
         if bool(pt.record):
             take(pt)

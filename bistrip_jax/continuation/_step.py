@@ -29,8 +29,10 @@ find), with the transpose of the linearisation on the block route.
 import equinox as eqx
 import jax
 import jax.numpy as jnp
+import numpy as np
 from jaxtyping import Array, Bool, Float, Int, PyTree
 
+from .._arrays import host_zeros, to_device
 from .._export_cache import export_jit
 from ._branch import RESULTS
 from ._problem import accepted, all_finite, branch_test_functions, tangent_from_jacobian, wnorm
@@ -279,11 +281,12 @@ def step(problem, alg, x, t, ds, bounds, start, normal0, J=None, kappa=None, eva
     corrector that reuses it, or `None` (zeros; same compiled code either way).  A start
     solve (`start` true) given `J` iterates with it first; `evaluate`: no step, the
     Jacobian at `x` (:func:`_step`; the same compiled code)."""
-    start_with_jacobian = jnp.asarray(J is not None)
-    J = no_jacobian(problem, x) if J is None else J
-    kappa = jnp.zeros_like(x) if kappa is None else kappa
+    start_with_jacobian = to_device(J is not None)
+    # zeros on the host: the exported step transfers them (eager zeros are a program each)
+    J = host_zeros(lambda: no_jacobian(problem, x)) if J is None else J
+    kappa = np.zeros(jnp.shape(x), jnp.result_type(x)) if kappa is None else kappa
     return _step_compiled(problem, alg, x, t, ds, bounds, start, normal0, J, kappa, start_with_jacobian,
-                          jnp.asarray(evaluate))
+                          to_device(evaluate))
 
 
 def jacobian_at(problem, alg, x):
@@ -292,15 +295,17 @@ def jacobian_at(problem, alg, x):
     step): the Jacobian of a point where no solve is wanted (e.g. a branch point, whose
     bordered systems are singular) with the continuation's own program, not one of its
     own."""
-    zeros = jnp.zeros_like(x)
-    return step(problem, alg, x, zeros, jnp.asarray(alg.steps.ds, dtype=x.dtype), jnp.asarray([-jnp.inf, jnp.inf]),
-                jnp.array(True), zeros.at[-1].set(1.0), evaluate=True).J
+    zeros = np.zeros(jnp.shape(x), jnp.result_type(x))
+    e_p = zeros.copy()
+    e_p[-1] = 1.0
+    return step(problem, alg, x, zeros, to_device(alg.steps.ds, zeros.dtype), to_device([-np.inf, np.inf]),
+                to_device(True), e_p, evaluate=True).J
 
 
 def hyperplane_solve(problem, alg, x0, t_ref, normal) -> Point:
     """The jitted step in start mode: the point on `normal . (y - x0) = 0` from `x0`, its
     tangent oriented along `t_ref`, unbounded in `p` (the probes of special-point
     searches)."""
-    ds0 = jnp.asarray(alg.steps.ds, dtype=jnp.float64)
-    free = jnp.asarray([-jnp.inf, jnp.inf])
-    return step(problem, alg, x0, t_ref, ds0, free, jnp.array(True), normal)
+    ds0 = to_device(alg.steps.ds, jnp.float64)
+    free = to_device([-np.inf, np.inf])
+    return step(problem, alg, x0, t_ref, ds0, free, to_device(True), normal)

@@ -30,6 +30,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from .._arrays import to_device
 from .._export_cache import export_jit
 from ..base_state._params import RingParameters
 from ..continuation import (
@@ -171,8 +172,8 @@ def ring_problem(params: RingParameters, shooting: Shooting, family: str, parame
     if not block:
         check_dense_size(shooting)
     args = RingArgs(params=params, family=family_code(family), shooting=shooting, parameter=parameter,
-                    mu_stop=jnp.asarray(mu_stop, dtype=float),
-                    beta_stop=None if beta_stop is None else jnp.asarray(beta_stop, dtype=float))
+                    mu_stop=to_device(mu_stop, float),
+                    beta_stop=None if beta_stop is None else to_device(beta_stop, float))
     return ContinuationProblem(ring_residual, args, stop_condition=_edge_or_unresolved,
                                stop_at_turn=near_covered_circle,
                                linear_algebra=BlockJacobian(shooting.num_segments, FREE0.size)
@@ -218,7 +219,7 @@ def default_algorithm(shooting: Shooting, *, max_points: int = 400,
         newton=dataclasses.replace(ring_newton, **(newton or {})),
         steps=dataclasses.replace(ring_steps, **(steps or {})),
         detection=dataclasses.replace(ring_detection, **(detection or {})),
-        weights=jnp.asarray(w),
+        weights=to_device(w),
         max_points=max_points,
     )
 
@@ -269,8 +270,8 @@ def _dense_svd(u, p, shooting, family, algorithm):
     branches compiles or loads no program for it; else the program of
     :func:`solvers.shooting.jacobian_svd`."""
     if algorithm is None:
-        return tuple(np.asarray(a) for a in _jacobian_svd(jnp.asarray(u), p, shooting, family_code(family)))
-    x = jnp.asarray(np.concatenate([np.asarray(u, dtype=float), [float(p.beta_n)]]))
+        return tuple(np.asarray(a) for a in _jacobian_svd(to_device(u), p, shooting, family_code(family)))
+    x = np.concatenate([np.asarray(u, dtype=float), [float(p.beta_n)]])
     J = np.asarray(jacobian_at(ring_problem(p, shooting, family, linear_solver="dense"), algorithm, x))
     _, S, Vt = np.linalg.svd(J[:, :-1])
     return S, Vt
@@ -393,7 +394,7 @@ def family_null_vector(bp: BranchPointInfo, params: RingParameters, shooting: Sh
     p = params.replace(beta_n=bp.beta_n)
 
     def phase(v):  # beta' and Omega_III of node 0 are free, unscaled unknowns: linear in z
-        node0 = np.asarray(_nodes(shooting, jnp.asarray(v), p))[0]
+        node0 = np.asarray(_nodes(shooting, to_device(v), p))[0]
         return float(node0[st.BETA_P] + node0[st.OMEGA_III])
 
     f1, f2 = phase(V[:, -2]), phase(V[:, -1])
@@ -575,12 +576,13 @@ def covered_circle_multiplicity(u, p, args: RingArgs, tol: float = COVERED_CIRCL
     nearest the turn), not a fold of the solution set, and is reported apart from folds.
     """
     params = _with(args, p)
-    beta = np.asarray(_nodes(args.shooting, jnp.asarray(u), params))[:, st.BETA]
+    beta = np.asarray(_nodes(args.shooting, to_device(u), params))[:, st.BETA]
     if np.ptp(beta) > tol:
         return 0
-    m = float(params.kappa_g) / math.cos(float(np.mean(beta)))
+    kappa_g = math.cos(float(params.beta0))  # params.kappa_g on the host
+    m = kappa_g / math.cos(float(np.mean(beta)))
     k = int(round(m))
-    if k >= 2 and abs(float(np.mean(beta)) - math.acos(float(params.kappa_g) / k)) < tol:
+    if k >= 2 and abs(float(np.mean(beta)) - math.acos(kappa_g / k)) < tol:
         return k
     return 0
 
@@ -592,7 +594,7 @@ def end_reason(branch: Branch, mu_last: float, covered=(), args: RingArgs | None
     last point, dense states and nodes; `None`: its nodes')."""
     if branch.num_points == 0:
         return branch.message
-    u, p = jnp.asarray(branch.u[-1]), float(branch.p[-1])
+    u, p = to_device(branch.u[-1]), float(branch.p[-1])
     if beta_min is None and args is not None:
         beta_min = float(np.min(np.asarray(_nodes(args.shooting, u, _with(args, p)))[:, st.BETA]))
     at = f"beta_n = {p:.6f}" + ("" if beta_min is None else f", beta_min = {beta_min:.4g}")
@@ -600,7 +602,7 @@ def end_reason(branch: Branch, mu_last: float, covered=(), args: RingArgs | None
         return f"{branch.message} (last point: {at})"
     tp = np.asarray(branch.tangents)[:, -1]
     turned = len(tp) >= 2 and tp[-1] * tp[-2] < 0
-    if turned and args is not None and bool(_near_covered_circle(u, jnp.asarray(p), args)):
+    if turned and args is not None and bool(_near_covered_circle(u, to_device(p), args)):
         if covered:
             cp, m = covered[-1]
             return (f"passed through the {m}-covered circle at beta_n = {cp:.6f}: beyond it the branch "
@@ -629,7 +631,7 @@ def switch_amplitude(null_vector, bp: BranchPointInfo, params: RingParameters, s
     sits where $\beta$ localises towards 0 after the fold, and the branch stalls there
     (measured: the smallest singular value of the weighted Jacobian drops from 5e-4 to
     3e-7 at the fold, then the steps collapse; ``docs/numerics.md``)."""
-    dnodes = np.asarray(_nodes(shooting, jnp.asarray(null_vector), params.replace(beta_n=bp.beta_n)))
+    dnodes = np.asarray(_nodes(shooting, to_device(null_vector), params.replace(beta_n=bp.beta_n)))
     lead = dnodes[0, st.BETA] if bp.family == "ridge" else dnodes[1, st.OMEGA_III]
     return abs(float(amplitude)) * (1.0 if lead >= 0 else -1.0)
 

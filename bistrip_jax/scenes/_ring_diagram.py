@@ -58,6 +58,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from .._arrays import to_device
 from .._validation import check_n
 from ..base_state import RingParameters, transition_beta_n
 from ..solvers import MeshAdaptation, Shooting
@@ -681,7 +682,7 @@ class _Job:
         grid = self.settings.grid
         # the circle as one program, that of the circle's spectrum (op by op it would load
         # ~25 small programs in a new process)
-        x0 = np.asarray(_circle_state(self.params, grid, jnp.asarray(1.0)))[None]
+        x0 = np.asarray(_circle_state(self.params, grid, to_device(1.0)))[None]
         branch_points_stability(x0, self.params, np.asarray([float(self.params.beta_n)]), grid, k=STABILITY_K,
                                 mode="beta_n")
 

@@ -39,6 +39,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from .._arrays import to_device
 from ..model import flap_frame, flap_strains, omega_II_from_beta
 from ..model import state as st
 
@@ -130,7 +131,7 @@ def flap_surfaces(X, kappa_g, width: float = DEFAULT_WIDTH, num_v: int = 5):
     if not (isinstance(num_v, (int, np.integer)) and num_v >= 2):
         raise ValueError(f"num_v must be an integer >= 2, got {num_v!r}.")
     v = np.linspace(0.0, float(width), int(num_v))
-    return tuple(np.asarray(S) for S in _ruled_surfaces(X, jnp.asarray(kappa_g, dtype=X.dtype), jnp.asarray(v)))
+    return tuple(np.asarray(S) for S in _ruled_surfaces(X, to_device(kappa_g, X.dtype), to_device(v)))
 
 
 @jax.jit

@@ -33,6 +33,7 @@ import jax.numpy as jnp
 import numpy as np
 from jax.flatten_util import ravel_pytree
 
+from .._arrays import to_device
 from ..base_state._params import RING_LENGTH, RingParameters
 from ..base_state._ring import circular_state
 from ..model import state as st
@@ -117,8 +118,8 @@ class Shooting(eqx.Module):
     rtol: float | None = eqx.field(static=True, default=None)
     atol: float | None = eqx.field(static=True, default=None)
     max_steps: int = eqx.field(static=True, default=4096)
-    pieces: jax.Array = eqx.field(default=1, converter=jnp.asarray)
-    lengths: jax.Array | None = eqx.field(default=None, converter=lambda x: None if x is None else jnp.asarray(x, float))
+    pieces: jax.Array = eqx.field(default=1, converter=to_device)
+    lengths: jax.Array | None = eqx.field(default=None, converter=lambda x: None if x is None else to_device(x, float))
 
     def __check_init__(self):
         if not isinstance(self.pieces, jax.core.Tracer) and not (
@@ -494,8 +495,8 @@ def family_code(family: Family):
     if isinstance(family, str):
         if family not in FAMILIES:
             raise ValueError(f"family must be one of {FAMILIES}, got {family!r}.")
-        return jnp.asarray([float(family == f) for f in FAMILIES])
-    return jnp.asarray(family, dtype=float)
+        return to_device([float(family == f) for f in FAMILIES])
+    return to_device(family, float)
 
 
 def shooting_residual(z, params: RingParameters, shooting: Shooting, family):

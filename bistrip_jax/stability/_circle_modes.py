@@ -26,6 +26,7 @@ import jax.numpy as jnp
 import numpy as np
 from scipy.optimize import brentq
 
+from .._arrays import to_device
 from .._export_cache import export_jit
 from ..base_state._params import RingParameters
 from ..base_state._ring import circular_state
@@ -77,12 +78,12 @@ def corotating_jacobians(Kr_bar, beta0, beta_n) -> np.ndarray:
     b = np.atleast_1d(np.asarray(beta_n, dtype=float))
     if b.size == 0:
         raise ValueError("beta_n holds no natural angle.")
-    K, B = jnp.asarray(Kr_bar, dtype=float), jnp.asarray(beta0, dtype=float)
+    K, B = to_device(Kr_bar, float), to_device(beta0, float)
     out = []
     for i in range(0, len(b), JACOBIAN_CHUNK):
         piece = b[i:i + JACOBIAN_CHUNK]
         padded = np.concatenate([piece, np.full(JACOBIAN_CHUNK - len(piece), piece[-1])])
-        out.append(np.asarray(_corotating_jacobians(jnp.asarray(padded), K, B))[:len(piece)])
+        out.append(np.asarray(_corotating_jacobians(to_device(padded), K, B))[:len(piece)])
     return np.concatenate(out)
 
 

@@ -34,6 +34,7 @@ import jax.numpy as jnp
 import numpy as np
 from scipy.optimize import brentq
 
+from .._arrays import to_device
 from .._config import batched_lapack_safe
 from .._export_cache import export_jit
 from .._validation import check_beta0, check_Kr_bar
@@ -90,7 +91,7 @@ def sample_state(s, X, grid: en.EnergyGrid):
     if not np.allclose(s, np.arange(K) * (RING_LENGTH / K), atol=1e-12):
         raise ValueError("s must be the uniform periodic grid j L / K, j = 0..K-1 (as from dense_states).")
     Tn, Tm = _interpolation_matrices(K, grid.num_cells)
-    return jnp.asarray(np.concatenate([Tn @ X[:, st.BETA], Tm @ X[:, st.OMEGA_III]]))
+    return to_device(np.concatenate([Tn @ X[:, st.BETA], Tm @ X[:, st.OMEGA_III]]))
 
 
 def _amplitude(x, grid):
@@ -283,8 +284,8 @@ def _chunked(x0s, params, beta_ns, a_targets, grid, k, free_beta_n, chunk_size, 
     P, out = len(beta_ns), []
     for i in range(0, P, chunk_size):
         idx = np.minimum(np.arange(i, i + chunk_size), P - 1)
-        r = _polish_batch(jnp.asarray(x0s[idx]), params, jnp.asarray(beta_ns[idx]), jnp.asarray(a_targets[idx]),
-                          grid, k, jnp.asarray(free_beta_n), jnp.asarray(False))  # traced: one compilation
+        r = _polish_batch(to_device(x0s[idx]), params, to_device(beta_ns[idx]), to_device(a_targets[idx]),
+                          grid, k, to_device(free_beta_n), to_device(False))  # traced: one compilation
         m = min(chunk_size, P - i)
         out.append([np.asarray(v)[:m] for v in r])
         if on_chunk is not None:
@@ -311,8 +312,7 @@ def dense_point_states(u, beta_n, params: RingParameters, shooting: Shooting, po
 
     **Returns:** `(s (K,), X (K, 17))`, host (NumPy) arrays.
     """
-    s, X = _point_states(jnp.asarray(u, dtype=float), jnp.asarray(float(beta_n)), params, shooting,
-                         points_per_segment)
+    s, X = _point_states(to_device(u, float), to_device(float(beta_n)), params, shooting, points_per_segment)
     return np.asarray(s), np.asarray(X)
 
 
@@ -340,7 +340,7 @@ def branch_points_stability(x0s, params: RingParameters, beta_ns, grid: en.Energ
         raise ValueError(f"chunk_size must be an integer >= 1, got {chunk_size!r}.")
     if P == 0:
         raise ValueError("x0s holds no point.")
-    a = np.asarray(_amplitudes(jnp.asarray(x0s), grid))
+    a = np.asarray(_amplitudes(to_device(x0s), grid))
     out = _chunked(x0s, params, beta_ns, a, grid, k, mode == "amplitude", chunk_size, on_chunk)
     failed = np.flatnonzero(~out.polished) if mode == "auto" else np.zeros((0,), int)
     if failed.size:
@@ -403,9 +403,9 @@ def circle_spectrum(params: RingParameters, grid: en.EnergyGrid, k: int = 6, cov
         raise ValueError(f"k must be an integer in [1, 2 num_cells - 7], got {k!r}.")
     if not (int(covering) == covering and covering >= 1):
         raise ValueError(f"covering must be an integer >= 1, got {covering!r}.")
-    x0 = np.asarray(_circle_state(params, grid, jnp.asarray(float(covering))))
-    r = _polish_batch(jnp.asarray(x0[None]), params, jnp.asarray([float(params.beta_n)]), jnp.zeros((1,)), grid, k,
-                      jnp.asarray(False), jnp.asarray(True))
+    x0 = np.asarray(_circle_state(params, grid, to_device(float(covering))))
+    r = _polish_batch(to_device(x0[None]), params, to_device([float(params.beta_n)]), to_device(np.zeros(1)), grid, k,
+                      to_device(False), to_device(True))
     r = jax.device_get(r)  # host arrays: indexing device arrays is a small program each
     if not bool(r.polished[0]):
         raise RuntimeError(f"the circle (covering {covering}) at beta_n = {float(params.beta_n)} is not a discrete "
