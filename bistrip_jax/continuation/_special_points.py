@@ -67,6 +67,7 @@ import optimistix as optx
 from scipy.optimize import bisect, brentq
 from jaxtyping import Array, Bool, Float, Int
 
+from .._arrays import to_device
 from .._export_cache import export_jit
 from ._algorithm import PseudoArclength
 from ._branch import Branch, SpecialPoint, fold_mask
@@ -257,10 +258,10 @@ def _line_probes(problem, alg, xa, ta, xb, w):
     to `S = t_a^T W (x_b - x_a)`, where `x_b` lies.
     """
     S_len = host_wdot(w, ta, xb - xa)
-    wt, tj = jnp.asarray(w * ta), jnp.asarray(ta)
+    wt, tj = to_device(w * ta), to_device(ta)
 
     def probe(s):
-        return hyperplane_solve(problem, alg, jnp.asarray(xa + s * ta), tj, wt)
+        return hyperplane_solve(problem, alg, to_device(xa + s * ta), tj, wt)
 
     return probe, (min(0.0, S_len), max(0.0, S_len)), S_len
 

@@ -295,15 +295,16 @@ _circle_unknowns = export_jit(circle_unknowns)
 _block_null_space = export_jit(shooting_null_space)
 
 
-@eqx.filter_jit
+@export_jit
 def _nodes(shooting: Shooting, z, params: RingParameters):
-    """`shooting.unpack(z, params).nodes` as one program, for host code (op by op, the
-    unpacking and its state scale are ~30 small programs, each loaded in a new process)."""
+    """`shooting.unpack(z, params).nodes` as one exported program, for host code (op by op,
+    the unpacking and its state scale are ~30 small programs, each loaded in a new process;
+    jitted, it is lowered again in each)."""
     return shooting.unpack(z, params).nodes
 
 
-#: :func:`near_covered_circle` as one program, for host code
-_near_covered_circle = eqx.filter_jit(near_covered_circle)
+#: :func:`near_covered_circle` as one exported program, for host code
+_near_covered_circle = export_jit(near_covered_circle)
 
 
 def circle_tangent(params: RingParameters, shooting: Shooting, beta_n):
