@@ -3,9 +3,9 @@
 Outside a trace, `jnp.asarray` of a NumPy array or a Python number runs a small program of
 its own (jax 0.10: `stage`, or `convert_element_type` for a new dtype) for each new shape
 and dtype, and so do eager `jnp.zeros` (`broadcast_in_dim`) and the like: each is lowered
-and looked up in the persistent cache at its first call in a process, 10-50 ms (a warm
-default diagram ran 34 such programs, 0.76 s of its threads' wall, ``docs/profile.md``).
-`jax.device_put` of a NumPy array or a Python number runs none.
+and looked up in the persistent cache at its first call in a process, 10-50 ms
+(``docs/profile.md``, lever 27). `jax.device_put` of a NumPy array or a Python number runs
+none.
 """
 
 import jax

@@ -245,8 +245,8 @@ def test_command_modules():
 def test_a_command_imports_only_what_it_uses():
     """`bistrip <command>` imports that command's module alone, and the layers are imported
     at first use (`bistrip_jax/__init__.py`): the diagram's job leaves out the fits, the
-    maps, the phase map, the pinch test, the other commands and SciPy's splines (0.3-0.5 s
-    of a process's start, ``docs/profile.md``), which the `fit` command imports."""
+    maps, the phase map, the pinch test, the other commands and SciPy's splines
+    (``docs/profile.md``, lever 25), which the `fit` command imports."""
     assert main_module._named_command(["diagram", "--out", "x"]) == ["diagram"]
     assert main_module._named_command(["fold-curve", "--Kr", "155"]) == ["fold_curve"]
     for argv in ([], ["--help"], ["--version"], ["no-such-command"]):

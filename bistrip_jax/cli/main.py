@@ -80,8 +80,8 @@ def _named_command(argv) -> list | None:
 def main(argv=None) -> int:
     """Run ``bistrip`` with `argv` (default ``sys.argv[1:]``); return the exit status.
     Only the named command's module is imported (each imports the layers it uses: the
-    diagram neither the fits nor the maps, 0.3-0.7 s of a process's start,
-    ``docs/profile.md``); ``bistrip --help`` imports them all."""
+    diagram neither the fits nor the maps, ``docs/profile.md``, lever 25); ``bistrip
+    --help`` imports them all."""
     argv = sys.argv[1:] if argv is None else list(argv)
     modules = load_commands(_named_command(argv))
     parser = build_parser(modules)
