@@ -42,8 +42,8 @@ if "xla_cpu_multi_thread_eigen" not in os.environ.get("XLA_FLAGS", ""):
 
 from types import ModuleType as _ModuleType  # noqa: E402
 
-import lazy_loader as _lazy  # noqa: E402
 
+from . import _lazy  # noqa: E402
 from ._config import check_x64, enable_x64  # noqa: E402
 from ._config import cache_dir_from_env as cache_dir_from_env  # noqa: E402
 from ._config import setup_compilation_cache as setup_compilation_cache  # noqa: E402
@@ -65,8 +65,9 @@ from ._validation import (  # noqa: E402
 # -- the public API: every layer's public names, flat (``docs/api.md``) -------------------
 # ``from bistrip_jax import solve_ring``; each name is also its layer's
 # (``bistrip_jax.solvers.solve_ring``).  The layers and their names are imported at their
-# first use (`lazy_loader`, SPEC 1 of the Scientific Python community): a job imports only
-# the layers it uses (``bistrip diagram`` neither the fits nor the maps, ``docs/profile.md``).
+# first use (`lazy_loader`, SPEC 1 of the Scientific Python community, under one lock for
+# threads: `_lazy.py`): a job imports only the layers it uses (``bistrip diagram`` neither
+# the fits nor the maps, ``docs/profile.md``).
 # ``bistrip_jax.plotting`` (matplotlib) and ``bistrip_jax.cli`` are not listed here.
 _LAYERS = ("model", "base_state", "analysis", "solvers", "continuation", "stability", "scenes", "fitting", "maps")
 _EXPORTS = {
@@ -132,8 +133,7 @@ def __getattr__(name):
     """`map_status` (`maps.status`, the status codes of a map's points), else the lazy
     attribute of :data:`_EXPORTS`."""
     if name == "map_status":
-        from .maps import status
-
+        status = _layer_attribute("maps").status  # the layer's import under the lock
         globals()[name] = status
         return status
     return _layer_attribute(name)
@@ -147,4 +147,4 @@ __all__ = sorted({*_lazy_names, "map_status",
 
 
 def __dir__():
-    return list(__all__)
+    return sorted({*globals(), *__all__})

@@ -15,13 +15,16 @@ import numpy as np
 
 def to_device(x, dtype=None) -> jax.Array:
     """`jnp.asarray(x, dtype)` with no program for a host value: the same dtype, weak type,
-    shape and values (a Python number stays weakly typed, as `jnp.asarray` makes it); a
-    device array or a tracer goes to `jnp.asarray` itself."""
-    if isinstance(x, jax.Array):
+    shape and values (a Python number stays weakly typed, as `jnp.asarray` makes it), in a
+    buffer of its own (`jax.device_put` of a NumPy array may share its memory on CPU, so a
+    later change of the caller's array would show); a device array, a tracer or a sequence
+    holding one goes to `jnp.asarray` itself."""
+    if isinstance(x, jax.Array) or (isinstance(x, (list, tuple))
+                                    and any(isinstance(v, jax.Array) for v in jax.tree.leaves(x))):
         return jnp.asarray(x, dtype)
     if dtype is None and isinstance(x, (bool, int, float, complex)) and not isinstance(x, np.generic):
         return jax.device_put(x)
-    return jax.device_put(np.asarray(x, dtype))
+    return jax.device_put(np.array(x, dtype, copy=True))
 
 
 def host_zeros(fn):

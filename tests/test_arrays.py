@@ -27,6 +27,19 @@ def test_to_device_is_jnp_asarray(dtype):
         np.testing.assert_array_equal(np.asarray(a), np.asarray(b))
 
 
+def test_to_device_owns_its_buffer_and_leaves_sequences_of_device_values_to_jnp():
+    """A later change of the caller's array does not show in the device array (on CPU,
+    `jax.device_put` of a NumPy array may share its memory: lengths 16 and 17 did); a list
+    holding a JAX value takes `jnp.asarray`'s dtype (float32 here, not NumPy's float64)."""
+    for n in (5, 16, 17, 64):
+        a = np.arange(float(n))
+        b = to_device(a)
+        a[:] = -1.0
+        np.testing.assert_array_equal(np.asarray(b), np.arange(float(n)))
+    mixed = [jnp.float32(1.0), 2.0]
+    assert to_device(mixed).dtype == jnp.asarray(mixed).dtype == jnp.float32
+
+
 def test_to_device_under_a_trace_is_traced():
     @jax.jit
     def f(x):

@@ -249,7 +249,7 @@ def test_a_command_imports_only_what_it_uses():
     (``docs/profile.md``, lever 25), which the `fit` command imports."""
     assert main_module._named_command(["diagram", "--out", "x"]) == ["diagram"]
     assert main_module._named_command(["fold-curve", "--Kr", "155"]) == ["fold_curve"]
-    for argv in ([], ["--help"], ["--version"], ["no-such-command"]):
+    for argv in ([], ["--help"], ["--version"], ["no-such-command"], ["fold_curve"]):
         assert main_module._named_command(argv) is None, argv  # every command: help, argparse's error
 
     def imported(command):

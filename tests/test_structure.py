@@ -55,13 +55,13 @@ def _imports(name: str):
 
     `import a.b` and `from a import b` with `a.b` a module count as `a.b`; `from a import x`
     with `x` not a module counts as `a` (for a package, its `__init__`).  Relative imports
-    are resolved against the module's package.  A package's lazy imports
-    (`lazy_loader.attach(__name__, submodules=..., submod_attrs=...)`: each module imported
-    at the first use of one of its names) count as imports of the modules they name.
+    are resolved against the module's package.  A package's lazy imports (an `__init__.py`'s
+    `_lazy.attach(__name__, submodules=..., submod_attrs=...)`: each module imported at the
+    first use of one of its names) count as imports of the modules they name.
     """
     package = name if _is_package(name) else name.rpartition(".")[0]
     for node in ast.walk(MODULES[name][1]):
-        if isinstance(node, ast.Call) and getattr(node.func, "attr", None) == "attach":
+        if _is_package(name) and isinstance(node, ast.Call) and getattr(node.func, "attr", None) == "attach":
             given = {k.arg: _literal(MODULES[name][1], k.value) for k in node.keywords}
             for sub in [*given.get("submodules", ()), *given.get("submod_attrs", {})]:
                 yield node.lineno, f"{package}.{sub}"

@@ -69,11 +69,14 @@ def build_parser(modules=None) -> argparse.ArgumentParser:
 
 
 def _named_command(argv) -> list | None:
-    """The command module named by `argv`'s first word that is not an option
-    (``fold-curve`` is ``fold_curve``), as a list for :func:`load_commands`; `None`
-    (every command: ``--help``, a misspelt command) where it names none."""
+    """The command module named by `argv`'s first word that is not an option (the command
+    ``fold-curve`` is the module ``fold_curve``), as a list for :func:`load_commands`;
+    `None` (every command: ``--help``, a misspelt command, whose error lists them all)
+    where it names none."""
     words = [a for a in argv if not a.startswith("-")]
-    name = words[0].replace("-", "_") if words else None
+    if not words or "_" in words[0]:
+        return None
+    name = words[0].replace("-", "_")
     return [name] if name in COMMAND_MODULES else None
 
 

@@ -6,7 +6,7 @@ user (``MPLBACKEND``, ``matplotlib.use``, an rc file), the Agg backend is select
 Not imported by ``import bistrip_jax``: ``from bistrip_jax.plotting import ...``.
 """
 
-import lazy_loader as _lazy
+from .. import _lazy
 
 # each module imported at the first use of one of its names
 __getattr__, __dir__, __all__ = _lazy.attach(

@@ -15,7 +15,7 @@
   surfaces in 3-D (for pictures).
 """
 
-import lazy_loader as _lazy
+from .. import _lazy
 
 # each module imported at the first use of one of its names (the diagram's job neither the
 # pinch test's nor the phase map's, ``docs/profile.md``)
