@@ -155,6 +155,9 @@ def continue_branch(
     if jacobian0 is not None:
         _check_jacobian(problem, x0, jacobian0)
     ds0 = to_device(algorithm.steps.ds if ds0 is None else ds0, jnp.float64)
+    # the arrays every step takes, on the device once (host arrays would be transferred
+    # again at each step's call)
+    bounds, normal, arc = to_device(bounds), to_device(normal), to_device(False)
     pt = step(problem, algorithm, x0, t_ref, ds0, bounds, to_device(True), normal, J=jacobian0)
     rows = []
 
@@ -176,7 +179,7 @@ def continue_branch(
             stop = RESULTS.max_points
             break
         pt = step(
-            problem, algorithm, pt.x, pt.t, pt.ds_next, bounds, to_device(False), normal, pt.J, pt.kappa
+            problem, algorithm, pt.x, pt.t, pt.ds_next, bounds, arc, normal, pt.J, pt.kappa
         )
         if bool(pt.record):
             take(pt)
